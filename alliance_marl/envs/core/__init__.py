@@ -1,0 +1,1 @@
+"""Core simulation: numpy only, no gymnasium or pettingzoo imports."""

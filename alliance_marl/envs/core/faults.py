@@ -1,0 +1,147 @@
+"""Faults and team changes (SPEC §1.3), shared by every env. Numpy only.
+
+:class:`Faults` owns each robot's status (not deployed / active / failed / stalled),
+radio health and speed factor. Each env step it fires the scheduled events whose
+trigger is met (sim time ``at``, or ``after_tasks`` completed tasks) and the random
+failures drawn from MTTF/MTTR, and returns what happened so the env can apply the
+side effects (stranded loads, reopened tasks, joiners placed at a base).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from alliance_marl.envs.config import FaultConfig, FaultEvent
+from alliance_marl.envs.obs_layout import (
+    STATUS_ACTIVE,
+    STATUS_FAILED,
+    STATUS_NOT_DEPLOYED,
+    STATUS_STALLED,
+)
+
+
+@dataclass(frozen=True)
+class FaultRecord:
+    """One fault or team change that took effect."""
+
+    time: float
+    kind: str  # fail | radio | radio_restored | stall | stall_end | slow | join
+    robot: int
+    source: str  # "schedule" or "random"
+
+    def as_dict(self) -> dict:
+        return {"time": self.time, "kind": self.kind, "robot": self.robot,
+                "source": self.source}
+
+
+class Faults:
+    """Robot status under scheduled and random faults."""
+
+    def __init__(self, cfg: FaultConfig, n_robots: int, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.n = n_robots
+        self.rng = rng
+        self.status = np.full(n_robots, STATUS_ACTIVE, dtype=np.int64)
+        self.radio_ok = np.ones(n_robots, dtype=bool)
+        self.radio_until = np.full(n_robots, math.inf)
+        self.stall_until = np.full(n_robots, math.inf)
+        self.speed_factor = np.ones(n_robots)
+        self.pending: list[FaultEvent] = list(cfg.events)
+        self.join_base = np.zeros(n_robots, dtype=np.int64)
+        for ev in cfg.events:
+            if ev.kind == "join":
+                self.status[ev.robot] = STATUS_NOT_DEPLOYED
+                self.join_base[ev.robot] = ev.base
+        self.next_random = np.full(n_robots, math.inf)
+        if math.isfinite(cfg.mttf):
+            deployed = self.status == STATUS_ACTIVE
+            self.next_random[deployed] = rng.exponential(cfg.mttf, int(deployed.sum()))
+        self.log: list[FaultRecord] = []
+        self.any_fault = bool(cfg.events) or math.isfinite(cfg.mttf)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def active(self) -> np.ndarray:
+        """(R,) bool: deployed and neither failed nor stalled (can act)."""
+        return self.status == STATUS_ACTIVE
+
+    @property
+    def can_move(self) -> np.ndarray:
+        return self.status == STATUS_ACTIVE
+
+    @property
+    def can_radio(self) -> np.ndarray:
+        """(R,) bool: can send and receive (deployed, not failed, radio working)."""
+        return self.radio_ok & ((self.status == STATUS_ACTIVE) | (self.status == STATUS_STALLED))
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, t: float, tasks_completed: int) -> list[FaultRecord]:
+        """Fire everything due at sim time ``t``; returns the records, in order."""
+        if not self.any_fault:
+            return []
+        out: list[FaultRecord] = []
+        # recoveries first
+        for r in np.flatnonzero((self.status == STATUS_STALLED) & (self.stall_until <= t + 1e-9)):
+            self.status[r] = STATUS_ACTIVE
+            self.stall_until[r] = math.inf
+            out.append(FaultRecord(t, "stall_end", int(r), "schedule"))
+            if math.isfinite(self.cfg.mttf):
+                self.next_random[r] = t + self.rng.exponential(self.cfg.mttf)
+        for r in np.flatnonzero(~self.radio_ok & (self.radio_until <= t + 1e-9)):
+            self.radio_ok[r] = True
+            self.radio_until[r] = math.inf
+            out.append(FaultRecord(t, "radio_restored", int(r), "schedule"))
+        keep: list[FaultEvent] = []
+        for ev in self.pending:
+            due = (ev.at is not None and ev.at <= t + 1e-9) or (
+                ev.after_tasks is not None and tasks_completed >= ev.after_tasks)
+            if not due:
+                keep.append(ev)
+                continue
+            rec = self._apply(ev, t)
+            if rec is not None:
+                out.append(rec)
+        self.pending = keep
+        for r in np.flatnonzero(self.next_random <= t + 1e-9):
+            self.next_random[r] = math.inf
+            if self.status[r] != STATUS_ACTIVE:
+                continue
+            if math.isfinite(self.cfg.mttr):
+                self.status[r] = STATUS_STALLED
+                self.stall_until[r] = t + self.rng.exponential(self.cfg.mttr)
+                out.append(FaultRecord(t, "stall", int(r), "random"))
+            else:
+                self.status[r] = STATUS_FAILED
+                out.append(FaultRecord(t, "fail", int(r), "random"))
+        self.log.extend(out)
+        return out
+
+    def _apply(self, ev: FaultEvent, t: float) -> FaultRecord | None:
+        r = ev.robot
+        st = self.status[r]
+        if ev.kind == "join":
+            if st != STATUS_NOT_DEPLOYED:
+                return None
+            self.status[r] = STATUS_ACTIVE
+            if math.isfinite(self.cfg.mttf):
+                self.next_random[r] = t + self.rng.exponential(self.cfg.mttf)
+        elif st in (STATUS_FAILED, STATUS_NOT_DEPLOYED):
+            return None  # a failed or absent robot cannot fault again
+        elif ev.kind == "fail":
+            self.status[r] = STATUS_FAILED
+        elif ev.kind == "radio":
+            self.radio_ok[r] = False
+            self.radio_until[r] = t + ev.duration
+        elif ev.kind == "stall":
+            self.status[r] = STATUS_STALLED
+            self.stall_until[r] = t + ev.duration
+        elif ev.kind == "slow":
+            self.speed_factor[r] *= ev.factor
+        return FaultRecord(t, ev.kind, int(r), "schedule")
+
+    @property
+    def failed(self) -> np.ndarray:
+        return self.status == STATUS_FAILED

@@ -1,0 +1,191 @@
+"""Broadcast radio channel (SPEC §1.2). Numpy only.
+
+Every broadcast goes to every robot (including the sender, which hears its own
+messages). Each (message, receiver) delivery is independently subject to:
+
+1. range: the sender–receiver distance at send time must be ``<= comm_range``
+   (the sender's own copy is always in range);
+2. loss: Bernoulli with ``loss_prob``, or Gilbert–Elliott (a two-state Markov chain
+   per link or one global chain, advanced once per env step and evaluated lazily in
+   closed form); a sender never loses its own copy;
+3. delay: ``latency + U(0, jitter)``, quantised up to whole env steps, at least one
+   (a message sent during step k is in the inbox of step k+1 at the earliest);
+4. the receiver's radio must work at delivery time (failed robots and radio faults
+   drop the delivery, counted as lost).
+
+Nodes: robots are ``0 .. n_robots-1``; announcement sources (pickers, scripted task
+drops) are ``n_robots + source``. Counters are per delivery link, except ``sent``
+which counts broadcasts. Robot messages and task announcements are counted apart.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from alliance_marl.envs.config import RadioConfig
+
+# message kinds
+ACTIVATED = 0
+FINISHED = 1
+ANNOUNCE = 2
+
+# task types
+COLLECTION = 0
+RETURN = 1
+TIMED = 2
+
+# message field columns
+F_SEQ, F_TIME, F_SENDER, F_TASK, F_TYPE, F_KIND = range(6)
+N_FIELDS = 6
+
+
+class Radio:
+    """The lossy broadcast channel. Create one per env in ``reset``."""
+
+    def __init__(self, cfg: RadioConfig, n_robots: int, n_sources: int, dt: float,
+                 rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.n_robots = n_robots
+        self.n_nodes = n_robots + max(1, n_sources)
+        self.dt = dt
+        self.rng = rng
+        self.seq = np.zeros(self.n_nodes, dtype=np.int64)
+        self.pending: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self.counts = {k: 0 for k in (
+            "messages_sent", "messages_delivered", "messages_lost", "messages_out_of_range",
+            "announcements_sent", "announcements_delivered", "announcements_lost",
+            "announcements_out_of_range")}
+        self._ge = cfg.loss_model == "gilbert_elliott"
+        if self._ge:
+            shape = (self.n_nodes, n_robots) if cfg.ge_per_link else (1, 1)
+            self._ge_bad = np.zeros(shape, dtype=bool)
+            self._ge_step = np.zeros(shape, dtype=np.int64)
+            a, b = cfg.ge_p_good_to_bad, cfg.ge_p_bad_to_good
+            self._ge_pi = a / (a + b) if a + b > 0 else 0.0
+            self._ge_lam = 1.0 - a - b
+        self._fixed_steps = max(1, math.ceil(cfg.latency / dt - 1e-9))
+
+    # ------------------------------------------------------------------ sending
+    def send(self, step: int, t: float, sender: np.ndarray, sender_xy: np.ndarray,
+             task_id: np.ndarray, task_type: np.ndarray | int, kind: np.ndarray | int,
+             rx_xy: np.ndarray) -> None:
+        """Broadcast ``M`` messages at env step ``step`` (sim time ``t``).
+
+        ``sender (M,)`` node ids, ``sender_xy (M, 2)``, ``task_id (M,)``,
+        ``rx_xy (R, 2)`` receiver positions now. The caller sends only from nodes
+        whose radio works.
+        """
+        m = len(sender)
+        if m == 0:
+            return
+        r = self.n_robots
+        msgs = np.empty((m, N_FIELDS), dtype=np.float64)
+        seq = self.seq[sender]
+        np.add.at(self.seq, sender, 1)
+        if m > 1:  # several messages from one node in one step get consecutive seqs
+            order = np.argsort(sender, kind="stable")
+            s_sorted = sender[order]
+            first = np.searchsorted(s_sorted, s_sorted)
+            seq = seq.copy()
+            seq[order] += np.arange(m) - first
+        msgs[:, F_SEQ] = seq
+        msgs[:, F_TIME] = t
+        msgs[:, F_SENDER] = sender
+        msgs[:, F_TASK] = task_id
+        msgs[:, F_TYPE] = task_type
+        msgs[:, F_KIND] = kind
+        is_ann = sender >= r
+        n_ann = int(is_ann.sum())
+        self.counts["announcements_sent"] += n_ann
+        self.counts["messages_sent"] += m - n_ann
+
+        own = sender[:, None] == np.arange(r)[None, :]  # (M, R)
+        ok = own.copy()
+        d2 = ((sender_xy[:, None, :] - rx_xy[None, :, :]) ** 2).sum(-1)
+        in_range = own | (d2 <= self.cfg.comm_range ** 2)
+        cand = in_range & ~own
+        lost = np.zeros_like(ok)
+        if cand.any():
+            lost[cand] = self._draw_loss(step, sender, cand)
+            ok |= cand & ~lost
+        self._count(is_ann, ~in_range, "out_of_range")
+        self._count(is_ann, lost, "lost")
+        mi, ri = np.nonzero(ok)
+        if len(mi) == 0:
+            return
+        if self.cfg.jitter > 0:
+            delay = self.cfg.latency + self.rng.uniform(0.0, self.cfg.jitter, len(mi))
+            steps = np.maximum(1, np.ceil(delay / self.dt - 1e-9)).astype(np.int64)
+            for k in np.unique(steps):
+                sel = steps == k
+                self.pending.setdefault(step + int(k), []).append((ri[sel], msgs[mi[sel]]))
+        else:
+            self.pending.setdefault(step + self._fixed_steps, []).append((ri, msgs[mi]))
+
+    def _count(self, is_ann: np.ndarray, mask: np.ndarray, what: str) -> None:
+        per_msg = mask.sum(axis=1)
+        n_ann = int(per_msg[is_ann].sum())
+        self.counts[f"announcements_{what}"] += n_ann
+        self.counts[f"messages_{what}"] += int(per_msg.sum()) - n_ann
+
+    def _draw_loss(self, step: int, sender: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        """Loss draws for the candidate deliveries ``cand (M, R)`` (row-major order)."""
+        mi, ri = np.nonzero(cand)
+        u = self.rng.random(len(mi))
+        if not self._ge:
+            return u < self.cfg.loss_prob
+        if self.cfg.ge_per_link:
+            si, rj = sender[mi], ri
+        else:
+            si = np.zeros(len(mi), dtype=np.int64)
+            rj = si
+        # advance each touched chain lazily to `step` (closed form for a 2-state chain)
+        keys = np.unique(np.stack([si, rj], axis=1), axis=0)
+        ks, kr = keys[:, 0], keys[:, 1]
+        n = step - self._ge_step[ks, kr]
+        lam_n = self._ge_lam ** n
+        p_bad = np.where(self._ge_bad[ks, kr], self._ge_pi + (1 - self._ge_pi) * lam_n,
+                         self._ge_pi * (1 - lam_n))
+        adv = n > 0
+        new_bad = np.where(adv, self.rng.random(len(ks)) < p_bad, self._ge_bad[ks, kr])
+        self._ge_bad[ks, kr] = new_bad
+        self._ge_step[ks, kr] = step
+        bad = self._ge_bad[si, rj]
+        p = np.where(bad, self.cfg.ge_loss_bad, self.cfg.ge_loss_good)
+        return u < p
+
+    # ------------------------------------------------------------------ receiving
+    def collect(self, step: int, rx_ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Deliveries due at ``step``: ``(receiver (D,), msgs (D, N_FIELDS))``.
+
+        Deliveries to robots whose radio does not work (``rx_ok`` False) are dropped
+        and counted as lost.
+        """
+        batches = self.pending.pop(step, None)
+        if not batches:
+            return _EMPTY_R, _EMPTY_M
+        if len(batches) == 1:
+            rcv, msgs = batches[0]
+        else:
+            rcv = np.concatenate([b[0] for b in batches])
+            msgs = np.concatenate([b[1] for b in batches])
+        alive = rx_ok[rcv]
+        if not alive.all():
+            dead = ~alive
+            is_ann = msgs[dead, F_SENDER] >= self.n_robots
+            self.counts["announcements_lost"] += int(is_ann.sum())
+            self.counts["messages_lost"] += int((~is_ann).sum())
+            rcv, msgs = rcv[alive], msgs[alive]
+        is_ann = msgs[:, F_SENDER] >= self.n_robots
+        n_ann = int(is_ann.sum())
+        self.counts["announcements_delivered"] += n_ann
+        self.counts["messages_delivered"] += len(rcv) - n_ann
+        return rcv, msgs
+
+
+_EMPTY_R = np.zeros(0, dtype=np.int64)
+_EMPTY_M = np.zeros((0, N_FIELDS), dtype=np.float64)
+_EMPTY_R.setflags(write=False)
+_EMPTY_M.setflags(write=False)

@@ -1,0 +1,469 @@
+"""The orchard world: one step function over struct-of-arrays state (SPEC §1).
+
+No gymnasium or pettingzoo here. :meth:`OrchardWorld.step` takes each robot's target
+(``kind``, ``id``) and, in velocity mode, a twist, and advances the world by ``dt``:
+
+1. faults and team changes fire;
+2. pickers fill baskets; full baskets are published and announced on the radio;
+   outstanding tasks are re-announced every ``beacon_period``;
+3. targets are applied (ignored for robots that are busy or not active);
+4. the navigator (task mode) or the twist (velocity mode) drives; the backend moves
+   the bodies, preventing and counting collisions;
+5. a claimant within ``pickup_radius`` of its task starts loading the whole basket
+   (if it is still waiting and fits); a robot that finds its task gone forgets it;
+   a robot with a load at its target base starts unloading;
+6. loading / unloading timers run; completions broadcast FINISHED;
+7. robots with an activity broadcast ACTIVATED at their period ρ_i;
+8. the radio delivers what is due; announcements update each robot's known tasks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from alliance_marl.envs.backends.base import make_backend
+from alliance_marl.envs.config import OrchardConfig, per_robot
+from alliance_marl.envs.core import radio as rd
+from alliance_marl.envs.core.faults import Faults
+from alliance_marl.envs.core.layout import Layout
+from alliance_marl.envs.core.metrics import episode_metrics, recovery_times
+from alliance_marl.envs.core.navigation import bug0
+from alliance_marl.envs.core.tasks import DONE, LOADING, WAITING, Pickers, TaskTable
+from alliance_marl.envs.obs_layout import (
+    PHASE_AT_BASE,
+    PHASE_COLLECTING,
+    PHASE_INITIAL,
+    PHASE_LOAD_DONE,
+    PHASE_LOADING,
+    PHASE_RETURNING,
+    PHASE_UNLOAD_DONE,
+    PHASE_UNLOADING,
+    TARGET_BASE,
+    TARGET_NONE,
+    TARGET_TASK,
+)
+
+END_OF_WORK = -1  # task id of the "every basket collected" announcement
+
+
+class OrchardWorld:
+    """Core simulation state and step. Create once per env; call :meth:`reset`."""
+
+    def __init__(self, cfg: OrchardConfig) -> None:
+        self.cfg = cfg
+        self.layout = Layout.from_config(cfg)
+        self.backend = make_backend(cfg, self.layout)
+        n = cfg.n_robots
+        self.n = n
+        self.capacity = per_robot(cfg.capacity, n)
+        self.threshold = per_robot(cfg.threshold, n)
+        self.v_max0 = per_robot(cfg.v_max, n)
+        self.w_max0 = per_robot(cfg.w_max, n)
+        self.load_time = per_robot(cfg.load_time, n)
+        self.unload_time = per_robot(cfg.unload_time, n)
+        self.n_tasks_total = len(cfg.schedule) if cfg.schedule else (
+            cfg.n_pickers * cfg.baskets_per_picker)
+        self.ray_offsets = self.backend.ray_offsets if hasattr(self.backend, "ray_offsets") \
+            else np.zeros(cfg.n_rays)
+        self.stop_task = np.full(n, 0.5 * cfg.pickup_radius)
+        self.stop_base = np.full(n, 0.6 * cfg.base_radius)
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, rng: np.random.Generator) -> None:
+        cfg, n = self.cfg, self.n
+        self.rng = rng
+        self.t = 0.0
+        self.k = 0
+        self.tasks = TaskTable(self.n_tasks_total)
+        self.pickers = Pickers(cfg, self.layout, rng)
+        self.schedule = sorted(cfg.schedule, key=lambda s: s[0])
+        self.sched_i = 0
+        n_sources = max(1, self.pickers.n)
+        self.radio = rd.Radio(cfg.radio, n, n_sources, cfg.dt, rng)
+        self.faults = Faults(cfg.faults, n, rng)
+        if cfg.broadcast_period is None:
+            self.period = rng.uniform(cfg.broadcast_period_min, cfg.broadcast_period_max, n)
+        else:
+            self.period = per_robot(cfg.broadcast_period, n)
+        self.next_tx = np.zeros(n)
+        self.next_beacon = cfg.radio.beacon_period
+        pose = self._start_poses()
+        self.backend.reset(pose, self.pickers.xy)
+        self.load = np.zeros(n)
+        self.delivered = 0
+        self.phase = np.full(n, PHASE_INITIAL, dtype=np.int64)
+        self.busy_left = np.zeros(n)
+        self.busy_task = np.full(n, -1, dtype=np.int64)
+        self.target_kind = np.zeros(n, dtype=np.int64)
+        self.target_id = np.full(n, -1, dtype=np.int64)
+        self.odometry = np.zeros(n)
+        self.v_ach = np.zeros(n)
+        self.w_ach = np.zeros(n)
+        cap = self.tasks.capacity
+        self.known = np.zeros((n, cap), dtype=bool)
+        self.heard_done = np.zeros((n, cap), dtype=bool)
+        self.first_heard = np.full((n, cap), np.nan)
+        self.last_heard = np.full((n, cap), np.nan)
+        self.work_over = np.zeros(n, dtype=bool)
+        self.collisions = np.zeros((3, n), dtype=np.int64)  # tree, robot, picker
+        self.idle_time = np.zeros(n)
+        self.deployed_time = np.zeros(n)
+        self.invalid_actions = 0
+        self.dropped_inbox = 0
+        self.inbox_rcv, self.inbox_msgs = rd._EMPTY_R, rd._EMPTY_M
+        self.fault_tasks: dict[int, tuple[float, list[int]]] = {}
+        self.taken: dict[int, float] = {}
+        self.step_events: dict[str, float] = {}
+        self._fault_records_step: list = []
+        self._eow_sent = False
+
+    def _start_poses(self) -> np.ndarray:
+        """Configured poses, or free grid cells nearest to the first base (facing +x)."""
+        cfg, n, lay = self.cfg, self.n, self.layout
+        if cfg.start_poses is not None:
+            return np.asarray(cfg.start_poses, dtype=np.float64)
+        r = cfg.robot_radius
+        gap = 2 * r + 0.3
+        xs = np.arange(r + 0.1, lay.width - r, gap)
+        ys = np.arange(r + 0.1, lay.height - r, gap)
+        gx, gy = np.meshgrid(xs, ys)
+        cells = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        tc = lay.tree_xy[lay.nearest_tree(cells)]
+        ok = np.hypot(*(cells - tc).T) > lay.tree_radius + r + 0.15
+        if len(self.pickers.xy):
+            dp = np.linalg.norm(cells[:, None] - self.pickers.xy[None], axis=2)
+            ok &= (dp > cfg.picker_radius + r + 0.15).all(axis=1)
+        cells = cells[ok]
+        d = np.hypot(*(cells - lay.base_xy[0]).T)
+        cells = cells[np.argsort(d, kind="stable")[:n]]
+        if len(cells) < n:
+            raise ValueError(f"orchard.n_robots = {n}: the field has room for {len(cells)}")
+        return np.concatenate([cells, np.zeros((n, 1))], axis=1)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def tasks_capacity(self) -> int:
+        return max(1, self.n_tasks_total)
+
+    @property
+    def present(self) -> np.ndarray:
+        """(R,) bool: physically in the field (deployed; failed robots stay as obstacles)."""
+        return self.faults.status != 0
+
+    def sensed_pose(self) -> np.ndarray:
+        p = self.backend.pose.copy()
+        if self.cfg.gps_noise > 0:
+            p[:, :2] += self.rng.normal(0.0, self.cfg.gps_noise, (self.n, 2))
+        if self.cfg.compass_noise > 0:
+            p[:, 2] += self.rng.normal(0.0, self.cfg.compass_noise, self.n)
+        return p
+
+    # ------------------------------------------------------------------ step
+    def step(self, kind: np.ndarray, tid: np.ndarray, twist: np.ndarray | None,
+             valid: np.ndarray, pose: np.ndarray, prox: np.ndarray) -> dict[str, float]:
+        """Advance ``dt``. ``kind, tid (R,)`` targets; ``valid (R,)`` False where the
+        chosen target was masked out (treated as idle); ``twist (R, 2)`` normalised
+        (v, ω) in velocity mode; ``pose``/``prox`` what the robots sensed (the last
+        observation). Returns this step's reward terms."""
+        cfg, dt = self.cfg, self.cfg.dt
+        self.t = round(self.t + dt, 9)
+        self.k += 1
+        t = self.t
+        ev = {"task_completed": 0.0, "apples_delivered": 0.0, "picker_wait": 0.0,
+              "collision": 0.0}
+        self.step_events = ev
+        per_robot_ev = np.zeros((3, self.n))  # tasks, apples, collisions per robot
+        self._per_robot_ev = per_robot_ev
+        self._fault_step(t)
+        self._publish(t)
+
+        active = self.faults.active
+        busy = (self.phase == PHASE_LOADING) | (self.phase == PHASE_UNLOADING)
+        free = active & ~busy
+        self.invalid_actions += int((free & ~valid).sum())
+        kind = np.where(valid, kind, TARGET_NONE)
+        self.target_kind = np.where(free, kind, self.target_kind)
+        self.target_id = np.where(free, np.where(kind == TARGET_NONE, -1, tid), self.target_id)
+        self.target_kind[~active & ~busy] = TARGET_NONE
+        self.target_id[~active & ~busy] = -1
+
+        # ---- motion
+        vmax = self.v_max0 * self.faults.speed_factor
+        wmax = self.w_max0 * self.faults.speed_factor
+        moving = free & (self.target_kind != TARGET_NONE) if twist is None else free
+        v = np.zeros(self.n)
+        w = np.zeros(self.n)
+        if moving.any():
+            if twist is None:
+                goal, stop = self._goals()
+                vv, ww = bug0(pose[:, :2], pose[:, 2], goal, prox, self.ray_offsets, vmax,
+                              wmax, stop)
+            else:
+                vv = np.clip(twist[:, 0], -1, 1) * vmax
+                ww = np.clip(twist[:, 1], -1, 1) * wmax
+            v = np.where(moving, vv, 0.0)
+            w = np.where(moving, ww, 0.0)
+        res = self.backend.step(v, w, self.present, dt)
+        self.v_ach, self.w_ach = res.v, res.w
+        self.odometry += res.distance
+        hits = np.stack([res.hit_tree, res.hit_robot, res.hit_picker])
+        if hits.any():
+            self.collisions += hits
+            per_robot_ev[2] += hits.sum(0)
+            ev["collision"] += float(hits.sum())
+
+        # ---- arrivals, loading and unloading
+        phase_before = self.phase.copy()
+        self._arrivals(t, free)
+        self._busy_timers(t, dt)
+        self._phase_update(free, self.phase != phase_before)
+
+        # ---- bookkeeping
+        dep = self.present & ~self.faults.failed
+        self.deployed_time[dep] += dt
+        self.idle_time[dep & (self.target_kind == TARGET_NONE)] += dt
+        st = self.tasks.state[: self.tasks.n]
+        ev["picker_wait"] = float(((st == WAITING) | (st == LOADING)).sum()) * dt
+
+        self._broadcast(t)
+        self._deliver(t)
+        return ev
+
+    def _goals(self) -> tuple[np.ndarray, np.ndarray]:
+        goal = self.backend.pose[:, :2].copy()
+        stop = np.zeros(self.n)
+        tk = self.target_kind == TARGET_TASK
+        if tk.any():
+            goal[tk] = self.tasks.pickup[self.target_id[tk]]
+            stop[tk] = self.stop_task[tk]
+        bk = self.target_kind == TARGET_BASE
+        if bk.any():
+            goal[bk] = self.layout.base_xy[self.target_id[bk]]
+            stop[bk] = self.stop_base[bk]
+        return goal, stop
+
+    def _arrivals(self, t: float, free: np.ndarray) -> None:
+        cfg = self.cfg
+        xy = self.backend.pose[:, :2]
+        tk = free & (self.target_kind == TARGET_TASK)
+        for r in np.flatnonzero(tk):
+            j = self.target_id[r]
+            if np.hypot(*(xy[r] - self.tasks.pickup[j])) > cfg.pickup_radius:
+                continue
+            if self.tasks.state[j] != WAITING:  # sensor: the basket is gone
+                self.known[r, j] = False
+                self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
+                continue
+            if self.capacity[r] - self.load[r] < self.tasks.amount[j]:
+                continue  # does not fit: the robot waits (its mask forbids this target)
+            self.tasks.start_loading(j, r, t)
+            self.taken.setdefault(int(j), t)
+            self.phase[r] = PHASE_LOADING
+            self.busy_left[r] = self.load_time[r]
+            self.busy_task[r] = j
+        bk = free & (self.target_kind == TARGET_BASE) & (self.load > 0)
+        for r in np.flatnonzero(bk):
+            b = self.target_id[r]
+            if np.hypot(*(xy[r] - self.layout.base_xy[b])) <= cfg.base_radius:
+                self.phase[r] = PHASE_UNLOADING
+                self.busy_left[r] = self.unload_time[r]
+                self.busy_task[r] = b
+
+    def _busy_timers(self, t: float, dt: float) -> None:
+        working = self.faults.active & ((self.phase == PHASE_LOADING)
+                                        | (self.phase == PHASE_UNLOADING))
+        if not working.any():
+            return
+        self.busy_left[working] -= dt
+        done = working & (self.busy_left <= 1e-9)
+        for r in np.flatnonzero(done):
+            j = int(self.busy_task[r])
+            if self.phase[r] == PHASE_LOADING:
+                self.load[r] += self.tasks.amount[j]
+                self.tasks.complete(j, t)
+                self.step_events["task_completed"] += 1
+                self._per_robot_ev[0, r] += 1
+                self.known[r, j] = False
+                self.heard_done[r, j] = True
+                p = self.tasks.source[j]
+                if p >= 0:
+                    self.pickers.basket_collected(int(p))
+                    self.backend.move_pickers(self.pickers.xy)
+                self._send_one(t, r, j, rd.COLLECTION, rd.FINISHED)
+                self.phase[r] = PHASE_LOAD_DONE
+            else:
+                amount = self.load[r]
+                self.delivered += amount
+                self.step_events["apples_delivered"] += amount
+                self._per_robot_ev[1, r] += amount
+                self.load[r] = 0.0
+                self._send_one(t, r, j, rd.RETURN, rd.FINISHED)
+                self.phase[r] = PHASE_UNLOAD_DONE
+            self.busy_left[r] = 0.0
+            self.busy_task[r] = -1
+            self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
+
+    def _phase_update(self, free: np.ndarray, fixed: np.ndarray) -> None:
+        """Derive the SPEC §1.1 state-machine phase of robots that were free this step
+        and whose phase was not set by an arrival or a completion (``fixed``)."""
+        upd = free & ~fixed
+        if not upd.any():
+            return
+        new = np.full(self.n, PHASE_INITIAL)
+        new[self.target_kind == TARGET_TASK] = PHASE_COLLECTING
+        bk = self.target_kind == TARGET_BASE
+        if bk.any():
+            b = np.where(bk, self.target_id, 0)
+            d = np.hypot(*(self.backend.pose[:, :2] - self.layout.base_xy[b]).T)
+            new[bk] = np.where(d[bk] <= self.cfg.base_radius, PHASE_AT_BASE, PHASE_RETURNING)
+        self.phase[upd] = new[upd]
+
+    # ------------------------------------------------------------------ tasks
+    def _publish(self, t: float) -> None:
+        tasks, pk, r = self.tasks, self.pickers, self.n
+        full = pk.step(self.cfg.dt)
+        if len(full):
+            ids = tasks.publish(t, pk.pickup_xy[full], pk.draw_amounts(len(full)), full)
+            pk.basket_published(full, ids)
+            self._announce(t, r + full, pk.pickup_xy[full], ids)
+        while self.sched_i < len(self.schedule) and self.schedule[self.sched_i][0] <= t + 1e-9:
+            ts, x, y, a = self.schedule[self.sched_i]
+            ids = tasks.publish(t, np.array([[x, y]]), np.array([a]), np.array([-1]))
+            self._announce(t, np.array([r]), np.array([[x, y]]), ids)
+            self.sched_i += 1
+        if t + 1e-9 >= self.next_beacon:
+            self.next_beacon += self.cfg.radio.beacon_period
+            out = np.flatnonzero(tasks.state[: tasks.n] == WAITING)
+            if len(out):
+                src = tasks.source[out]
+                self._announce(t, r + np.maximum(src, 0), tasks.pickup[out], out)
+            if self.work_done:
+                self._announce(t, np.array([r]), self.layout.base_xy[:1],
+                               np.array([END_OF_WORK]))
+        elif self.work_done and not self._eow_sent:
+            self._announce(t, np.array([r]), self.layout.base_xy[:1], np.array([END_OF_WORK]))
+
+    def _announce(self, t: float, src: np.ndarray, xy: np.ndarray, ids: np.ndarray) -> None:
+        if len(ids) and ids[0] == END_OF_WORK:
+            self._eow_sent = True
+        self.radio.send(self.k, t, src, xy, ids, rd.COLLECTION, rd.ANNOUNCE,
+                        self.backend.pose[:, :2])
+
+    @property
+    def work_done(self) -> bool:
+        """Every basket has been published and collected."""
+        sched_done = self.sched_i >= len(self.schedule)
+        return (self.pickers.finished and sched_done
+                and self.tasks.n_completed >= self.tasks.n and self.tasks.n == self.n_tasks_total)
+
+    # ------------------------------------------------------------------ radio
+    def _send_one(self, t: float, r: int, task: int, ttype: int, kind: int) -> None:
+        if self.faults.can_radio[r]:
+            self.radio.send(self.k, t, np.array([r]), self.backend.pose[r:r + 1, :2],
+                            np.array([task]), ttype, kind, self.backend.pose[:, :2])
+
+    def _broadcast(self, t: float) -> None:
+        has = (self.target_kind != TARGET_NONE) & self.faults.can_radio
+        due = has & (self.next_tx <= t + 1e-9)
+        if not due.any():
+            return
+        who = np.flatnonzero(due)
+        self.next_tx[who] = t + self.period[who]
+        ttype = np.where(self.target_kind[who] == TARGET_BASE, rd.RETURN, rd.COLLECTION)
+        self.radio.send(self.k, t, who, self.backend.pose[who, :2], self.target_id[who],
+                        ttype, rd.ACTIVATED, self.backend.pose[:, :2])
+
+    def _deliver(self, t: float) -> None:
+        rcv, msgs = self.radio.collect(self.k, self.faults.can_radio)
+        self.inbox_rcv, self.inbox_msgs = rcv, msgs
+        if len(rcv) == 0:
+            return
+        kind = msgs[:, rd.F_KIND]
+        ann = kind == rd.ANNOUNCE
+        if ann.any():
+            ar, aj = rcv[ann], msgs[ann, rd.F_TASK].astype(np.int64)
+            eow = aj == END_OF_WORK
+            if eow.any():
+                self.work_over[ar[eow]] = True
+                ar, aj = ar[~eow], aj[~eow]
+            ok = ~self.heard_done[ar, aj]
+            ar, aj = ar[ok], aj[ok]
+            self.known[ar, aj] = True
+            self.last_heard[ar, aj] = t
+            fresh = np.isnan(self.first_heard[ar, aj])
+            self.first_heard[ar[fresh], aj[fresh]] = t
+            self.inbox_rcv, self.inbox_msgs = rcv[~ann], msgs[~ann]
+        fin = (kind == rd.FINISHED) & (msgs[:, rd.F_TYPE] == rd.COLLECTION)
+        if fin.any():
+            fr, fj = rcv[fin], msgs[fin, rd.F_TASK].astype(np.int64)
+            self.known[fr, fj] = False
+            self.heard_done[fr, fj] = True
+        exp = self.cfg.radio.task_expiry
+        if math.isfinite(exp):
+            stale = self.known & (t - self.last_heard > exp)
+            self.known[stale] = False
+
+    # ------------------------------------------------------------------ faults
+    def _fault_step(self, t: float) -> None:
+        recs = self.faults.step(t, self.tasks.n_completed)
+        self._fault_records_step = recs
+        for rec in recs:
+            r = rec.robot
+            if rec.kind == "fail":
+                held = []
+                if self.target_kind[r] == TARGET_TASK:
+                    held.append(int(self.target_id[r]))
+                if self.phase[r] == PHASE_LOADING:
+                    j = int(self.busy_task[r])
+                    self.tasks.reopen(j)
+                    self.taken.pop(j, None)
+                    held.append(j)
+                self.fault_tasks[r] = (t, sorted(set(held)))
+                for j in set(held):
+                    self.taken.pop(j, None)
+                self.phase[r] = PHASE_INITIAL
+                self.busy_left[r], self.busy_task[r] = 0.0, -1
+                self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
+            elif rec.kind == "join":
+                b = self.faults.join_base[r]
+                bx, by = self.layout.base_xy[b]
+                off = self.cfg.base_radius + self.cfg.robot_radius + 0.2
+                self.backend.place(r, np.array([bx + off, by, 0.0]))
+
+    # ------------------------------------------------------------------ metrics
+    def metrics(self) -> dict[str, float]:
+        tasks, n = self.tasks, self.tasks.n
+        failed = self.faults.failed
+        rec = recovery_times(self.fault_tasks, self.taken)
+        extra = {
+            "apples_published": int(tasks.amount[:n].sum()),
+            "apples_waiting": tasks.apples_waiting(),
+            "apples_on_board": float(self.load[~failed].sum()),
+            "apples_delivered": float(self.delivered),
+            "apples_stranded": float(self.load[failed].sum()),
+            "collisions": int(self.collisions.sum()),
+            "collisions_tree": int(self.collisions[0].sum()),
+            "collisions_robot": int(self.collisions[1].sum()),
+            "collisions_picker": int(self.collisions[2].sum()),
+            "distance_total": float(self.odometry.sum()),
+            "distance_mean": float(self.odometry.mean()),
+            "idle_share": float(self.idle_time.sum() / max(self.deployed_time.sum(), 1e-9)),
+            "messages_dropped_inbox": self.dropped_inbox,
+            "invalid_actions": self.invalid_actions,
+            "faults": len(self.faults.log),
+            "recovery_time_mean": float(np.mean(rec)) if rec else math.nan,
+        }
+        return episode_metrics(t_now=self.t, t_publish=tasks.t_publish[:n],
+                               t_complete=tasks.t_complete[:n],
+                               completions=tasks.completions[:n],
+                               radio_counts=self.radio.counts, extra=extra)
+
+    @property
+    def finished(self) -> bool:
+        """Scheduled work done and every apple on a working robot delivered, or no
+        robot can ever act again."""
+        if self.work_done and self.load[~self.faults.failed].sum() == 0:
+            return True
+        return bool(self.faults.failed.all())

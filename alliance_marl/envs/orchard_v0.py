@@ -1,0 +1,321 @@
+"""Orchard: robots collect apple baskets from pickers and deliver them to bases.
+
+PettingZoo ``ParallelEnv`` over the numpy core in :mod:`alliance_marl.envs.core`.
+
+Usage::
+
+    from alliance_marl.envs import orchard_v0
+    env = orchard_v0.parallel_env(preset="default", n_robots=5, loss_prob=0.3)
+    obs, infos = env.reset(seed=0)
+    while env.agents:
+        actions = {a: env.action_space(a).sample(obs[a]["action_mask"]) for a in env.agents}
+        obs, rewards, terms, truncs, infos = env.step(actions)
+    print(env.unwrapped.metrics())
+
+Arguments
+    ``preset`` one of ``small``, ``default``, ``large``, ``thesis``
+    (:mod:`alliance_marl.envs.presets`); ``config`` an :class:`OrchardConfig` instead;
+    any config field by name as an override (``n_robots``, ``n_pickers``,
+    ``action_mode``, ``max_time``, ``render_mode``, ``loss_prob``, ``latency``,
+    ``comm_range``, ``faults``, ...). Unknown names raise ``ConfigError``.
+
+Agents
+    ``robot_0 .. robot_{n-1}``. Every robot stays in ``agents`` for the whole episode,
+    including robots that have failed or have not joined yet (the Flatland pattern,
+    so SB3/TorchRL/RLlib see a fixed agent set). Such a robot's ``self[S_STATUS]``
+    says so, its ``action_mask`` allows only idle, and its actions are ignored.
+
+Observation (``Dict``, local only; layout in :mod:`alliance_marl.envs.obs_layout`)
+    ``self`` own GPS pose, speeds, load, capacity, threshold, phase, status, busy time,
+    current target, odometry, speed limit, end-of-work flag; ``proximity`` forward
+    rays; ``tasks`` known-task slots with stable task ids, relative position, amount
+    and age; ``bases`` relative base positions; ``inbox`` messages received this step
+    (seq, timestamp, sender, task id, task type, kind); ``time``; ``action_mask``.
+
+Action
+    ``task`` mode: ``Discrete(1 + n_task_slots + n_bases)``: 0 idle, ``1 + k`` claim the
+    task in slot ``k`` (of the previous observation), ``1 + n_task_slots + b`` return
+    to base ``b``. A built-in Bug0 navigator drives. ``velocity`` mode:
+    ``{"target": Discrete(...), "twist": Box(-1, 1, (2,))}``: the target declares the
+    claim; the twist ``(v/v_max, ω/w_max)`` drives. A target masked out by
+    ``action_mask`` is treated as idle and counted in ``invalid_actions``; an action
+    outside the space, or for an unknown agent, raises ``ValueError``/``KeyError``.
+    The current target is broadcast as ACTIVATED at the robot's rate ρ_i.
+
+Reward
+    Team-shared by default: ``reward.task_completed`` per completed task,
+    ``reward.apples_delivered`` per apple unloaded, ``reward.picker_wait`` per
+    basket-second waiting, ``reward.collision`` per collision. ``info[agent]
+    ["reward_terms"]`` holds the named raw terms of the step.
+
+Episode end
+    Terminated when every basket has been published and collected and every apple on
+    a working robot is delivered (or when every robot has failed); truncated at
+    ``max_time``. Terminations and truncations are separate.
+
+Metrics
+    ``env.unwrapped.metrics()``: see :mod:`alliance_marl.envs.core.metrics`.
+
+Version history
+    v0: initial release.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from alliance_marl.envs import obs_layout as L
+from alliance_marl.envs.config import ConfigError, OrchardConfig, with_overrides
+from alliance_marl.envs.core.observe import fill_inbox, known_slots
+from alliance_marl.envs.core.world import OrchardWorld
+from alliance_marl.envs.presets import orchard_preset
+from alliance_marl.envs.spaces import (
+    TargetTwistSpace,
+    check_discrete_action,
+    check_twist_action,
+    observation_space,
+)
+from gymnasium import spaces
+
+__all__ = ["OrchardEnv", "parallel_env", "env", "raw_env"]
+
+
+def make_config(preset: str = "default", config: OrchardConfig | None = None,
+                **overrides: Any) -> OrchardConfig:
+    base = config if config is not None else orchard_preset(preset)
+    if not isinstance(base, OrchardConfig):
+        raise ConfigError(f"config = {base!r}: expected an OrchardConfig")
+    return with_overrides(base, **overrides)
+
+
+class OrchardEnv(ParallelEnv):
+    """The orchard ``ParallelEnv``. Build it with :func:`parallel_env`."""
+
+    metadata = {"name": "orchard_v0", "render_modes": ["human", "rgb_array"],
+                "render_fps": 10, "is_parallelizable": True}
+
+    def __init__(self, config: OrchardConfig) -> None:
+        self.config = config
+        self.render_mode = config.render_mode
+        self.world = OrchardWorld(config)
+        n, cfg = config.n_robots, config
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.n_slots = cfg.n_task_slots
+        self.n_targets = 1 + cfg.n_task_slots + cfg.n_bases
+        obs_space = observation_space(L.N_SELF, cfg.n_rays, cfg.n_task_slots, cfg.n_bases,
+                                      cfg.radio.inbox_size, self.n_targets, cfg.max_time)
+        if cfg.action_mode == "task":
+            act_space: spaces.Space = spaces.Discrete(self.n_targets)
+        else:
+            act_space = TargetTwistSpace(self.n_targets)
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: act_space for a in self.possible_agents}
+        self._obs_space, self._act_space = obs_space, act_space
+        w = cfg.reward
+        self._w = np.array([w.task_completed, w.apples_delivered, w.picker_wait, w.collision])
+        self._renderer = None
+        self._rng: np.random.Generator | None = None
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self._obs_space
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self._act_space
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        else:  # a fresh, reproducible stream per unseeded reset
+            self._rng = np.random.default_rng(self._rng.integers(2**63))
+        self.world.reset(self._rng)
+        self.agents = list(self.possible_agents)
+        self._truncated = False
+        obs = self._observe()
+        infos = {a: {} for a in self.agents}
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended; call reset()")
+        wd, n = self.world, self.world.n
+        a_idx = np.zeros(n, dtype=np.int64)
+        twist = np.zeros((n, 2)) if self.config.action_mode == "velocity" else None
+        index, space, nt = self._index, self._act_space, self.n_targets
+        for agent, act in actions.items():
+            i = index.get(agent)
+            if i is None:
+                raise KeyError(f"action for unknown agent {agent!r}; agents are "
+                               f"{self.possible_agents}")
+            if twist is None:
+                a_idx[i] = check_discrete_action(agent, act, nt, space)
+            else:
+                a_idx[i], twist[i] = check_twist_action(agent, act, nt, space)
+        rows = np.arange(n)
+        valid = self._mask[rows, a_idx].astype(bool)
+        kind = np.where(a_idx == 0, L.TARGET_NONE,
+                        np.where(a_idx <= self.n_slots, L.TARGET_TASK, L.TARGET_BASE))
+        slot = np.clip(a_idx - 1, 0, self.n_slots - 1)
+        tid = np.where(kind == L.TARGET_TASK, self._slots[rows, slot],
+                       a_idx - 1 - self.n_slots)
+        valid &= (kind != L.TARGET_TASK) | (tid >= 0)
+        terms = wd.step(kind, tid, twist, valid, self._pose, self._prox)
+        obs = self._observe()
+        tv = np.array([terms["task_completed"], terms["apples_delivered"],
+                       terms["picker_wait"], terms["collision"]])
+        team = float(tv @ self._w)
+        if self.config.reward.shared:
+            rewards = dict.fromkeys(self.agents, team)
+        else:
+            pr = wd._per_robot_ev
+            shared_part = float(tv[2] * self._w[2]) / n
+            ind = pr[0] * self._w[0] + pr[1] * self._w[1] + pr[2] * self._w[3] + shared_part
+            rewards = {a: float(ind[i]) for a, i in index.items()}
+        done = wd.finished
+        trunc = (not done) and wd.t >= self.config.max_time - 1e-9
+        terminations = dict.fromkeys(self.agents, bool(done))
+        truncations = dict.fromkeys(self.agents, bool(trunc))
+        info = {"reward_terms": terms}
+        if wd._fault_records_step:
+            info = {**info, "faults": [r.as_dict() for r in wd._fault_records_step]}
+        infos = {a: info for a in self.agents}
+        if done or trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    # ------------------------------------------------------------------ observe
+    def _observe(self) -> dict[str, dict[str, np.ndarray]]:
+        wd, cfg, n = self.world, self.config, self.world.n
+        pose = wd.sensed_pose()
+        prox = wd.backend.proximity(wd.present)
+        self._pose, self._prox = pose, prox
+        t = wd.t
+        st = wd.faults.status
+        s = np.zeros((n, L.N_SELF), dtype=np.float32)
+        s[:, L.S_X:L.S_HEADING + 1] = pose
+        s[:, L.S_V] = wd.v_ach
+        s[:, L.S_W] = wd.w_ach
+        s[:, L.S_LOAD] = wd.load
+        s[:, L.S_CAPACITY] = wd.capacity
+        s[:, L.S_THRESHOLD] = wd.threshold
+        s[:, L.S_PHASE] = wd.phase
+        s[:, L.S_STATUS] = st
+        s[:, L.S_BUSY_LEFT] = wd.busy_left
+        s[:, L.S_TARGET_KIND] = wd.target_kind
+        s[:, L.S_TARGET_ID] = wd.target_id
+        s[:, L.S_ODOMETRY] = wd.odometry
+        s[:, L.S_SPEED_LIMIT] = wd.v_max0 * wd.faults.speed_factor
+        s[:, L.S_WORK_OVER] = wd.work_over
+        # known-task slots
+        slots = known_slots(wd.known, wd.tasks.n, self.n_slots)
+        self._slots = slots
+        has = slots >= 0
+        sj = np.maximum(slots, 0)
+        tasks = np.zeros((n, self.n_slots, L.N_TASK), dtype=np.float32)
+        if has.any():
+            d = wd.tasks.pickup[sj] - pose[:, None, :2]
+            tasks[..., L.T_VALID] = has
+            tasks[..., L.T_ID] = np.where(has, slots, 0)
+            tasks[..., L.T_DX] = np.where(has, d[..., 0], 0)
+            tasks[..., L.T_DY] = np.where(has, d[..., 1], 0)
+            tasks[..., L.T_DIST] = np.where(has, np.hypot(d[..., 0], d[..., 1]), 0)
+            tasks[..., L.T_AMOUNT] = np.where(has, wd.tasks.amount[sj], 0)
+            age = t - np.take_along_axis(wd.first_heard, sj, axis=1)
+            tasks[..., L.T_AGE] = np.where(has, age, 0)
+        bd = wd.layout.base_xy[None, :, :] - pose[:, None, :2]
+        bases = np.empty((n, cfg.n_bases, L.N_BASE), dtype=np.float32)
+        bases[..., L.B_DX] = bd[..., 0]
+        bases[..., L.B_DY] = bd[..., 1]
+        bases[..., L.B_DIST] = np.hypot(bd[..., 0], bd[..., 1])
+        inbox, dropped = fill_inbox(wd.inbox_rcv, wd.inbox_msgs, n, cfg.radio.inbox_size)
+        wd.dropped_inbox += dropped
+        # action mask = the robot's own sensory feedback
+        free = (st == L.STATUS_ACTIVE) & (wd.phase != L.PHASE_LOADING) & (
+            wd.phase != L.PHASE_UNLOADING)
+        mask = np.zeros((n, self.n_targets), dtype=np.int8)
+        mask[:, 0] = 1
+        room = (wd.capacity - wd.load)[:, None]
+        mask[:, 1:1 + self.n_slots] = free[:, None] & has & (
+            tasks[..., L.T_AMOUNT] <= room)
+        can_ret = free & ((wd.load >= wd.threshold) | (wd.work_over & (wd.load > 0)))
+        mask[:, 1 + self.n_slots:] = can_ret[:, None]
+        self._mask = mask
+        tarr = np.array([t], dtype=np.float32)
+        prox32 = prox.astype(np.float32)
+        return {a: {"self": s[i], "proximity": prox32[i], "tasks": tasks[i],
+                    "bases": bases[i], "inbox": inbox[i], "time": tarr,
+                    "action_mask": mask[i]}
+                for i, a in enumerate(self.possible_agents)}
+
+    # ------------------------------------------------------------------ extras
+    def metrics(self) -> dict[str, float]:
+        """Flat dict of the episode's metrics so far (see core.metrics)."""
+        return self.world.metrics()
+
+    def state(self) -> np.ndarray:
+        """Global state for centralised critics: robots (x, y, θ, load, status, target
+        kind, target id, busy time) then every task slot of the episode (state, x, y,
+        amount, age) then the time; float32, fixed size."""
+        wd = self.world
+        p = wd.backend.pose
+        rob = np.stack([p[:, 0], p[:, 1], p[:, 2], wd.load, wd.faults.status,
+                        wd.target_kind, wd.target_id, wd.busy_left], axis=1)
+        tk = wd.tasks
+        age = np.where(np.isnan(tk.t_publish), 0.0, wd.t - tk.t_publish)
+        tasks = np.stack([tk.state, tk.pickup[:, 0], tk.pickup[:, 1], tk.amount, age], axis=1)
+        return np.concatenate([rob.ravel(), tasks.ravel(), [wd.t]]).astype(np.float32)
+
+    @property
+    def state_space(self) -> spaces.Box:
+        n = self.config.n_robots * 8 + self.world.tasks_capacity * 5 + 1
+        return spaces.Box(-np.inf, np.inf, (n,), dtype=np.float32)
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from alliance_marl.envs.render import Renderer
+
+            self._renderer = Renderer(self.config, self.world.layout)
+        frame = self._renderer.draw(self.world)
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.world.backend.close()
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_renderer"] = None
+        return d
+
+
+def parallel_env(preset: str = "default", config: OrchardConfig | None = None,
+                 **overrides: Any) -> OrchardEnv:
+    """The orchard as a PettingZoo ``ParallelEnv``."""
+    return OrchardEnv(make_config(preset, config, **overrides))
+
+
+def raw_env(preset: str = "default", config: OrchardConfig | None = None, **overrides: Any):
+    """The orchard as an AEC env (``parallel_to_aec``)."""
+    return parallel_to_aec(parallel_env(preset, config, **overrides))
+
+
+env = raw_env

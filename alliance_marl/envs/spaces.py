@@ -1,0 +1,68 @@
+"""Gymnasium spaces shared by the envs (built once per env)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from alliance_marl.envs import obs_layout as L
+
+
+class TargetTwistSpace(spaces.Dict):
+    """Velocity-mode action: ``{"target": Discrete(n), "twist": Box(-1, 1, (2,))}``.
+
+    ``sample(mask=action_mask)`` accepts the observation's ``action_mask`` array and
+    applies it to the target (gymnasium's ``Dict`` would want a dict of masks).
+    """
+
+    def __init__(self, n_targets: int, seed: int | None = None) -> None:
+        super().__init__({"target": spaces.Discrete(n_targets),
+                          "twist": spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)}, seed=seed)
+
+    def sample(self, mask: Any = None, probability: Any = None) -> dict[str, Any]:
+        if isinstance(mask, np.ndarray):
+            mask = {"target": mask.astype(np.int8), "twist": None}
+        return super().sample(mask=mask, probability=probability)
+
+
+def observation_space(n_self: int, n_rays: int, n_slots: int, n_bases: int, inbox: int,
+                      n_targets: int, max_time: float) -> spaces.Dict:
+    """The per-agent observation space; ``n_rays``/``n_bases`` of 0 omit those keys."""
+    big = np.float32(1e9)
+    d: dict[str, spaces.Space] = {
+        "self": spaces.Box(-big, big, (n_self,), dtype=np.float32),
+    }
+    if n_rays:
+        d["proximity"] = spaces.Box(0.0, big, (n_rays,), dtype=np.float32)
+    d["tasks"] = spaces.Box(-big, big, (n_slots, L.N_TASK), dtype=np.float32)
+    if n_bases:
+        d["bases"] = spaces.Box(-big, big, (n_bases, L.N_BASE), dtype=np.float32)
+    d["inbox"] = spaces.Box(-big, big, (inbox, L.N_INBOX), dtype=np.float32)
+    d["time"] = spaces.Box(0.0, np.float32(max_time * 2 + 1), (1,), dtype=np.float32)
+    d["action_mask"] = spaces.Box(0, 1, (n_targets,), dtype=np.int8)
+    return spaces.Dict(d)
+
+
+def check_discrete_action(agent: str, a: Any, n: int, space: spaces.Space) -> int:
+    """Return ``a`` as int, or raise naming the agent and the space."""
+    if isinstance(a, (int, np.integer)) and not isinstance(a, bool) and 0 <= a < n:
+        return int(a)
+    if isinstance(a, np.ndarray) and a.shape in ((), (1,)) and a.dtype.kind in "iu":
+        v = int(a.reshape(()))
+        if 0 <= v < n:
+            return v
+    raise ValueError(f"action for agent {agent!r} is {a!r}: expected an element of {space}")
+
+
+def check_twist_action(agent: str, a: Any, n: int, space: spaces.Space) -> tuple[int, np.ndarray]:
+    if not isinstance(a, dict) or set(a) != {"target", "twist"}:
+        raise ValueError(f"action for agent {agent!r} is {a!r}: expected a dict with keys "
+                         f"'target' and 'twist', an element of {space}")
+    tgt = check_discrete_action(agent, a["target"], n, space)
+    tw = np.asarray(a["twist"], dtype=np.float64)
+    if tw.shape != (2,) or not np.all(np.isfinite(tw)) or np.any(np.abs(tw) > 1.0 + 1e-6):
+        raise ValueError(f"action for agent {agent!r}: twist {a['twist']!r} must be 2 finite "
+                         f"numbers in [-1, 1] (v/v_max, w/w_max); space {space}")
+    return tgt, tw
