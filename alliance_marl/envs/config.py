@@ -283,8 +283,9 @@ class OrchardConfig:
     headland: float = 6.0
     """Margin between the outermost trees and the field edge [m]."""
     bases: tuple[tuple[float, float], ...] | None = None
-    """Base (depot) positions [m]; ``None`` = one base in the middle of the left headland."""
-    base_radius: float = 1.5
+    """Base (depot) positions [m]; ``None`` = one base near the left field edge, halfway up
+    (out of the headland travel lanes)."""
+    base_radius: float = 2.0
     """A robot within this distance of a base can unload there [m]."""
     # ---- pickers and tasks
     n_pickers: int = 6
@@ -473,7 +474,7 @@ class OrchardConfig:
         if self.bases:
             return tuple((float(x), float(y)) for x, y in self.bases)
         w, h = self.field_size
-        return ((self.headland / 2, h / 2),)
+        return ((self.headland / 4, h / 2),)
 
     @property
     def n_bases(self) -> int:

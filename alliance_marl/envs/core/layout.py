@@ -41,12 +41,14 @@ class Layout:
         xx, yy = np.meshgrid(cols, rows)
         tree_xy = np.stack([xx.ravel(), yy.ravel()], axis=1)
         margin = cfg.tree_radius + cfg.robot_radius + 0.2
+        # headland travel line: close enough to the row ends to leave room for bases
+        hl_in = min(cfg.headland / 2, cfg.tree_radius + cfg.robot_radius + 0.75)
         return cls(
             width=w, height=h, tree_xy=tree_xy, tree_radius=cfg.tree_radius,
             x0=cfg.headland, y0=cfg.headland, tree_spacing=cfg.tree_spacing,
             row_spacing=cfg.row_spacing, n_rows=cfg.n_rows, n_cols=cfg.trees_per_row,
             base_xy=np.asarray(cfg.base_positions, dtype=np.float64).reshape(-1, 2),
-            headland_x=(cfg.headland / 2, w - cfg.headland / 2),
+            headland_x=(cfg.headland - hl_in, w - cfg.headland + hl_in),
             rows_x_band=(float(cols[0] - margin), float(cols[-1] + margin)),
         )
 

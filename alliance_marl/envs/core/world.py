@@ -29,7 +29,7 @@ from alliance_marl.envs.core import radio as rd
 from alliance_marl.envs.core.faults import Faults
 from alliance_marl.envs.core.layout import Layout
 from alliance_marl.envs.core.metrics import episode_metrics, recovery_times
-from alliance_marl.envs.core.navigation import bug0
+from alliance_marl.envs.core.navigation import Navigator
 from alliance_marl.envs.core.tasks import DONE, LOADING, WAITING, Pickers, TaskTable
 from alliance_marl.envs.obs_layout import (
     PHASE_AT_BASE,
@@ -68,7 +68,8 @@ class OrchardWorld:
         self.ray_offsets = self.backend.ray_offsets if hasattr(self.backend, "ray_offsets") \
             else np.zeros(cfg.n_rays)
         self.stop_task = np.full(n, 0.5 * cfg.pickup_radius)
-        self.stop_base = np.full(n, 0.6 * cfg.base_radius)
+        self.stop_base = np.full(n, 0.5 * cfg.base_radius)
+        self.nav = Navigator(self.layout, n, self.ray_offsets, cfg.dt)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -89,6 +90,7 @@ class OrchardWorld:
             self.period = per_robot(cfg.broadcast_period, n)
         self.next_tx = np.zeros(n)
         self.next_beacon = cfg.radio.beacon_period
+        self.nav.reset()
         pose = self._start_poses()
         self.backend.reset(pose, self.pickers.xy)
         self.load = np.zeros(n)
@@ -198,8 +200,8 @@ class OrchardWorld:
         if moving.any():
             if twist is None:
                 goal, stop = self._goals()
-                vv, ww = bug0(pose[:, :2], pose[:, 2], goal, prox, self.ray_offsets, vmax,
-                              wmax, stop)
+                vv, ww = self.nav.command(pose[:, :2], pose[:, 2], goal, prox, vmax, wmax,
+                                          stop, moving)
             else:
                 vv = np.clip(twist[:, 0], -1, 1) * vmax
                 ww = np.clip(twist[:, 1], -1, 1) * wmax

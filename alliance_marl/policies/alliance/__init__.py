@@ -1,0 +1,30 @@
+"""ALLIANCE (Parker 1998) as arrays: parameters, motivations, behaviours, controller.
+
+Modules: :mod:`.params` (parameter provider), :mod:`.attempts` (monitored task
+attempts), :mod:`.motivation` (motivational behaviours of one robot),
+:mod:`.behaviours` (Arbiter and Bug0 for velocity mode), :mod:`.controller` (one
+robot), :mod:`.policy` (the team).
+"""
+
+from alliance_marl.policies.alliance.attempts import AttemptLog, TaskAttempt, TaskKey
+from alliance_marl.policies.alliance.behaviours import (
+    Arbiter,
+    Avoid,
+    Behaviour,
+    NavigateSafely,
+    RobotGeometry,
+    list_behaviours,
+    make_behaviour,
+    register_behaviour,
+)
+from alliance_marl.policies.alliance.controller import AllianceController
+from alliance_marl.policies.alliance.motivation import AllianceOptions, Motivation
+from alliance_marl.policies.alliance.params import DEFAULTS, AllianceParams
+from alliance_marl.policies.alliance.policy import AlliancePolicy
+
+__all__ = [
+    "AllianceController", "AllianceOptions", "AllianceParams", "AlliancePolicy", "Arbiter",
+    "AttemptLog", "Avoid", "Behaviour", "DEFAULTS", "Motivation", "NavigateSafely",
+    "RobotGeometry", "TaskAttempt", "TaskKey", "list_behaviours", "make_behaviour",
+    "register_behaviour",
+]

@@ -1,0 +1,222 @@
+"""The ALLIANCE controller of one robot: its observation in, its action out.
+
+Per step (:meth:`AllianceController.act`):
+
+1. ``t = obs["time"]`` snapped to the env's step grid (``round(t / dt) * dt``).
+2. Behaviour sets = the valid task slots (key ``(slot type, T_ID)``, in slot order)
+   then one return set per base (key ``(TYPE_RETURN, b)``); target of slot ``k`` is
+   ``1 + k``, of base ``b`` ``1 + n_task_slots + b``.
+3. Every valid inbox row goes to :meth:`Motivation.hear` (arrival time ``t``).
+4. Sensory feedback of each set = ``action_mask`` at its target. Own knowledge on
+   top: while the robot is **busy** with its active task, the set is held (it is
+   still working on it). Busy = status ACTIVE and phase LOADING or UNLOADING, or
+   (``hold_on_idle_mask``) the mask allows only idle while the active set is still
+   listed. Busy robots output the same target (and a zero twist).
+5. :meth:`Motivation.step`; the active set's target is the action (0 = idle).
+
+Task mode returns the target ``int``; velocity mode returns
+``{"target": int, "twist": float32 (2,)}`` with the twist from the :class:`Arbiter`
+(Bug0 by default) towards the active set's goal: ``(T_DX, T_DY)`` of its slot or
+``(B_DX, B_DY)`` of its base, stopping within ``stop_fraction`` of the pickup or
+base radius.
+
+The controller reads nothing but the observation dict it is given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from alliance_marl.envs.obs_layout import (
+    B_DX,
+    B_DY,
+    I_KIND,
+    I_SENDER,
+    I_TASK,
+    I_TIME,
+    I_TYPE,
+    I_VALID,
+    PHASE_LOADING,
+    PHASE_UNLOADING,
+    S_PHASE,
+    S_STATUS,
+    STATUS_ACTIVE,
+    T_DX,
+    T_DY,
+    T_ID,
+    T_VALID,
+    TYPE_COLLECTION,
+    TYPE_RETURN,
+    TYPE_TIMED,
+)
+from alliance_marl.policies.alliance.behaviours import (
+    Arbiter,
+    Behaviour,
+    RobotGeometry,
+    build_behaviours,
+)
+from alliance_marl.policies.alliance.motivation import AllianceOptions, Motivation
+from alliance_marl.policies.alliance.params import AllianceParams, TaskKey
+
+__all__ = ["AllianceController", "BUSY_PHASES"]
+
+BUSY_PHASES = frozenset((PHASE_LOADING, PHASE_UNLOADING))
+"""Phases in which the robot cannot do anything but its current task."""
+
+assert T_ID == T_VALID + 1, "controller reads T_VALID and T_ID as one column pair"
+
+Action = int | dict[str, Any]
+
+
+class AllianceController:
+    """ALLIANCE for robot ``index`` (its robot index, as in inbox ``I_SENDER``).
+
+    ``n_bases`` = 0 for the timed-task env (slot type ``TYPE_TIMED``), else slot type
+    ``TYPE_COLLECTION`` (override with ``slot_type``). ``dt`` [s] is the env step.
+    """
+
+    def __init__(self, index: int, *, n_task_slots: int, n_bases: int = 0, dt: float = 0.1,
+                 action_mode: str = "task", params: AllianceParams | None = None,
+                 options: AllianceOptions | None = None,
+                 rng: np.random.Generator | None = None,
+                 geometry: RobotGeometry | None = None,
+                 behaviours: Sequence[str | Callable[[], Behaviour]] | None = None,
+                 trace: bool = False, slot_type: int | None = None,
+                 stop_fraction: float = 0.8) -> None:
+        if action_mode not in ("task", "velocity"):
+            raise ValueError(f"AllianceController: action_mode = {action_mode!r}: expected "
+                             "'task' or 'velocity'")
+        if n_task_slots < 1 or n_bases < 0:
+            raise ValueError(f"AllianceController: n_task_slots = {n_task_slots}, n_bases = "
+                             f"{n_bases}: expected >= 1 and >= 0")
+        self.index = int(index)
+        self.n_task_slots = int(n_task_slots)
+        self.n_bases = int(n_bases)
+        self.dt = float(dt)
+        self.action_mode = action_mode
+        self.options = options if options is not None else AllianceOptions()
+        self.hold_on_idle_mask = (self.n_bases > 0 if self.options.hold_on_idle_mask is None
+                                  else self.options.hold_on_idle_mask)
+        self.slot_type = (slot_type if slot_type is not None
+                          else TYPE_COLLECTION if self.n_bases > 0 else TYPE_TIMED)
+        self.geometry = geometry if geometry is not None else RobotGeometry()
+        self.stop_fraction = float(stop_fraction)
+        self.motivation = Motivation(self.index, params, self.dt, self.options, rng, trace)
+        s = self.n_task_slots
+        self._base_keys: tuple[TaskKey, ...] = tuple((TYPE_RETURN, b) for b in range(n_bases))
+        self._base_targets = [1 + s + b for b in range(n_bases)]
+        self.arbiter = (Arbiter(build_behaviours(behaviours), self.geometry)
+                        if action_mode == "velocity" else None)
+        self.reset()
+
+    # ------------------------------------------------------------------ access
+    @property
+    def params(self) -> AllianceParams:
+        return self.motivation.params
+
+    @property
+    def active_key(self) -> TaskKey | None:
+        return self.motivation.active_key
+
+    @property
+    def trace(self) -> list[dict[str, Any]] | None:
+        """Per-step motivation records (``trace=True``): ``t``, ``active``, ``m``
+        ({key: motivation}), ``rate`` ({key: impatience rate used [1/s]}),
+        ``resets`` (keys reset this step), ``event`` (``"activated"``,
+        ``"acquiesced"``, ``"gave_up"``, ``"reset"``, ``"infeasible"``, ``"gone"``,
+        ``"finished"`` or None)."""
+        return self.motivation.trace
+
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """New episode (optionally with a new RNG)."""
+        self.motivation.reset(rng)
+        self._sig: bytes | None = None
+        self._targets: list[int] = []
+        self._slot_of: list[int] = []  # slot index, or -1 - b for base b
+        self._compact = True
+        self._n_slots_valid = 0
+        self._target = 0
+        self._akey_prev: TaskKey | None = None
+        if self.arbiter is not None:
+            self.arbiter.start()
+
+    # ------------------------------------------------------------------ step
+    def act(self, obs: dict[str, np.ndarray]) -> Action:
+        """This robot's action for its observation ``obs`` (see the module docstring)."""
+        mot = self.motivation
+        dt = self.dt
+        t = round(round(float(obs["time"][0]) / dt) * dt, 9)
+        tasks = obs["tasks"]
+        sig = tasks[:, T_VALID:T_ID + 1].tobytes()
+        if sig != self._sig:
+            self._new_sets(tasks, sig)
+        inbox = obs["inbox"]
+        col = inbox[:, I_VALID]
+        if np.count_nonzero(col):
+            st = self.slot_type
+            for row in inbox[col > 0.5].tolist():
+                typ = int(row[I_TYPE])
+                key = (TYPE_RETURN if typ == TYPE_RETURN else st, int(row[I_TASK]))
+                mot.hear(t, int(row[I_SENDER]), key, int(row[I_KIND]), row[I_TIME])
+        mk = obs["action_mask"].tolist()
+        if self._compact:
+            n = self._n_slots_valid
+            sf = mk[1:1 + n] + mk[1 + self.n_task_slots:] if self.n_bases else mk[1:1 + n]
+        else:
+            sf = [mk[i] for i in self._targets]
+        busy = False
+        if mot.active_key is not None:
+            sv = obs["self"]
+            if int(sv[S_STATUS]) == STATUS_ACTIVE:
+                if int(sv[S_PHASE]) in BUSY_PHASES:
+                    busy = True
+                elif self.hold_on_idle_mask and mot.active_pos >= 0 and not any(mk[1:]):
+                    busy = True
+        pos = mot.step(t, sf, busy)
+        akey = mot.active_key
+        if akey is None:
+            target = 0
+        elif pos >= 0:
+            target = self._targets[pos]
+        else:  # busy with a task no longer listed: keep declaring it
+            target = self._target
+        self._target = target
+        if self.arbiter is None:
+            return target
+        return {"target": target, "twist": self._twist(obs, akey, pos, busy)}
+
+    # ------------------------------------------------------------------ helpers
+    def _new_sets(self, tasks: np.ndarray, sig: bytes) -> None:
+        self._sig = sig
+        valid = tasks[:, T_VALID].tolist()
+        ids = tasks[:, T_ID].tolist()
+        slots = [k for k, v in enumerate(valid) if v > 0.5]
+        st = self.slot_type
+        keys = tuple((st, int(ids[k])) for k in slots) + self._base_keys
+        self._targets = [1 + k for k in slots] + self._base_targets
+        self._slot_of = slots + [-1 - b for b in range(self.n_bases)]
+        self._n_slots_valid = len(slots)
+        self._compact = slots == list(range(len(slots)))
+        self.motivation.set_sets(keys)
+
+    def _twist(self, obs: dict[str, np.ndarray], akey: TaskKey | None, pos: int,
+               busy: bool) -> np.ndarray:
+        arb = self.arbiter
+        assert arb is not None
+        if akey != self._akey_prev:
+            arb.start()  # stops the previous set's behaviours (post_stop), fresh start
+            self._akey_prev = akey
+        if akey is None or busy or pos < 0:
+            return np.zeros(2, dtype=np.float32)
+        slot = self._slot_of[pos]
+        g = self.geometry
+        if slot >= 0:
+            row = obs["tasks"][slot]
+            dx, dy, radius = float(row[T_DX]), float(row[T_DY]), g.pickup_radius
+        else:
+            row = obs["bases"][-1 - slot]
+            dx, dy, radius = float(row[B_DX]), float(row[B_DY]), g.base_radius
+        return arb.step(obs, dx, dy, self.stop_fraction * radius)

@@ -1,0 +1,430 @@
+"""Motivational behaviours of one ALLIANCE robot, over all its behaviour sets at once.
+
+One :class:`Motivation` per robot holds the motivation of every behaviour set the
+robot currently has (one per known task, one per base) as one vector, aligned with
+:attr:`Motivation.keys`; there is no object per task. Each env step computes,
+literally as in SPEC §2 (all rates in motivation/s, times in s, ``dt`` the env step)::
+
+    m_ij(t) = [m_ij(t-1) + impatience_ij(t) * dt] * sensory_feedback_ij(t)
+              * activity_suppression_ij(t) * impatience_reset_ij(t) * acquiescence_ij(t)
+
+- ``impatience``: ``min_k delta_slow(k, j, t)`` over teammates k with
+  C1 (an ACTIVATED message from k about j arrived in ``(t - tau, t]``) and
+  C2 (k's first-ever ACTIVATED message about j arrived less than ``phi(k, j, t)``
+  ago); otherwise ``delta_fast(j, t)``.
+- ``impatience_reset`` = 0 iff a teammate's first-ever message about j arrived this
+  step (the check interval is one env step). At most once per teammate and task per
+  mission, because the first-ever time is kept for the whole episode.
+- ``acquiescence`` = 0 iff the set has been active longer than ``psi`` and a
+  teammate was heard about j within ``tau``, or active longer than ``lam``.
+- ``activity_suppression`` = 0 for every other set while one is active (within this
+  robot only; other robots are never touched). A set is active from the step its
+  motivation reaches ``theta`` until a factor above is 0 (then m = 0).
+
+Message times are **arrival** times (the step the message is in the inbox).
+Comparisons of times treat values within ``EPS_T`` as equal, and a motivation
+within a relative ``1e-9`` of ``theta`` as reaching it.
+
+**The robot's own messages** (it hears itself) never enter the teammate terms: a
+message whose sender is this robot is ignored for C1, C2, the reset and the ψ
+test; an own FINISHED message only marks the robot's own attempt as finished.
+Only ACTIVATED messages count as "heard about j"; a teammate's FINISHED message
+ends its claim at once. Teammates' messages about **return-to-base** tasks do not
+affect this robot: each robot has its own return set per base, so another robot
+returning to base b is not working on this robot's return task (they are still
+logged as teammate attempts).
+
+**After acquiescence** (or any other deactivation) the set's motivation is 0 and
+it regrows from 0 by the formula; it is not taken again until it reaches ``theta``
+again (e.g. ``theta / delta_fast`` later if nobody is heard on the task, longer if
+a teammate's claim still slows it). The other sets start growing on the same step.
+
+Order within a step: the active set (if any) is evaluated first; if it deactivates,
+the other sets are updated on the same step without suppression.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from alliance_marl.envs.obs_layout import ACTIVATED, TYPE_RETURN
+from alliance_marl.policies.alliance.params import AllianceParams, TaskKey
+
+__all__ = ["AllianceOptions", "Motivation", "EPS_T"]
+
+EPS_T = 1e-6
+"""Tolerance of time comparisons [s]."""
+_REL_TOL = 1e-9
+_NUMPY_MIN = 64  # below this many sets, plain Python lists are faster than numpy
+_EMPTY: dict = {}
+_PENDING_OUTCOMES = ("gone", "infeasible")
+TIE_BREAKS = ("random", "lowest_id")
+
+
+@dataclass(frozen=True)
+class AllianceOptions:
+    """Readings of SPEC §2's ambiguities (literal reading by default) and presets."""
+
+    reset_while_active: bool = True
+    """Literal: a teammate's first message about j also resets an **active** a_ij.
+    False: only inactive sets are reset."""
+    clamp_at_theta: bool = False
+    """Literal: m grows without bound while active. True: m is clamped at θ."""
+    tie_break: str = "random"
+    """Several sets reach θ on the same step: ``"random"`` picks uniformly among
+    those with the largest motivation (the controller's seeded RNG);
+    ``"lowest_id"`` picks the first in target order (task slots, i.e. ascending task
+    id, then bases)."""
+    broadcast_while_idle: bool = False
+    """Whether idle robots broadcast. Only ``False`` is supported: broadcasts are
+    made by the env for the robot's declared target and the message format has no
+    'idle' kind, so a policy cannot make an idle robot broadcast. Kept for the
+    record."""
+    rate_jitter: float = 0.0
+    """Symmetry breaker (not in Parker): at reset each robot draws a factor
+    ``U(1 - j, 1 + j)`` from its seeded RNG and multiplies ``delta_fast`` by it, so
+    identical idle robots do not reach θ for a new task on the same step. 0 =
+    literal ALLIANCE (symmetry is then broken only by the env's per-robot ρ)."""
+    hold_on_idle_mask: bool | None = None
+    """Controller: treat an action mask that allows only idle as "busy" (keep the
+    active set). ``None`` = auto: on for envs with bases (orchard, where the mask
+    is idle-only while loading/unloading), off otherwise (timed tasks, where the
+    thesis model's feedback window must reset the motivation, SPEC §5)."""
+
+    def __post_init__(self) -> None:
+        for name in ("reset_while_active", "clamp_at_theta", "broadcast_while_idle"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"ALLIANCE option {name} = {getattr(self, name)!r}: "
+                                 "expected True or False")
+        if self.tie_break not in TIE_BREAKS:
+            raise ValueError(f"ALLIANCE option tie_break = {self.tie_break!r}: expected one "
+                             f"of {TIE_BREAKS}")
+        if self.broadcast_while_idle:
+            raise ValueError("ALLIANCE option broadcast_while_idle = True is not supported: "
+                             "the env broadcasts only the robot's declared target")
+        j = self.rate_jitter
+        if isinstance(j, bool) or not isinstance(j, (int, float)) or not 0 <= j < 1:
+            raise ValueError(f"ALLIANCE option rate_jitter = {j!r}: expected a number in [0, 1)")
+        if self.hold_on_idle_mask not in (None, True, False):
+            raise ValueError(f"ALLIANCE option hold_on_idle_mask = {self.hold_on_idle_mask!r}: "
+                             "expected None, True or False")
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class Motivation:
+    """Motivational behaviours of robot ``index`` (see the module docstring).
+
+    Per step: :meth:`hear` each inbox message, :meth:`set_sets` with the current
+    behaviour sets (keys in target order), then :meth:`step`.
+    """
+
+    def __init__(self, index: int, params: AllianceParams | None = None, dt: float = 0.1,
+                 options: AllianceOptions | None = None,
+                 rng: np.random.Generator | None = None, trace: bool = False) -> None:
+        if not dt > 0:
+            raise ValueError(f"Motivation: dt = {dt!r}: expected an env step > 0 [s]")
+        self.index = int(index)
+        self.params = params if params is not None else AllianceParams()
+        self.dt = float(dt)
+        self.options = options if options is not None else AllianceOptions()
+        self._trace_on = trace
+        self.reset(rng if rng is not None else np.random.default_rng())
+
+    # ------------------------------------------------------------------ state
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """Start a new mission: motivations 0, no message history (the parameter
+        provider and its attempt log are kept; clear the log yourself if needed)."""
+        if rng is not None:
+            self.rng = rng
+        self.keys: tuple[TaskKey, ...] = ()
+        self._pos: dict[TaskKey, int] = {}
+        self._m: list[float] = []
+        self._akey: TaskKey | None = None
+        self._apos = -1
+        self._ma = 0.0
+        self._since = 0.0
+        self.first: dict[tuple[TaskKey, int], float] = {}
+        """(task key, teammate) -> arrival time of its first-ever ACTIVATED message [s]."""
+        self.last: dict[tuple[TaskKey, int], float] = {}
+        """(task key, teammate) -> arrival time of its latest ACTIVATED message [s]."""
+        self._recent: dict[tuple[TaskKey, int], float] = {}  # pairs heard within tau
+        self._resets: list[TaskKey] = []
+        self._own_fin: list[tuple[TaskKey, float]] = []
+        self._pending: dict[TaskKey, tuple[float, str]] = {}
+        self._tm: dict[tuple[int, TaskKey], tuple[float, float]] = {}
+        self._tm_next = 0.0
+        j = self.options.rate_jitter
+        self.jitter = 1.0 + float(self.rng.uniform(-j, j)) if j > 0 else 1.0
+        """This robot's ``delta_fast`` factor (1 unless ``rate_jitter`` > 0)."""
+        self.counts = {"activations": 0, "resets": 0, "finished": 0, "acquiesced": 0,
+                       "gave_up": 0, "reset": 0, "infeasible": 0, "gone": 0}
+        """Event counters: ``resets`` = impatience resets applied to a known set;
+        the others count activations and deactivations by outcome."""
+        self.trace: list[dict[str, Any]] | None = [] if self._trace_on else None
+        """Per-step records when ``trace=True`` (see :meth:`step`)."""
+
+    @property
+    def active_key(self) -> TaskKey | None:
+        """Key of the active behaviour set, or None."""
+        return self._akey
+
+    @property
+    def active_pos(self) -> int:
+        """Position of the active set in :attr:`keys` (-1: none or not listed)."""
+        return self._apos
+
+    @property
+    def active_since(self) -> float | None:
+        return self._since if self._akey is not None else None
+
+    def motivation(self, key: TaskKey) -> float:
+        """Current motivation of ``key`` (0 for unknown sets)."""
+        if key == self._akey:
+            return self._ma
+        i = self._pos.get(key)
+        return 0.0 if i is None else self._m[i]
+
+    @property
+    def motivations(self) -> np.ndarray:
+        """Motivations aligned with :attr:`keys`, shape ``(len(keys),)``."""
+        m = np.array(self._m, dtype=float)
+        if self._apos >= 0:
+            m[self._apos] = self._ma
+        return m
+
+    # ------------------------------------------------------------------ inputs
+    def hear(self, t: float, sender: int, key: TaskKey, kind: int, t_sent: float) -> None:
+        """Record one received message (arrival time ``t``, sender stamp ``t_sent``)."""
+        if sender == self.index:
+            if kind != ACTIVATED:
+                self._own_fin.append((key, t_sent))
+            return
+        tm_key = (sender, key)
+        if kind == ACTIVATED:
+            if tm_key not in self._tm:
+                self.params.attempts.open(sender, key, t_sent)
+            self._tm[tm_key] = (t, t_sent)
+            if key[0] == TYPE_RETURN:
+                return
+            pair = (key, sender)
+            if pair not in self.first:
+                self.first[pair] = t
+                self._resets.append(key)
+            self.last[pair] = t
+            self._recent[pair] = t
+        else:
+            if self._tm.pop(tm_key, None) is not None:
+                self.params.attempts.close(sender, key, t_sent, "finished")
+            self._recent.pop((key, sender), None)
+
+    def set_sets(self, keys: tuple[TaskKey, ...]) -> None:
+        """The robot's behaviour sets now, in target order. Sets that disappear lose
+        their motivation (their sensory feedback is 0); new ones start at 0."""
+        if keys == self.keys:
+            return
+        if self._akey is None:
+            old = dict(zip(self.keys, self._m, strict=True))
+            self._m = [old.get(k, 0.0) for k in keys]
+        else:
+            self._m = [0.0] * len(keys)
+        self.keys = keys
+        self._pos = {k: i for i, k in enumerate(keys)}
+        self._apos = self._pos.get(self._akey, -1) if self._akey is not None else -1
+
+    # ------------------------------------------------------------------ step
+    def step(self, t: float, sf: list[int], busy: bool = False) -> int:
+        """Advance to time ``t`` [s]; ``sf`` = sensory feedback (0/1) per set in
+        :attr:`keys`. ``busy``: the robot is loading/unloading its active task, so the
+        active set is held (grows, is not reset, does not acquiesce). Returns the
+        position of the active set in :attr:`keys`, or -1 (none, or not listed)."""
+        p = self.params
+        slow, heard = self._claims(t) if self._recent else (_EMPTY, _EMPTY)
+        resets = self._resets
+        event = None
+        skip = -1
+        if self._own_fin:
+            skip = self._own_finished(t)
+            if skip != -1:
+                event = "finished"
+        if self._pending:
+            self._resolve_pending(t)
+        if self._tm and t >= self._tm_next:
+            self._prune_teammates(t)
+        key = self._akey
+        if key is not None:
+            rate = slow.get(key)
+            if rate is None:
+                rate = p.delta_fast(key, t) * self.jitter
+            a = self._apos
+            outcome = None
+            if not busy:
+                dur = t - self._since
+                if key in heard and dur > p.psi(key, t) + EPS_T:
+                    outcome = "acquiesced"
+                elif dur > p.lam(key, t) + EPS_T:
+                    outcome = "gave_up"
+                elif a < 0:
+                    outcome = "gone"
+                elif not sf[a]:
+                    outcome = "infeasible"
+                elif resets and self.options.reset_while_active and key in resets:
+                    outcome = "reset"
+            if outcome is None:
+                self._ma += rate * self.dt
+                if self.options.clamp_at_theta and self._ma > p.theta:
+                    self._ma = p.theta
+                if self.trace is not None:
+                    self._record(t, {key: rate}, resets, event)
+                resets.clear()
+                return a
+            self._deactivate(t, outcome)
+            skip, event = a, outcome
+        return self._step_idle(t, sf, slow, resets, skip, event)
+
+    def _step_idle(self, t: float, sf: list[int], slow: dict, resets: list, skip: int,
+                   event: str | None) -> int:
+        p = self.params
+        m = self._m
+        n = len(m)
+        if n == 0:
+            if self.trace is not None:
+                self._record(t, {}, resets, event)
+            resets.clear()
+            return -1
+        dt = self.dt
+        if p.uniform_fast:
+            inc: Any = p.get("delta_fast") * self.jitter * dt
+            new = ([(v + inc) * s for v, s in zip(m, sf, strict=True)] if n < _NUMPY_MIN
+                   else ((np.asarray(m) + inc) * np.asarray(sf)).tolist())
+        else:
+            jd = self.jitter * dt
+            inc = [p.delta_fast(k, t) * jd for k in self.keys]
+            new = [(v + i) * s for v, i, s in zip(m, inc, sf, strict=True)]
+        pos = self._pos
+        for key, r in slow.items():
+            i = pos.get(key)
+            if i is not None:
+                new[i] = (m[i] + r * dt) * sf[i]
+        for key in resets:
+            i = pos.get(key)
+            if i is not None:
+                new[i] = 0.0
+                self.counts["resets"] += 1
+        if skip >= 0:
+            new[skip] = 0.0
+        if self.trace is not None:
+            rates = {k: slow[k] if k in slow else (inc[i] if isinstance(inc, list) else inc) / dt
+                     for i, k in enumerate(self.keys)}
+        mx = max(new)
+        theta = p.theta
+        if mx >= theta * (1.0 - _REL_TOL):
+            lo = mx - theta * _REL_TOL
+            cands = [i for i, v in enumerate(new) if v >= lo]
+            if len(cands) == 1 or self.options.tie_break == "lowest_id":
+                i = cands[0]
+            else:
+                i = cands[int(self.rng.integers(len(cands)))]
+            v = new[i]
+            if self.options.clamp_at_theta and v > theta:
+                v = theta
+            self._activate(i, v, t)
+            event = "activated"
+            self._m = [0.0] * n
+        else:
+            self._m = new
+        if self.trace is not None:
+            self._record(t, rates, resets, event)
+        resets.clear()
+        return self._apos
+
+    # ------------------------------------------------------------------ helpers
+    def _claims(self, t: float) -> tuple[dict[TaskKey, float], set[TaskKey]]:
+        """Teammate claims: ``({key: min delta_slow over k with C1 and C2}, {keys with C1})``."""
+        p = self.params
+        tau = p.tau - EPS_T
+        first = self.first
+        slow: dict[TaskKey, float] = {}
+        heard: set[TaskKey] = set()
+        dead = None
+        for pair, tl in self._recent.items():
+            if t - tl >= tau:
+                if dead is None:
+                    dead = []
+                dead.append(pair)
+                continue
+            key, k = pair
+            heard.add(key)
+            if t - first[pair] < p.phi(k, key, t) - EPS_T:
+                r = p.delta_slow(k, key, t)
+                if r < slow.get(key, math.inf):
+                    slow[key] = r
+        if dead:
+            for pair in dead:
+                del self._recent[pair]
+        return slow, heard
+
+    def _activate(self, i: int, v: float, t: float) -> None:
+        key = self.keys[i]
+        log = self.params.attempts
+        if key in self._pending:
+            te, oc = self._pending.pop(key)
+            log.close(self.index, key, te, oc)
+        log.open(self.index, key, t)
+        self._akey, self._apos, self._ma, self._since = key, i, v, t
+        self.counts["activations"] += 1
+
+    def _deactivate(self, t: float, outcome: str, t_end: float | None = None) -> None:
+        key = self._akey
+        assert key is not None
+        if outcome in _PENDING_OUTCOMES:  # may still turn out finished (own FINISHED)
+            self._pending[key] = (t, outcome)
+        else:
+            self.params.attempts.close(self.index, key, t if t_end is None else t_end, outcome)
+            self.counts[outcome] += 1
+        self._akey, self._apos, self._ma = None, -1, 0.0
+        self._m = [0.0] * len(self.keys)
+
+    def _own_finished(self, t: float) -> int:
+        """Own FINISHED messages: finish the active set or a pending attempt."""
+        skip = -1
+        log = self.params.attempts
+        for key, ts in self._own_fin:
+            if key == self._akey:
+                skip = self._apos
+                self._deactivate(t, "finished", t_end=ts)
+            elif key in self._pending:
+                self._pending.pop(key)
+                log.close(self.index, key, ts, "finished")
+                self.counts["finished"] += 1
+        self._own_fin.clear()
+        return skip
+
+    def _resolve_pending(self, t: float) -> None:
+        grace = max(self.params.tau, 2 * self.dt)
+        done = [k for k, (te, _) in self._pending.items() if t - te >= grace - EPS_T]
+        for key in done:
+            te, oc = self._pending.pop(key)
+            self.params.attempts.close(self.index, key, te, oc)
+            self.counts[oc] += 1
+
+    def _prune_teammates(self, t: float) -> None:
+        tau = self.params.tau
+        self._tm_next = t + 0.5 * tau
+        gone = [tk for tk, (ta, _) in self._tm.items() if t - ta >= tau - EPS_T]
+        for tk in gone:
+            _, ts = self._tm.pop(tk)
+            self.params.attempts.close(tk[0], tk[1], ts, "silent")
+
+    def _record(self, t: float, rates: dict, resets: list, event: str | None) -> None:
+        assert self.trace is not None
+        m = dict(zip(self.keys, self._m, strict=True))
+        if self._akey is not None:
+            m[self._akey] = self._ma
+        self.trace.append({"t": t, "active": self._akey, "m": m, "rate": rates,
+                           "resets": list(resets), "event": event})

@@ -1,0 +1,46 @@
+"""Team policies by name: ``make_policy("alliance", env, seed=0, phi=60.0)``.
+
+A factory is any callable ``factory(env, **kw) -> TeamPolicy`` that reads only the
+env's public surface (``possible_agents``, spaces, ``unwrapped.config``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from alliance_marl.policies.base import TeamPolicy
+
+__all__ = ["register_policy", "make_policy", "list_policies"]
+
+_FACTORIES: dict[str, Callable[..., TeamPolicy]] = {}
+
+
+def register_policy(name: str, factory: Callable[..., TeamPolicy], *,
+                    overwrite: bool = False) -> None:
+    """Register ``factory(env, **kw)`` under ``name``."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"policy name {name!r}: expected a non-empty string")
+    if name in _FACTORIES and not overwrite:
+        raise ValueError(f"policy {name!r} is already registered (pass overwrite=True)")
+    _FACTORIES[name] = factory
+
+
+def make_policy(name: str, env: Any, **kw: Any) -> TeamPolicy:
+    """Build the policy registered as ``name`` for ``env``."""
+    if name not in _FACTORIES:
+        raise ValueError(f"unknown policy {name!r}; registered: {list_policies()}")
+    return _FACTORIES[name](env, **kw)
+
+
+def list_policies() -> list[str]:
+    return sorted(_FACTORIES)
+
+
+def _alliance(env: Any, **kw: Any) -> TeamPolicy:
+    from alliance_marl.policies.alliance.policy import AlliancePolicy
+
+    return AlliancePolicy.from_env(env, **kw)
+
+
+register_policy("alliance", _alliance)
