@@ -553,7 +553,9 @@ def with_overrides(cfg: Any, **overrides: Any) -> Any:
                 f"{sorted(top | set(nested))}")
     for sec, kv in per_section.items():
         base = direct.get(sec, getattr(cfg, sec))
-        if isinstance(base, Mapping):
+        if sec == "faults" and isinstance(base, (list, tuple)):
+            base = FaultConfig(events=tuple(base))
+        elif isinstance(base, Mapping):
             base = from_dict(_SECTION_TYPES[sec], base, section=sec)
         direct[sec] = dataclasses.replace(base, **kv)
     return dataclasses.replace(cfg, **direct)

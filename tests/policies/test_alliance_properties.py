@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from policy_fakes import DT, Msg, TinyRadio, make_controller, make_obs, times
+from .policy_fakes import DT, Msg, TinyRadio, make_controller, make_obs, times
 
 from alliance_marl.envs.obs_layout import TYPE_RETURN, TYPE_TIMED
 
@@ -130,7 +130,7 @@ def test_psi_yields_when_teammate_heard_then_regrows_from_zero():
 
 def test_lambda_gives_up_without_teammate_and_psi_needs_one():
     c = make_controller(delta_fast=100.0, psi=1.0, lam=3.0)
-    acts = run(c, 50)
+    acts = run(c, 60)
     assert first_active(acts) == pytest.approx(0.9)
     assert all(acts[t] == 1 for t in times(31, start=9))  # 0.9 .. 3.9: psi passed, nobody heard
     assert acts[4.0] == 0  # active 3.1 > lambda

@@ -57,21 +57,30 @@ class RobotGeometry:
 
 
 class NavContext:
-    """Per-step inputs shared by the arbiter's behaviours (computed once per step)."""
+    """Per-step inputs shared by the arbiter's behaviours (computed once per step).
 
-    def __init__(self, geometry: RobotGeometry) -> None:
+    ``front`` [m] is the smallest forward gap to a ray hit inside the robot's swept
+    corridor (``|lateral| < robot_radius + corridor_margin``): the free distance
+    the robot can still drive straight. A hit at ray angle α and reading ``d`` (from
+    the robot's edge) lies at ``(R + d)(cos α, sin α)`` in the robot frame.
+    """
+
+    def __init__(self, geometry: RobotGeometry, dt: float = 0.1,
+                 corridor_margin: float = 0.1) -> None:
         self.geometry = geometry
+        self.dt = dt  # [s] one arbitration tick (the env step)
         off = geometry.ray_offsets()
-        half = np.abs(off).max() / 2 + 1e-9
-        self.front_idx = [i for i, o in enumerate(off) if abs(o) <= half]
+        r = geometry.robot_radius
+        self._rays = [(math.cos(o), math.sin(o)) for o in off.tolist()]
+        self._half_width = r + corridor_margin
         self.left_idx = [i for i, o in enumerate(off) if o > 1e-9]
         self.right_idx = [i for i, o in enumerate(off) if o < -1e-9]
         self.goal_dx = self.goal_dy = 0.0  # [m] world-frame offset to the goal
         self.goal_dist = 0.0  # [m]
         self.stop_radius = 0.0  # [m] stop when the goal is this close
         self.heading = 0.0  # [rad]
-        self.front = math.inf  # [m] nearest free distance over the front rays
-        self.left = self.right = 0.0  # [m] summed free distance left / right
+        self.front = math.inf  # [m] free straight-ahead distance in the corridor
+        self.left = self.right = 0.0  # [m] summed ray readings left / right
 
     def update(self, obs: dict[str, np.ndarray], dx: float, dy: float,
                stop_radius: float) -> None:
@@ -83,10 +92,16 @@ class NavContext:
         if prox is None or len(prox) == 0:
             self.front, self.left, self.right = math.inf, 0.0, 0.0
             return
-        r = prox.tolist()
-        self.front = min(r[i] for i in self.front_idx)
-        self.left = sum(r[i] for i in self.left_idx)
-        self.right = sum(r[i] for i in self.right_idx)
+        readings = prox.tolist()
+        g = self.geometry
+        rr, hw, rng_ = g.robot_radius, self._half_width, g.ray_range - 1e-6
+        front = math.inf
+        for d, (c, s) in zip(readings, self._rays, strict=True):
+            if d < rng_ and c > 0 and abs((rr + d) * s) < hw:
+                front = min(front, (rr + d) * c - rr)
+        self.front = max(front, 0.0)
+        self.left = sum(readings[i] for i in self.left_idx)
+        self.right = sum(readings[i] for i in self.right_idx)
 
 
 class Behaviour:
@@ -171,42 +186,69 @@ class NavigateSafely(Behaviour):
 
 
 class Avoid(Behaviour):
-    """While the front rays see an obstacle nearer than ``avoid_dist`` [m] (and
-    nearer than the goal), turn towards the clearer side at low speed. Once in
-    control it keeps it until the front is clear by ``release`` x ``avoid_dist``."""
+    """Bug0's Avoid. Takes control when an obstacle in the robot's corridor is nearer
+    than ``avoid_dist`` [m] (and nearer than the goal). While the corridor is blocked
+    within ``release`` x ``avoid_dist`` it turns (``turn`` x w_max) at low speed
+    (``speed`` x v_max, 0 below ``min_gap``); once clear it drives straight on at
+    ``clear_speed`` for ``hold`` [s] before handing back control, so NavigateSafely
+    does not steer straight back into the obstacle. The turn side (the clearer side
+    at the first encounter) is kept for the whole activation of the behaviour set,
+    as in a fixed-direction Bug algorithm."""
 
     name = "avoid"
 
     def __init__(self, avoid_dist: float = 0.45, speed: float = 0.15, turn: float = 1.0,
-                 release: float = 1.5, min_gap: float = 0.1) -> None:
+                 release: float = 1.5, min_gap: float = 0.1, hold: float = 1.0,
+                 clear_speed: float = 0.5) -> None:
         super().__init__()
         self.avoid_dist = avoid_dist  # [m]
         self.speed = speed  # fraction of v_max
         self.turn = turn  # fraction of w_max
         self.release = release
-        self.min_gap = min_gap  # [m] below this free distance it only turns
+        self.min_gap = min_gap  # [m]
+        self.hold = hold  # [s]
+        self.clear_speed = clear_speed  # fraction of v_max
+        self._side = 0.0
+        self._hold_left = 0.0
 
     def take_control(self, obs: dict[str, np.ndarray]) -> bool:
         c = self.ctx
         if c is None or c.goal_dist <= c.stop_radius:
             return False
+        if self.state == RUNNING and self._hold_left > 0:
+            return True
         d = self.avoid_dist * (self.release if self.state == RUNNING else 1.0)
         return c.front < d and c.front < c.goal_dist
+
+    def run(self) -> None:
+        super().run()
+        self._side = 0.0
+        self._hold_left = self.hold
+
+    def resume(self) -> None:
+        super().resume()
+        self._hold_left = self.hold
 
     def action(self, obs: dict[str, np.ndarray]) -> tuple[float, float]:
         c = self.ctx
         assert c is not None
-        w = self.turn if c.left >= c.right else -self.turn
-        return (self.speed if c.front > self.min_gap else 0.0), w
+        if not self._side:
+            self._side = 1.0 if c.left >= c.right else -1.0
+        if c.front < self.avoid_dist * self.release:
+            self._hold_left = self.hold
+            return (self.speed if c.front > self.min_gap else 0.0), self._side * self.turn
+        self._hold_left -= c.dt
+        return self.clear_speed, 0.0
 
 
 class Arbiter:
     """Runs mutually exclusive behaviours in priority order (first = highest)."""
 
-    def __init__(self, behaviours: Sequence[Behaviour], geometry: RobotGeometry) -> None:
+    def __init__(self, behaviours: Sequence[Behaviour], geometry: RobotGeometry,
+                 dt: float = 0.1) -> None:
         if not behaviours:
             raise ValueError("Arbiter: expected at least one behaviour")
-        self.ctx = NavContext(geometry)
+        self.ctx = NavContext(geometry, dt)
         self.behaviours = list(behaviours)
         for b in self.behaviours:
             b.bind(self.ctx)

@@ -6,7 +6,8 @@ Per step (:meth:`AllianceController.act`):
 2. Behaviour sets = the valid task slots (key ``(slot type, T_ID)``, in slot order)
    then one return set per base (key ``(TYPE_RETURN, b)``); target of slot ``k`` is
    ``1 + k``, of base ``b`` ``1 + n_task_slots + b``.
-3. Every valid inbox row goes to :meth:`Motivation.hear` (arrival time ``t``).
+3. Every valid inbox row goes to :meth:`Motivation.hear` (arrival time ``t``; the
+   sender's timestamp is snapped to the step grid too).
 4. Sensory feedback of each set = ``action_mask`` at its target. Own knowledge on
    top: while the robot is **busy** with its active task, the set is held (it is
    still working on it). Busy = status ACTIVE and phase LOADING or UNLOADING, or
@@ -108,7 +109,7 @@ class AllianceController:
         s = self.n_task_slots
         self._base_keys: tuple[TaskKey, ...] = tuple((TYPE_RETURN, b) for b in range(n_bases))
         self._base_targets = [1 + s + b for b in range(n_bases)]
-        self.arbiter = (Arbiter(build_behaviours(behaviours), self.geometry)
+        self.arbiter = (Arbiter(build_behaviours(behaviours), self.geometry, self.dt)
                         if action_mode == "velocity" else None)
         self.reset()
 
@@ -160,7 +161,8 @@ class AllianceController:
             for row in inbox[col > 0.5].tolist():
                 typ = int(row[I_TYPE])
                 key = (TYPE_RETURN if typ == TYPE_RETURN else st, int(row[I_TASK]))
-                mot.hear(t, int(row[I_SENDER]), key, int(row[I_KIND]), row[I_TIME])
+                sent = round(round(row[I_TIME] / dt) * dt, 9)
+                mot.hear(t, int(row[I_SENDER]), key, int(row[I_KIND]), sent)
         mk = obs["action_mask"].tolist()
         if self._compact:
             n = self._n_slots_valid

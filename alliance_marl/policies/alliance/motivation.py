@@ -263,16 +263,16 @@ class Motivation:
                 rate = p.delta_fast(key, t) * self.jitter
             a = self._apos
             outcome = None
-            if not busy:
+            if not busy:  # any zero factor ends the set; the label says which
                 dur = t - self._since
-                if key in heard and dur > p.psi(key, t) + EPS_T:
-                    outcome = "acquiesced"
-                elif dur > p.lam(key, t) + EPS_T:
-                    outcome = "gave_up"
-                elif a < 0:
+                if a < 0:
                     outcome = "gone"
                 elif not sf[a]:
                     outcome = "infeasible"
+                elif key in heard and dur > p.psi(key, t) + EPS_T:
+                    outcome = "acquiesced"
+                elif dur > p.lam(key, t) + EPS_T:
+                    outcome = "gave_up"
                 elif resets and self.options.reset_while_active and key in resets:
                     outcome = "reset"
             if outcome is None:

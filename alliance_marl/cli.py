@@ -1,0 +1,81 @@
+"""Command line: ``alliance-marl run | bench``.
+
+``alliance-marl run --env orchard_v0 --preset NAME --policy NAME --seed S
+[--set key=value ...] [--json]`` runs one episode and prints its metrics.
+``alliance-marl bench`` prints the speed table (see :mod:`alliance_marl.bench`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+
+def parse_set(items: list[str]) -> dict[str, Any]:
+    """``key=value`` pairs; values are parsed as YAML scalars/lists (safe_load)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise SystemExit(f"--set {item!r}: expected key=value")
+        k, v = item.split("=", 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
+def _jsonable(m: dict[str, Any]) -> dict[str, Any]:
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in m.items()}
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from alliance_marl.eval.runner import run_episode
+
+    overrides = parse_set(args.set or [])
+    row = run_episode(args.policy, env_id=args.env, preset=args.preset, seed=args.seed,
+                      overrides=overrides, record=args.record)
+    if args.json:
+        print(json.dumps(_jsonable(row)))
+    else:
+        width = max(len(k) for k in row)
+        for k, v in row.items():
+            print(f"{k:<{width}}  {v:.3f}" if isinstance(v, float) else f"{k:<{width}}  {v}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="alliance-marl", description="ALLIANCE multi-robot task "
+                                "allocation in a PettingZoo orchard.")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run one episode and print its metrics")
+    r.add_argument("--env", default="orchard_v0", help="orchard_v0 or timed_tasks_v0")
+    r.add_argument("--preset", default=None, help="env preset (default: the env's default)")
+    r.add_argument("--policy", default="greedy", help="policy name from the registry")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="config override, repeatable (e.g. --set loss_prob=0.3)")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.add_argument("--record", default=None, metavar="PATH",
+                   help="write a GIF/MP4 of the episode (needs the render extra)")
+    r.set_defaults(func=cmd_run)
+    b = sub.add_parser("bench", help="print env-steps/s (see alliance_marl.bench)",
+                       add_help=False)
+    b.set_defaults(func=None)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "bench":
+        from alliance_marl.bench import main as bench_main
+
+        return bench_main(argv[1:])
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,119 @@
+"""Config validation, overrides and YAML round trips."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from alliance_marl.envs import orchard_v0
+from alliance_marl.envs.config import (
+    ConfigError,
+    FaultEvent,
+    OrchardConfig,
+    RadioConfig,
+    from_yaml,
+    to_dict,
+    to_yaml,
+    with_overrides,
+)
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"capacity": 10, "threshold": 20, "amount_max": 10, "amount_min": 5}, "threshold"),
+    ({"threshold": 0}, "threshold"),
+    ({"v_max": -1.0}, "v_max"),
+    ({"v_max": (1.0, 1.0)}, "v_max"),  # 3 robots
+    ({"load_time": 0}, "load_time"),
+    ({"dt": 0}, "dt"),
+    ({"bases": ((100.0, 1.0),)}, "bases[0]"),
+    ({"n_robots": 0}, "n_robots"),
+    ({"action_mode": "fly"}, "action_mode"),
+    ({"amount_max": 100}, "amount_max"),
+    ({"tree_radius": 2.0}, "tree_radius"),
+    ({"n_robots": 2.5}, "n_robots"),
+    ({"schedule": ((0.0, 1.0, 1.0, 0),)}, "schedule[0].amount"),
+    ({"start_poses": ((1.0, 1.0, 0.0),)}, "start_poses"),
+])
+def test_bad_values_name_the_field(kw, field):
+    with pytest.raises(ConfigError, match=field.replace("[", r"\[").replace("]", r"\]")):
+        OrchardConfig(**kw)
+
+
+def test_radio_and_fault_validation():
+    with pytest.raises(ConfigError, match="loss_prob"):
+        RadioConfig(loss_prob=1.5)
+    with pytest.raises(ConfigError, match="loss_model"):
+        RadioConfig(loss_model="magic")
+    with pytest.raises(ConfigError, match="trigger"):
+        FaultEvent(kind="fail", robot=0)
+    with pytest.raises(ConfigError, match="kind"):
+        FaultEvent(kind="explode", robot=0, at=1.0)
+    with pytest.raises(ConfigError, match=r"faults\[0\].*unknown"):
+        OrchardConfig(faults=[{"kind": "fail", "robot": 0, "at": 1.0, "when": 3}])
+    with pytest.raises(ConfigError, match="robot"):
+        OrchardConfig(faults=[{"kind": "fail", "robot": 7, "at": 1.0}])
+
+
+def test_unknown_override_key_raises():
+    with pytest.raises(ConfigError, match="penalise_by_tim"):
+        orchard_v0.parallel_env("small", penalise_by_tim=1)
+
+
+def test_flat_overrides_reach_sections():
+    cfg = with_overrides(OrchardConfig(), loss_prob=0.3, latency=0.2, comm_range=15.0,
+                         beacon_period=2.0,
+                         faults=[{"kind": "fail", "robot": 1, "after_tasks": 10}])
+    assert cfg.radio.loss_prob == 0.3 and cfg.radio.latency == 0.2
+    assert cfg.radio.comm_range == 15.0 and cfg.radio.beacon_period == 2.0
+    assert cfg.faults.events == (FaultEvent(kind="fail", robot=1, after_tasks=10),)
+    env = orchard_v0.parallel_env("small", n_robots=4, loss_prob=0.1, action_mode="velocity")
+    assert env.config.n_robots == 4 and len(env.possible_agents) == 4
+    assert env.config.radio.loss_prob == 0.1
+
+
+def test_yaml_round_trip(tmp_path):
+    cfg = with_overrides(OrchardConfig(), v_max=(1.0, 0.8, 0.5), loss_prob=0.2,
+                         faults=[{"kind": "join", "robot": 2, "at": 30.0}],
+                         schedule=((1.0, 9.0, 8.0, 10),), comm_range=math.inf)
+    text = to_yaml(cfg)
+    assert from_yaml(text) == cfg
+    p = tmp_path / "cfg.yaml"
+    p.write_text(text)
+    assert from_yaml(str(p)) == cfg
+    assert from_yaml(text, OrchardConfig) == cfg
+    assert to_dict(from_yaml(text)) == to_dict(cfg)
+
+
+def test_yaml_errors_are_clear(tmp_path):
+    with pytest.raises(ConfigError, match="unknown key"):
+        from_yaml("type: OrchardConfig\nconfig:\n  n_robotz: 3\n")
+    with pytest.raises(ConfigError, match="type"):
+        from_yaml("type: os.system\nconfig: {}\n")
+    with pytest.raises(ConfigError, match="mapping"):
+        from_yaml("- 1\n- 2\n")
+    with pytest.raises(Exception, match="could not determine a constructor|ConstructorError"):
+        from_yaml("type: OrchardConfig\nconfig: !!python/object/apply:os.system ['true']\n")
+
+
+def test_actions_outside_the_space_raise_naming_the_agent():
+    env = orchard_v0.parallel_env("small")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="robot_1.*Discrete"):
+        env.step({"robot_0": 0, "robot_1": 99})
+    with pytest.raises(KeyError, match="robot_9"):
+        env.step({"robot_9": 0})
+    with pytest.raises(ValueError, match="robot_0"):
+        env.step({"robot_0": 1.5})
+    venv = orchard_v0.parallel_env("small", action_mode="velocity")
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="robot_0.*twist"):
+        venv.step({"robot_0": {"target": 0, "twist": [3.0, 0.0]}, "robot_1": 0})
+
+
+def test_per_robot_fields_for_heterogeneous_teams():
+    env = orchard_v0.parallel_env("small", n_robots=3, capacity=(30, 40, 50),
+                                  threshold=(20, 20, 25), v_max=(1.0, 0.5, 0.8))
+    obs, _ = env.reset(seed=0)
+    assert [obs[a]["self"][6] for a in env.agents] == [30, 40, 50]
+    assert [round(float(obs[a]["self"][14]), 3) for a in env.agents] == [1.0, 0.5, 0.8]

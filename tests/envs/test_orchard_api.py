@@ -1,0 +1,140 @@
+"""PettingZoo API conformance of orchard_v0 on every preset and both action modes."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, parallel_api_test, seed_test
+from pettingzoo.utils.conversions import parallel_to_aec
+
+import pettingzoo
+from alliance_marl.envs import ORCHARD_PRESETS, orchard_v0
+from tests.conftest import masked_random_actions
+
+
+@pytest.mark.parametrize("preset", sorted(ORCHARD_PRESETS))
+def test_parallel_api_every_preset(preset):
+    parallel_api_test(orchard_v0.parallel_env(preset), num_cycles=300)
+
+
+@pytest.mark.parametrize("mode", ["task", "velocity"])
+def test_parallel_api_action_modes(mode):
+    parallel_api_test(orchard_v0.parallel_env("small", action_mode=mode), num_cycles=400)
+
+
+@pytest.mark.parametrize("mode", ["task", "velocity"])
+def test_aec_api_and_seed(mode):
+    api_test(orchard_v0.env("small", action_mode=mode, max_time=30.0), num_cycles=200)
+    seed_test(lambda: orchard_v0.env("small", action_mode=mode, max_time=30.0), num_cycles=50)
+
+
+def test_registered_ids_make_envs():
+    for name in ORCHARD_PRESETS:
+        e = pettingzoo.make("parallel", f"alliance_marl/orchard-{name}-v0")
+        assert isinstance(e, orchard_v0.OrchardEnv)
+        assert e.config == ORCHARD_PRESETS[name]
+        a = pettingzoo.make("aec", f"alliance_marl/orchard-{name}-v0")
+        assert a.unwrapped.config == ORCHARD_PRESETS[name]
+
+
+def _rollout(env, seed, steps):
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    trace = []
+    for _ in range(steps):
+        if not env.agents:
+            break
+        acts = masked_random_actions(env, obs, rng)
+        obs, rew, term, trunc, _ = env.step(acts)
+        trace.append((
+            {a: {k: v.copy() for k, v in o.items()} for a, o in obs.items()},
+            dict(rew), dict(term), dict(trunc)))
+    return trace, env.unwrapped.metrics()
+
+
+def _assert_same(t1, t2):
+    assert len(t1) == len(t2)
+    for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(t1, t2):
+        assert r1 == r2 and te1 == te2 and tr1 == tr2
+        for a in o1:
+            for k in o1[a]:
+                np.testing.assert_array_equal(o1[a][k], o2[a][k], err_msg=f"{a}.{k}")
+
+
+@pytest.mark.parametrize("overrides", [
+    {},
+    {"action_mode": "velocity"},
+    {"loss_prob": 0.3, "gps_noise": 0.1, "jitter": 0.3},
+    {"faults": [{"kind": "fail", "robot": 0, "at": 20.0}], "loss_model": "gilbert_elliott"},
+])
+def test_multi_step_determinism(overrides):
+    """parallel_seed_test only compares one step; compare whole rollouts."""
+    t1, m1 = _rollout(orchard_v0.parallel_env("small", **overrides), 7, 1500)
+    t2, m2 = _rollout(orchard_v0.parallel_env("small", **overrides), 7, 1500)
+    _assert_same(t1, t2)
+    assert m1 == pytest.approx(m2, nan_ok=True)
+    t3, _ = _rollout(orchard_v0.parallel_env("small", **overrides), 8, 1500)
+    assert any(not np.array_equal(a[0][ag]["self"], b[0][ag]["self"])
+               for a, b in zip(t1, t3) for ag in a[0]), "another seed, another rollout"
+
+
+def test_spaces_are_cached_and_obs_in_space():
+    env = orchard_v0.parallel_env("small")
+    a = env.possible_agents[0]
+    assert env.observation_space(a) is env.observation_space(a)
+    assert env.action_space(a) is env.action_space(env.possible_agents[1])
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        for ag in env.agents:
+            assert env.observation_space(ag).contains(obs[ag]), ag
+        obs, *_ = env.step(masked_random_actions(env, obs, rng))
+
+
+def test_render_rgb_array():
+    env = orchard_v0.parallel_env("small", render_mode="rgb_array")
+    obs, _ = env.reset(seed=0)
+    f0 = env.render()
+    w, h = env.config.field_size
+    assert f0.dtype == np.uint8 and f0.ndim == 3 and f0.shape[2] == 3
+    assert f0.shape[0] == int(np.ceil(h * 12)) and f0.shape[1] == int(np.ceil(w * 12))
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        obs, *_ = env.step(masked_random_actions(env, obs, rng))
+    f1 = env.render()
+    assert not np.array_equal(f0, f1), "robots moved, the frame should change"
+    assert orchard_v0.parallel_env("small").render() is None
+
+
+def test_pickle_round_trip_continues_identically():
+    env = orchard_v0.parallel_env("small", loss_prob=0.2)
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        obs, *_ = env.step(masked_random_actions(env, obs, rng))
+    clone = pickle.loads(pickle.dumps(env))
+    acts = masked_random_actions(env, obs, rng)
+    for _ in range(200):
+        if not env.agents:
+            break
+        o1, r1, *_ = env.step(acts)
+        o2, r2, *_ = clone.step(acts)
+        assert r1 == r2
+        np.testing.assert_array_equal(o1["robot_0"]["self"], o2["robot_0"]["self"])
+        acts = masked_random_actions(env, o1, rng)
+
+
+def test_state_is_fixed_size_and_global():
+    env = orchard_v0.parallel_env("small")
+    env.reset(seed=0)
+    s = env.state()
+    assert s.dtype == np.float32 and env.state_space.shape == s.shape
+    assert env.state_space.contains(s)
+
+
+def test_aec_wrapper_is_the_same_env():
+    aec = parallel_to_aec(orchard_v0.parallel_env("small"))
+    aec.reset(seed=0)
+    assert aec.unwrapped.metadata["name"] == "orchard_v0"
