@@ -65,6 +65,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
@@ -79,7 +80,6 @@ from alliance_marl.envs.spaces import (
     check_twist_action,
     observation_space,
 )
-from gymnasium import spaces
 
 __all__ = ["OrchardEnv", "parallel_env", "env", "raw_env"]
 
@@ -121,6 +121,12 @@ class OrchardEnv(ParallelEnv):
         self._w = np.array([w.task_completed, w.apples_delivered, w.picker_wait, w.collision])
         self._renderer = None
         self._rng: np.random.Generator | None = None
+        tmpl = np.zeros((n, L.N_SELF), dtype=np.float32)
+        tmpl[:, L.S_CAPACITY] = self.world.capacity
+        tmpl[:, L.S_THRESHOLD] = self.world.threshold
+        self._self_template = tmpl
+        self._mask_template = np.zeros((n, self.n_targets), dtype=np.int8)
+        self._mask_template[:, 0] = 1
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -203,13 +209,11 @@ class OrchardEnv(ParallelEnv):
         self._pose, self._prox = pose, prox
         t = wd.t
         st = wd.faults.status
-        s = np.zeros((n, L.N_SELF), dtype=np.float32)
+        s = self._self_template.copy()
         s[:, L.S_X:L.S_HEADING + 1] = pose
         s[:, L.S_V] = wd.v_ach
         s[:, L.S_W] = wd.w_ach
         s[:, L.S_LOAD] = wd.load
-        s[:, L.S_CAPACITY] = wd.capacity
-        s[:, L.S_THRESHOLD] = wd.threshold
         s[:, L.S_PHASE] = wd.phase
         s[:, L.S_STATUS] = st
         s[:, L.S_BUSY_LEFT] = wd.busy_left
@@ -218,37 +222,36 @@ class OrchardEnv(ParallelEnv):
         s[:, L.S_ODOMETRY] = wd.odometry
         s[:, L.S_SPEED_LIMIT] = wd.v_max0 * wd.faults.speed_factor
         s[:, L.S_WORK_OVER] = wd.work_over
-        # known-task slots
+        # known-task slots, oldest first
         slots = known_slots(wd.known, wd.tasks.n, self.n_slots)
         self._slots = slots
         has = slots >= 0
-        sj = np.maximum(slots, 0)
         tasks = np.zeros((n, self.n_slots, L.N_TASK), dtype=np.float32)
-        if has.any():
-            d = wd.tasks.pickup[sj] - pose[:, None, :2]
-            tasks[..., L.T_VALID] = has
-            tasks[..., L.T_ID] = np.where(has, slots, 0)
-            tasks[..., L.T_DX] = np.where(has, d[..., 0], 0)
-            tasks[..., L.T_DY] = np.where(has, d[..., 1], 0)
-            tasks[..., L.T_DIST] = np.where(has, np.hypot(d[..., 0], d[..., 1]), 0)
-            tasks[..., L.T_AMOUNT] = np.where(has, wd.tasks.amount[sj], 0)
-            age = t - np.take_along_axis(wd.first_heard, sj, axis=1)
-            tasks[..., L.T_AGE] = np.where(has, age, 0)
+        rows, cols = np.nonzero(has)
+        if len(rows):
+            j = slots[rows, cols]
+            d = wd.tasks.pickup[j] - pose[rows, :2]
+            vals = tasks[rows, cols]
+            vals[:, L.T_VALID] = 1.0
+            vals[:, L.T_ID] = j
+            vals[:, L.T_DX:L.T_DY + 1] = d
+            vals[:, L.T_DIST] = np.hypot(d[:, 0], d[:, 1])
+            vals[:, L.T_AMOUNT] = wd.tasks.amount[j]
+            vals[:, L.T_AGE] = t - wd.first_heard[rows, j]
+            tasks[rows, cols] = vals
         bd = wd.layout.base_xy[None, :, :] - pose[:, None, :2]
         bases = np.empty((n, cfg.n_bases, L.N_BASE), dtype=np.float32)
-        bases[..., L.B_DX] = bd[..., 0]
-        bases[..., L.B_DY] = bd[..., 1]
+        bases[..., L.B_DX:L.B_DY + 1] = bd
         bases[..., L.B_DIST] = np.hypot(bd[..., 0], bd[..., 1])
         inbox, dropped = fill_inbox(wd.inbox_rcv, wd.inbox_msgs, n, cfg.radio.inbox_size)
         wd.dropped_inbox += dropped
         # action mask = the robot's own sensory feedback
         free = (st == L.STATUS_ACTIVE) & (wd.phase != L.PHASE_LOADING) & (
             wd.phase != L.PHASE_UNLOADING)
-        mask = np.zeros((n, self.n_targets), dtype=np.int8)
-        mask[:, 0] = 1
-        room = (wd.capacity - wd.load)[:, None]
-        mask[:, 1:1 + self.n_slots] = free[:, None] & has & (
-            tasks[..., L.T_AMOUNT] <= room)
+        mask = self._mask_template.copy()
+        if len(rows):
+            fits = (tasks[..., L.T_AMOUNT] <= (wd.capacity - wd.load)[:, None]) & has
+            mask[:, 1:1 + self.n_slots] = fits & free[:, None]
         can_ret = free & ((wd.load >= wd.threshold) | (wd.work_over & (wd.load > 0)))
         mask[:, 1 + self.n_slots:] = can_ret[:, None]
         self._mask = mask

@@ -11,7 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from alliance_marl.envs.obs_layout import STATUS_FAILED, STATUS_NOT_DEPLOYED, TARGET_BASE, TARGET_TASK
+from alliance_marl.envs.obs_layout import (
+    STATUS_FAILED,
+    STATUS_NOT_DEPLOYED,
+    TARGET_BASE,
+    TARGET_TASK,
+)
 
 PX_PER_M = 12
 
@@ -54,7 +59,8 @@ class Renderer:
         self._disc(img, self.lay.tree_xy, self.lay.tree_radius, (34, 120, 40))
         half = self.cfg.base_radius
         for bx, by in self.lay.base_xy:
-            (c0, r0), (c1, r1) = self._px(np.array([[bx - half, by + half], [bx + half, by - half]]))
+            corners = np.array([[bx - half, by + half], [bx + half, by - half]])
+            (c0, r0), (c1, r1) = self._px(corners)
             img[int(max(r0, 0)):int(r1), int(max(c0, 0)):int(c1)] = (90, 130, 220)
         return img
 
@@ -65,7 +71,7 @@ class Renderer:
             waiting = pk.waiting_task[i] >= 0
             self._disc(img, pk.xy[i:i + 1], self.cfg.picker_radius,
                        (220, 40, 40) if waiting else (240, 150, 30))
-            fill = 1.0 if waiting else 1.0 - max(pk.fill_left[i], 0) / max(
+            fill = 1.0 if waiting else 1.0 - max(pk.fill_end[i] - world.t, 0) / max(
                 self.cfg.fill_time_mean, 1e-9)
             (cx, cy) = self._px(pk.xy[i])[0]
             bar = int(min(max(fill, 0.0), 1.0) * 10)

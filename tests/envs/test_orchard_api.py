@@ -5,11 +5,11 @@ from __future__ import annotations
 import pickle
 
 import numpy as np
+import pettingzoo
 import pytest
 from pettingzoo.test import api_test, parallel_api_test, seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
-import pettingzoo
 from alliance_marl.envs import ORCHARD_PRESETS, orchard_v0
 from tests.conftest import masked_random_actions
 
@@ -56,7 +56,7 @@ def _rollout(env, seed, steps):
 
 def _assert_same(t1, t2):
     assert len(t1) == len(t2)
-    for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(t1, t2):
+    for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(t1, t2, strict=True):
         assert r1 == r2 and te1 == te2 and tr1 == tr2
         for a in o1:
             for k in o1[a]:
@@ -76,8 +76,9 @@ def test_multi_step_determinism(overrides):
     _assert_same(t1, t2)
     assert m1 == pytest.approx(m2, nan_ok=True)
     t3, _ = _rollout(orchard_v0.parallel_env("small", **overrides), 8, 1500)
-    assert any(not np.array_equal(a[0][ag]["self"], b[0][ag]["self"])
-               for a, b in zip(t1, t3) for ag in a[0]), "another seed, another rollout"
+    differs = (not np.array_equal(a[0][ag]["self"], b[0][ag]["self"])
+               for a, b in zip(t1, t3, strict=False) for ag in a[0])
+    assert any(differs), "another seed, another rollout"
 
 
 def test_spaces_are_cached_and_obs_in_space():

@@ -29,10 +29,10 @@ def _blast(cfg, steps=2000, n=4, dt=0.1, xy=None, seed=0):
 def test_bernoulli_loss_rate_within_binomial_tolerance(p):
     radio, _ = _blast(RadioConfig(loss_prob=p))
     c = radio.counts
-    trials = c["messages_lost"] + c["messages_delivered"] - 2000 * 4  # minus own copies
     lost = c["messages_lost"]
-    n = 2000 * 4 * 3
-    assert trials + 0 <= n
+    n = 2000 * 4 * 3  # links to the 3 other robots; own copies are never lost
+    accounted = c["messages_delivered"] + lost
+    assert n + 8000 - 16 <= accounted <= n + 8000  # the last step's deliveries are pending
     sd = math.sqrt(n * p * (1 - p))
     assert abs(lost - n * p) < 4 * sd, (lost, n * p)
 
@@ -40,7 +40,7 @@ def test_bernoulli_loss_rate_within_binomial_tolerance(p):
 def test_own_messages_are_always_heard():
     radio, got = _blast(RadioConfig(loss_prob=0.9, comm_range=0.001),
                         xy=np.arange(8.0).reshape(4, 2))
-    for k, rcv, msgs in got[1:]:
+    for _k, rcv, msgs in got[1:]:
         assert sorted(rcv.tolist()) == [0, 1, 2, 3]
         assert (msgs[:, rd.F_SENDER] == rcv).all()
 
@@ -76,7 +76,7 @@ def test_latency_and_jitter_are_respected():
             radio.send(k, k * dt, np.array([0]), xy[:1], np.array([0]), rd.COLLECTION,
                        rd.ACTIVATED, xy)
         rcv, msgs = radio.collect(k, np.ones(3, dtype=bool))
-        for r, m in zip(rcv, msgs):
+        for r, m in zip(rcv, msgs, strict=True):
             if r != 0:
                 delays.append(k * dt - m[rd.F_TIME])
     d = np.array(delays)

@@ -7,8 +7,10 @@ bodies never interpenetrate; moves that increase the distance are always allowed
 so bodies in contact can separate. A collision is counted when a robot becomes
 blocked by an obstacle class it was not blocked by on the previous step.
 
-Trees sit on a lattice, so only the nearest tree can touch a robot and rays test
-a small window of lattice trees; pickers and robots are tested pairwise.
+Trees sit on a lattice, so only the nearest tree can touch a robot, and the rays
+test a precomputed window of lattice trees around the robot's cell; pickers and
+robots are tested pairwise. Contact checks take the exact (slower) path only when
+some body is within contact distance.
 """
 
 from __future__ import annotations
@@ -17,124 +19,180 @@ import numpy as np
 
 from alliance_marl.envs.backends.base import MotionResult
 
+_TWO_PI = 2 * np.pi
+
 
 class KinematicBackend:
     name = "kinematic"
 
     def __init__(self, cfg, layout) -> None:
         self.cfg = cfg
-        self.layout = layout
+        self.lay = layout
+        n = cfg.n_robots
+        self.n = n
         self.r = float(cfg.robot_radius)
-        n = cfg.n_rays
-        self.ray_offsets = (np.zeros(1) if n == 1 else
-                            np.linspace(-cfg.ray_fov / 2, cfg.ray_fov / 2, n))
+        k = cfg.n_rays
+        self.ray_offsets = (np.zeros(1) if k == 1 else
+                            np.linspace(-cfg.ray_fov / 2, cfg.ray_fov / 2, k))
         self.ray_range = float(cfg.ray_range)
-        self.pose = np.zeros((cfg.n_robots, 3))
+        self.pose = np.zeros((n, 3))
         self.picker_xy = np.zeros((0, 2))
-        self._prev_hit = np.zeros((3, cfg.n_robots), dtype=bool)
-        self._eye = np.eye(cfg.n_robots, dtype=bool)
+        self._prev_hit = np.zeros((3, n), dtype=bool)
+        self._eye = np.eye(n, dtype=bool)
+        self._origin = np.array([layout.x0, layout.y0])
+        self._pitch = np.array([layout.tree_spacing, layout.row_spacing])
+        self._cells_max = np.array([layout.n_cols - 1, layout.n_rows - 1])
+        self._lo = np.full(2, self.r)
+        self._hi = np.array([layout.width - self.r, layout.height - self.r])
+        self._lim_tree2 = (self.r + layout.tree_radius) ** 2
+        self._lim_pick2 = (self.r + cfg.picker_radius) ** 2
+        self._lim_rob2 = (2 * self.r) ** 2
+        # static ray window per lattice cell: (n_cells, Ow, 2) tree centres
+        rows, cols = np.meshgrid(np.arange(layout.n_rows), np.arange(layout.n_cols),
+                                 indexing="ij")
+        cell_xy = np.stack([layout.x0 + cols.ravel() * layout.tree_spacing,
+                            layout.y0 + rows.ravel() * layout.row_spacing], axis=1)
+        # a robot is within half a pitch of its cell's tree; a tree it can see is
+        # within ray_range + r + tree_radius of the robot
+        reach = self.ray_range + self.r + layout.tree_radius
+        d_rows = int(np.floor(reach / layout.row_spacing + 0.5))
+        d_cols = int(np.floor(reach / layout.tree_spacing + 0.5))
+        self._window = layout.tree_xy[layout.trees_near(cell_xy, d_rows, d_cols)]
+        self._size = np.array([layout.width, layout.height])
+        self._zeros = np.zeros(n)
+        self._false = np.zeros(n, dtype=bool)
 
     def reset(self, pose: np.ndarray, picker_xy: np.ndarray) -> None:
         self.pose = np.array(pose, dtype=np.float64)
-        self.picker_xy = np.array(picker_xy, dtype=np.float64).reshape(-1, 2)
+        self.move_pickers(picker_xy)
         self._prev_hit[:] = False
 
     def move_pickers(self, picker_xy: np.ndarray) -> None:
         self.picker_xy = np.array(picker_xy, dtype=np.float64).reshape(-1, 2)
+        n_pk, n_win = len(self.picker_xy), self._window.shape[1]
+        self._dyn_shape = (n_pk + self.n, 2)
+        self._rad2 = np.concatenate([
+            np.full((self.n, n_win), self.lay.tree_radius ** 2),
+            np.full((self.n, n_pk), self.cfg.picker_radius ** 2),
+            np.full((self.n, self.n), self.r ** 2)], axis=1)
+        self._robot_cols = slice(n_win + n_pk, n_win + n_pk + self.n)
 
     def place(self, robot: int, pose: np.ndarray) -> None:
         self.pose[robot] = pose
 
+    def _cell(self, xy: np.ndarray) -> np.ndarray:
+        ij = np.rint((xy - self._origin) / self._pitch)
+        ij = np.minimum(np.maximum(ij, 0), self._cells_max).astype(np.intp)
+        return ij[:, 1] * self.lay.n_cols + ij[:, 0]
+
     # ------------------------------------------------------------------ motion
     def step(self, v: np.ndarray, w: np.ndarray, present: np.ndarray,
              dt: float) -> MotionResult:
-        lay, r = self.layout, self.r
         p = self.pose
-        theta = p[:, 2] + w * dt
-        theta = (theta + np.pi) % (2 * np.pi) - np.pi
+        theta = (p[:, 2] + w * dt + np.pi) % _TWO_PI - np.pi
         step = v * dt
-        cand = p[:, :2] + step[:, None] * np.stack([np.cos(theta), np.sin(theta)], axis=1)
         moving = (step != 0) & present
-        # walls: keep the whole footprint inside the field
-        out = ((cand[:, 0] < r) | (cand[:, 0] > lay.width - r) | (cand[:, 1] < r)
-               | (cand[:, 1] > lay.height - r))
-        # nearest lattice tree
-        ti = lay.nearest_tree(cand)
-        tc = lay.tree_xy[ti]
-        d_new = np.hypot(cand[:, 0] - tc[:, 0], cand[:, 1] - tc[:, 1])
-        d_old = np.hypot(p[:, 0] - tc[:, 0], p[:, 1] - tc[:, 1])
-        lim = r + lay.tree_radius
-        hit_tree = moving & (d_new < lim) & (d_new < d_old)
-        # pickers
-        hit_picker = np.zeros_like(moving)
-        if len(self.picker_xy):
-            lim_p = r + self.cfg.picker_radius
-            dn = np.linalg.norm(cand[:, None, :] - self.picker_xy[None], axis=2)
-            do = np.linalg.norm(p[:, None, :2] - self.picker_xy[None], axis=2)
-            hit_picker = moving & ((dn < lim_p) & (dn < do)).any(axis=1)
-        blocked = moving & (out | hit_tree | hit_picker)
-        # robots: resolve against the others' final positions (a few fixpoint passes)
-        hit_robot = np.zeros_like(moving)
-        if len(p) > 1 and moving.any():
-            other = present[None, :] & present[:, None] & ~self._eye
-            lim_r2 = (2 * r) ** 2
-            for _ in range(4):
-                fin = np.where((moving & ~blocked)[:, None], cand, p[:, :2])
-                dn = ((cand[:, None, :] - fin[None, :, :]) ** 2).sum(-1)
-                do = ((p[:, None, :2] - fin[None, :, :]) ** 2).sum(-1)
-                clash = moving & ~blocked & ((dn < lim_r2) & (dn < do) & other).any(axis=1)
-                if not clash.any():
-                    break
-                hit_robot |= clash
-                blocked |= clash
-        go = moving & ~blocked
-        dist = np.where(go, np.abs(step), 0.0)
         new = p.copy()
+        new[:, 2] = np.where(present, theta, p[:, 2])
+        if not moving.any():
+            self.pose = new
+            self._prev_hit[:] = False
+            z = self._zeros
+            return MotionResult(z, np.where(present, w, 0.0), z, self._false, self._false,
+                                self._false)
+        xy = p[:, :2]
+        cand = xy + step[:, None] * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        blocked = ((cand < self._lo) | (cand > self._hi)).any(axis=1)
+        # nearest lattice tree
+        tree = self.lay.tree_xy[self._cell(cand)]
+        dn = cand - tree
+        dn2 = (dn * dn).sum(axis=1)
+        hit_tree = dn2 < self._lim_tree2
+        if hit_tree.any():
+            do = xy - tree
+            hit_tree &= dn2 < (do * do).sum(axis=1)
+        hit_picker = self._false
+        if len(self.picker_xy):
+            dn = cand[:, None, :] - self.picker_xy[None]
+            dn2 = (dn * dn).sum(axis=2)
+            close = dn2 < self._lim_pick2
+            if close.any():
+                do = xy[:, None, :] - self.picker_xy[None]
+                hit_picker = (close & (dn2 < (do * do).sum(axis=2))).any(axis=1)
+        hit_tree &= moving
+        hit_picker = hit_picker & moving
+        blocked = moving & (blocked | hit_tree | hit_picker)
+        hit_robot = self._false
+        if self.n > 1:
+            hit_robot = self._robot_clashes(xy, cand, moving, blocked, present)
+            blocked |= hit_robot
+        go = moving & ~blocked
         new[go, :2] = cand[go]
-        new[present, 2] = theta[present]
         self.pose = new
         hits = np.stack([hit_tree, hit_robot, hit_picker])
         rising = hits & ~self._prev_hit
         self._prev_hit = hits
-        return MotionResult(
-            v=np.where(go, v, 0.0), w=np.where(present, w, 0.0), distance=dist,
-            hit_tree=rising[0], hit_robot=rising[1], hit_picker=rising[2],
-        )
+        return MotionResult(v=np.where(go, v, 0.0), w=np.where(present, w, 0.0),
+                            distance=np.where(go, np.abs(step), 0.0), hit_tree=rising[0],
+                            hit_robot=rising[1], hit_picker=rising[2])
+
+    def _robot_clashes(self, xy, cand, moving, blocked, present) -> np.ndarray:
+        """Robots whose move would bring them into contact with another robot's final
+        position (a few fixpoint passes, since blocking one robot changes its final
+        position)."""
+        hit = self._false
+        lim = self._lim_rob2
+        fin = np.where((moving & ~blocked)[:, None], cand, xy)
+        dn = cand[:, None, :] - fin[None, :, :]
+        dn2 = (dn * dn).sum(axis=2)
+        pair = present[None, :] & ~self._eye
+        if not ((dn2 < lim) & pair).any():
+            return hit
+        hit = np.zeros(self.n, dtype=bool)
+        for _ in range(self.n):
+            fin = np.where((moving & ~blocked & ~hit)[:, None], cand, xy)
+            dn = cand[:, None, :] - fin[None, :, :]
+            dn2 = (dn * dn).sum(axis=2)
+            do = xy[:, None, :] - fin[None, :, :]
+            clash = moving & ~blocked & ~hit & (
+                (dn2 < lim) & (dn2 < (do * do).sum(axis=2)) & pair).any(axis=1)
+            if not clash.any():
+                break
+            hit = hit | clash
+        return hit
 
     # ------------------------------------------------------------------ sensing
     def proximity(self, present: np.ndarray) -> np.ndarray:
-        lay, r, rng = self.layout, self.r, self.ray_range
         p = self.pose
-        n = len(p)
-        ang = p[:, 2:3] + self.ray_offsets[None, :]  # (R, K)
-        dx, dy = np.cos(ang), np.sin(ang)
-        # obstacles per robot: lattice trees nearby, pickers, other robots
-        ti = lay.trees_near(p[:, :2])
-        centres = [lay.tree_xy[ti]]  # (R, Ot, 2)
-        radii = [np.full(ti.shape, lay.tree_radius)]
-        if len(self.picker_xy):
-            centres.append(np.broadcast_to(self.picker_xy, (n,) + self.picker_xy.shape))
-            radii.append(np.full((n, len(self.picker_xy)), self.cfg.picker_radius))
-        if n > 1:
-            centres.append(np.broadcast_to(p[:, :2], (n, n, 2)))
-            rr = np.where(self._eye | ~present[None, :], -1.0, r)  # self / absent: no hit
-            radii.append(rr)
-        c = np.concatenate(centres, axis=1) - p[:, None, :2]  # (R, O, 2)
-        rad = np.concatenate(radii, axis=1)  # (R, O)
-        b = dx[:, :, None] * c[:, None, :, 0] + dy[:, :, None] * c[:, None, :, 1]  # (R,K,O)
-        c2 = (c ** 2).sum(-1) - rad ** 2  # (R, O)
+        xy = p[:, :2]
+        ang = p[:, 2:3] + self.ray_offsets  # (R, K)
+        dirs = np.empty(ang.shape + (2,))
+        np.cos(ang, out=dirs[..., 0])
+        np.sin(ang, out=dirs[..., 1])
+        # obstacles: the static tree window of the robot's cell, pickers, robots
+        cen = np.concatenate([self._window[self._cell(xy)],
+                              np.broadcast_to(self._dyn_xy(xy), (self.n,) + self._dyn_shape)],
+                             axis=1)
+        rel = cen - xy[:, None, :]  # (R, O, 2)
+        rad2 = self._rad2.copy()
+        if self.n > 1:
+            rad2[:, self._robot_cols] = np.where(self._eye | ~present[None, :], -1.0,
+                                                 self.r * self.r)
+        b = dirs @ rel.transpose(0, 2, 1)  # (R, K, O)
+        c2 = (rel * rel).sum(axis=2) - rad2  # (R, O)
         disc = b * b - c2[:, None, :]
-        valid = (disc >= 0) & (b > 0) & (rad[:, None, :] > 0)
-        t = np.where(valid, b - np.sqrt(np.where(valid, disc, 0.0)), np.inf)
-        hit = t.min(axis=2)
+        ok = (disc >= 0) & (b > 0) & (rad2 > 0)[:, None, :]
+        hit = np.where(ok, b - np.sqrt(np.abs(disc)), np.inf).min(axis=2)
         # field edges
-        with np.errstate(divide="ignore"):
-            tx = np.where(dx > 0, (lay.width - p[:, 0:1]) / dx,
-                          np.where(dx < 0, -p[:, 0:1] / dx, np.inf))
-            ty = np.where(dy > 0, (lay.height - p[:, 1:2]) / dy,
-                          np.where(dy < 0, -p[:, 1:2] / dy, np.inf))
-        hit = np.minimum(hit, np.minimum(tx, ty))
-        return np.clip(hit - r, 0.0, rng)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lim = np.where(dirs > 0, (self._size - xy[:, None, :]) / dirs,
+                           -xy[:, None, :] / dirs)
+        lim[dirs == 0] = np.inf
+        hit = np.minimum(hit, lim.min(axis=2))
+        return np.minimum(np.maximum(hit - self.r, 0.0), self.ray_range)
+
+    def _dyn_xy(self, xy: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.picker_xy, xy]) if len(self.picker_xy) else xy
 
     def close(self) -> None:
         pass

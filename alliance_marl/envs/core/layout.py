@@ -8,6 +8,7 @@ the first row, alley ``n_rows`` above the last. Numpy only.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +62,15 @@ class Layout:
         """Alley index (0 .. n_rows) of the lane containing y."""
         a = np.floor((np.asarray(y) - self.y0) / self.row_spacing) + 1
         return np.clip(a, 0, self.n_rows).astype(np.int64)
+
+    def alley_index(self, y: float) -> int:
+        """Scalar :meth:`alley_of`."""
+        a = math.floor((y - self.y0) / self.row_spacing) + 1
+        return min(max(a, 0), self.n_rows)
+
+    def alley_centre(self, alley: int) -> float:
+        """Scalar :meth:`alley_y`."""
+        return self.y0 + (alley - 0.5) * self.row_spacing
 
     def nearest_tree(self, xy: np.ndarray) -> np.ndarray:
         """Index of the lattice tree nearest to each point ``xy (N, 2)`` -> ``(N,)``."""

@@ -21,6 +21,8 @@ All inputs are what the robot senses (GPS, compass, proximity rays) plus the map
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 ARC_THRESHOLD = 0.6  # [rad] heading error above which the robot arcs slowly
@@ -36,101 +38,108 @@ OVERTAKE_TIME = 6.0  # [s] time spent in the opposite lane to pass a stopped obs
 
 
 class Navigator:
-    """Vectorised lane router + Bug0 for ``R`` robots on a :class:`Layout`."""
+    """Lane router + Bug0 for ``R`` robots on a :class:`Layout`.
+
+    The per-robot routing is a short scalar computation, so it runs as a plain loop
+    over the moving robots (numpy's per-call overhead would dominate on a handful of
+    robots); nothing in it is pairwise.
+    """
 
     def __init__(self, layout, n: int, ray_offsets: np.ndarray, dt: float) -> None:
         self.lay = layout
-        self.ray_offsets = ray_offsets
         self.dt = dt
-        half = np.abs(ray_offsets).max() / 2 + 1e-9 if len(ray_offsets) else 0.0
-        self.front = np.abs(ray_offsets) <= half
-        self.left = ray_offsets > 0
-        self.right = ray_offsets < 0
-        self.wait = np.zeros(n)
-        self.avoid_left = np.zeros(n)
-        self.turn = np.ones(n)
-        self.overtake_left = np.zeros(n)
+        offs = np.asarray(ray_offsets, dtype=float)
+        half = np.abs(offs).max() / 2 + 1e-9 if len(offs) else 0.0
+        self.front = np.flatnonzero(np.abs(offs) <= half).tolist()
+        self.left = np.flatnonzero(offs > 0).tolist()
+        self.right = np.flatnonzero(offs < 0).tolist()
+        self.n = n
+        self.reset()
 
     def reset(self) -> None:
-        self.wait[:] = 0.0
-        self.avoid_left[:] = 0.0
-        self.overtake_left[:] = 0.0
+        n = self.n
+        self.wait = [0.0] * n
+        self.avoid_left = [0.0] * n
+        self.overtake_left = [0.0] * n
+        self.turn = [1.0] * n
 
-    def waypoint(self, xy: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Next lane point to aim at ``(R, 2)`` and whether it is the goal itself."""
+    def waypoint(self, x: float, y: float, gx: float, gy: float) -> tuple[float, float, bool]:
+        """Next lane point to aim at, and whether it is the goal itself."""
         lay = self.lay
-        x, y = xy[:, 0], xy[:, 1]
-        gx, gy = goal[:, 0], goal[:, 1]
-        ra, ga = lay.alley_of(y), lay.alley_of(gy)
-        r_in, g_in = lay.in_rows_band(x), lay.in_rows_band(gx)
+        lo, hi = lay.rows_x_band
         xl, xr = lay.headland_x
-        # headland side used to leave / enter the rows
-        cost_l = np.abs(x - xl) + np.abs(gx - xl)
-        cost_r = np.abs(x - xr) + np.abs(gx - xr)
-        side_goal = np.where(cost_l <= cost_r, xl, xr)
-        side_here = np.where(np.abs(x - xl) <= np.abs(x - xr), xl, xr)
-        ya_r, ya_g = lay.alley_y(ra), lay.alley_y(ga)
-        wx, wy = gx.copy(), gy.copy()
-        # in the rows, goal elsewhere: leave along this alley
-        leave = r_in & ((ra != ga) | ~g_in)
-        wx = np.where(leave, side_goal, wx)
-        wy = np.where(leave, ya_r, wy)
-        # in a headland, goal in the rows: go to the goal alley's mouth on this side
-        at_mouth = np.abs(y - ya_g) < 0.6
-        enter = ~r_in & g_in & ~at_mouth
-        wx = np.where(enter, side_here, wx)
-        wy = np.where(enter, ya_g, wy)
-        # in a headland, goal in the other headland: cross through the nearest alley
-        cross = ~r_in & ~g_in & (np.abs(side_here - np.where(gx < (xl + xr) / 2, xl, xr)) > 1)
-        wx = np.where(cross, np.where(side_here == xl, xr, xl), wx)
-        wy = np.where(cross, ya_r, wy)
-        return np.stack([wx, wy], axis=1), ~(leave | enter | cross)
+        ra, ga = lay.alley_index(y), lay.alley_index(gy)
+        r_in, g_in = lo < x < hi, lo < gx < hi
+        if r_in and (ra != ga or not g_in):  # leave along this alley
+            side = xl if abs(x - xl) + abs(gx - xl) <= abs(x - xr) + abs(gx - xr) else xr
+            return side, lay.alley_centre(ra), False
+        if not r_in:
+            here = xl if abs(x - xl) <= abs(x - xr) else xr
+            if g_in:
+                ya = lay.alley_centre(ga)
+                if abs(y - ya) >= 0.6:  # go to the goal alley's mouth on this side
+                    return here, ya, False
+            elif abs(here - (xl if gx < (xl + xr) / 2 else xr)) > 1:  # other headland
+                return (xr if here == xl else xl), lay.alley_centre(ra), False
+        return gx, gy, True
 
     def command(self, xy: np.ndarray, heading: np.ndarray, goal: np.ndarray,
                 prox: np.ndarray, v_max: np.ndarray, w_max: np.ndarray,
                 stop_radius: np.ndarray, moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Commands ``(v, ω)`` of shape ``(R,)``; robots with ``moving`` False get 0."""
-        wp, final = self.waypoint(xy, goal)
-        d = wp - xy
-        adx, ady = np.abs(d[:, 0]), np.abs(d[:, 1])
-        along_x = adx >= ady  # travelling along an alley (x) or a headland (y)
-        sx, sy = np.sign(d[:, 0]), np.sign(d[:, 1])
-        off = np.where(self.overtake_left > 0, -LANE_OFFSET, LANE_OFFSET)
-        lane_x = np.where(along_x, xy[:, 0] + sx * np.minimum(LOOKAHEAD, adx),
-                          wp[:, 0] + sy * off)
-        lane_y = np.where(along_x, wp[:, 1] - sx * off,
-                          xy[:, 1] + sy * np.minimum(LOOKAHEAD, ady))
-        goal_dist = np.hypot(goal[:, 0] - xy[:, 0], goal[:, 1] - xy[:, 1])
-        near_goal = final & (goal_dist < LOOKAHEAD)
-        aim_x = np.where(near_goal, goal[:, 0], lane_x)
-        aim_y = np.where(near_goal, goal[:, 1], lane_y)
-        err = np.arctan2(aim_y - xy[:, 1], aim_x - xy[:, 0]) - heading
-        err = (err + np.pi) % (2 * np.pi) - np.pi
-        w = np.clip(TURN_GAIN * err, -w_max, w_max)
-        v = v_max * np.where(np.abs(err) > ARC_THRESHOLD, 0.2 * np.maximum(np.cos(err), 0), 1.0)
-        v = np.minimum(v, APPROACH_GAIN * goal_dist + 0.05)
-        if prox.shape[1]:
-            front = prox[:, self.front].min(axis=1)
-            blocked = moving & (front < AVOID_DIST) & (front < goal_dist)
-            self.wait = np.where(blocked, self.wait + self.dt, 0.0)
-            late = (self.wait > WAIT_BEFORE_AVOID) & (self.avoid_left <= 0)
-            overtaking = self.overtake_left > 0
-            self.overtake_left = np.where(late & ~overtaking, OVERTAKE_TIME,
-                                          np.maximum(self.overtake_left - self.dt, 0.0))
-            self.wait = np.where(late & ~overtaking, 0.0, self.wait)
-            start = late & overtaking
-            if start.any():
-                lsum = prox[:, self.left].sum(axis=1)
-                rsum = prox[:, self.right].sum(axis=1)
-                self.turn = np.where(start, np.where(lsum >= rsum, 1.0, -1.0), self.turn)
-                self.avoid_left = np.where(start, AVOID_HOLD, self.avoid_left)
-                self.wait = np.where(start, 0.0, self.wait)
-            avoiding = self.avoid_left > 0
-            self.avoid_left = np.maximum(self.avoid_left - self.dt, 0.0)
-            v = np.where(blocked & ~avoiding, 0.0, v)
-            w = np.where(blocked & ~avoiding, 0.0, w)
-            v = np.where(avoiding, np.where(front > 0.1, AVOID_SPEED * v_max, 0.0), v)
-            w = np.where(avoiding, self.turn * w_max, w)
-        arrived = goal_dist <= stop_radius
-        ok = moving & ~arrived
-        return np.where(ok, v, 0.0), np.where(ok, w, 0.0)
+        n = len(xy)
+        v_out = [0.0] * n
+        w_out = [0.0] * n
+        xy_l, hd_l, goal_l = xy.tolist(), heading.tolist(), goal.tolist()
+        prox_l = prox.tolist()
+        vmax_l, wmax_l, stop_l = v_max.tolist(), w_max.tolist(), stop_radius.tolist()
+        dt = self.dt
+        for i in np.flatnonzero(moving).tolist():
+            x, y = xy_l[i]
+            gx, gy = goal_l[i]
+            goal_dist = math.hypot(gx - x, gy - y)
+            if goal_dist <= stop_l[i]:
+                self.wait[i] = 0.0
+                continue
+            wx, wy, final = self.waypoint(x, y, gx, gy)
+            dx, dy = wx - x, wy - y
+            off = -LANE_OFFSET if self.overtake_left[i] > 0 else LANE_OFFSET
+            if abs(dx) >= abs(dy):  # along an alley: keep right of the centre line
+                sx = math.copysign(1.0, dx) if dx else 0.0
+                ax, ay = x + sx * min(LOOKAHEAD, abs(dx)), wy - sx * off
+            else:  # along a headland
+                sy = math.copysign(1.0, dy) if dy else 0.0
+                ax, ay = wx + sy * off, y + sy * min(LOOKAHEAD, abs(dy))
+            if final and goal_dist < LOOKAHEAD:
+                ax, ay = gx, gy
+            err = math.atan2(ay - y, ax - x) - hd_l[i]
+            err = (err + math.pi) % (2 * math.pi) - math.pi
+            wm, vm = wmax_l[i], vmax_l[i]
+            w = max(-wm, min(wm, TURN_GAIN * err))
+            v = vm if abs(err) <= ARC_THRESHOLD else vm * 0.2 * max(math.cos(err), 0.0)
+            v = min(v, APPROACH_GAIN * goal_dist + 0.05)
+            rays = prox_l[i]
+            if rays:
+                front = min(rays[k] for k in self.front)
+                blocked = front < AVOID_DIST and front < goal_dist
+                self.wait[i] = self.wait[i] + dt if blocked else 0.0
+                late = self.wait[i] > WAIT_BEFORE_AVOID and self.avoid_left[i] <= 0
+                if late and self.overtake_left[i] <= 0:
+                    self.overtake_left[i] = OVERTAKE_TIME
+                    self.wait[i] = 0.0
+                elif late:
+                    lsum = sum(rays[k] for k in self.left)
+                    rsum = sum(rays[k] for k in self.right)
+                    self.turn[i] = 1.0 if lsum >= rsum else -1.0
+                    self.avoid_left[i] = AVOID_HOLD
+                    self.wait[i] = 0.0
+                else:
+                    self.overtake_left[i] = max(self.overtake_left[i] - dt, 0.0)
+                if self.avoid_left[i] > 0:
+                    self.avoid_left[i] = max(self.avoid_left[i] - dt, 0.0)
+                    v = AVOID_SPEED * vm if front > 0.1 else 0.0
+                    w = self.turn[i] * wm
+                elif blocked:
+                    v = w = 0.0
+            v_out[i], w_out[i] = v, w
+        return np.array(v_out), np.array(w_out)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 UNPUBLISHED, WAITING, LOADING, DONE = 0, 1, 2, 3
+_NONE = np.zeros(0, dtype=np.int64)
 
 
 class TaskTable:
@@ -100,7 +101,9 @@ class Pickers:
         self.side = side
         self.direction = np.where(rng.random(p) < 0.5, -1, 1)
         self.baskets_left = np.full(p, cfg.baskets_per_picker, dtype=np.int64)
-        self.fill_left = self._draw_fill(p)  # [s] remaining fill time (nan = waiting)
+        self.t = 0.0
+        self.fill_end = self._draw_fill(p)  # [s] sim time the current basket fills
+        self.next_full = float(self.fill_end.min()) if p else np.inf
         self.waiting_task = np.full(p, -1, dtype=np.int64)
         self.xy = np.zeros((p, 2))
         self.pickup_xy = np.zeros((p, 2))
@@ -128,17 +131,23 @@ class Pickers:
         self.pickup_xy[idx, 0] = x
         self.pickup_xy[idx, 1] = ya
 
-    def step(self, dt: float) -> np.ndarray:
-        """Advance filling by ``dt``; returns the pickers whose basket just filled."""
-        if self.n == 0:
-            return np.zeros(0, dtype=np.int64)
-        filling = (self.waiting_task < 0) & (self.baskets_left > 0)
-        self.fill_left[filling] -= dt
-        return np.flatnonzero(filling & (self.fill_left <= 1e-9))
+    def fill_left(self, t: float) -> np.ndarray:
+        """Remaining fill time per picker [s] (inf while waiting or done)."""
+        return self.fill_end - t
+
+    def step(self, t: float) -> np.ndarray:
+        """Pickers whose basket is full at sim time ``t`` (event-driven: O(1) between
+        events)."""
+        self.t = t
+        if t + 1e-9 < self.next_full:
+            return _NONE
+        return np.flatnonzero(self.fill_end <= t + 1e-9)
 
     def basket_published(self, picker: np.ndarray, task_ids: np.ndarray) -> None:
         self.waiting_task[picker] = task_ids
         self.baskets_left[picker] -= 1
+        self.fill_end[picker] = np.inf
+        self.next_full = float(self.fill_end.min())
 
     def basket_collected(self, picker: int) -> None:
         """The picker's basket was taken: move along the row and start the next one."""
@@ -153,7 +162,8 @@ class Pickers:
                 c = self.col[picker] + self.direction[picker] * adv
             self.col[picker] = int(np.clip(c, 0, self.cfg.trees_per_row - 1))
             self._place(np.array([picker]))
-        self.fill_left[picker] = self._draw_fill(1)[0]
+        self.fill_end[picker] = self.t + self._draw_fill(1)[0]
+        self.next_full = float(self.fill_end.min())
 
     def draw_amounts(self, k: int) -> np.ndarray:
         return self.rng.integers(self.cfg.amount_min, self.cfg.amount_max + 1, size=k)

@@ -30,7 +30,7 @@ from alliance_marl.envs.core.faults import Faults
 from alliance_marl.envs.core.layout import Layout
 from alliance_marl.envs.core.metrics import episode_metrics, recovery_times
 from alliance_marl.envs.core.navigation import Navigator
-from alliance_marl.envs.core.tasks import DONE, LOADING, WAITING, Pickers, TaskTable
+from alliance_marl.envs.core.tasks import WAITING, Pickers, TaskTable
 from alliance_marl.envs.obs_layout import (
     PHASE_AT_BASE,
     PHASE_COLLECTING,
@@ -70,6 +70,7 @@ class OrchardWorld:
         self.stop_task = np.full(n, 0.5 * cfg.pickup_radius)
         self.stop_base = np.full(n, 0.5 * cfg.base_radius)
         self.nav = Navigator(self.layout, n, self.ray_offsets, cfg.dt)
+        self._all = np.ones(n, dtype=bool)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -169,7 +170,7 @@ class OrchardWorld:
         chosen target was masked out (treated as idle); ``twist (R, 2)`` normalised
         (v, ω) in velocity mode; ``pose``/``prox`` what the robots sensed (the last
         observation). Returns this step's reward terms."""
-        cfg, dt = self.cfg, self.cfg.dt
+        dt = self.cfg.dt
         self.t = round(self.t + dt, 9)
         self.k += 1
         t = self.t
@@ -210,8 +211,8 @@ class OrchardWorld:
         res = self.backend.step(v, w, self.present, dt)
         self.v_ach, self.w_ach = res.v, res.w
         self.odometry += res.distance
-        hits = np.stack([res.hit_tree, res.hit_robot, res.hit_picker])
-        if hits.any():
+        if res.hit_tree.any() or res.hit_robot.any() or res.hit_picker.any():
+            hits = np.stack([res.hit_tree, res.hit_robot, res.hit_picker])
             self.collisions += hits
             per_robot_ev[2] += hits.sum(0)
             ev["collision"] += float(hits.sum())
@@ -223,11 +224,10 @@ class OrchardWorld:
         self._phase_update(free, self.phase != phase_before)
 
         # ---- bookkeeping
-        dep = self.present & ~self.faults.failed
-        self.deployed_time[dep] += dt
-        self.idle_time[dep & (self.target_kind == TARGET_NONE)] += dt
-        st = self.tasks.state[: self.tasks.n]
-        ev["picker_wait"] = float(((st == WAITING) | (st == LOADING)).sum()) * dt
+        dep = self.present & ~self.faults.failed if self.faults.any_fault else self._all
+        self.deployed_time += dep * dt
+        self.idle_time += (dep & (self.target_kind == TARGET_NONE)) * dt
+        ev["picker_wait"] = (self.tasks.n - self.tasks.n_completed) * dt  # baskets waiting
 
         self._broadcast(t)
         self._deliver(t)
@@ -250,10 +250,11 @@ class OrchardWorld:
         cfg = self.cfg
         xy = self.backend.pose[:, :2]
         tk = free & (self.target_kind == TARGET_TASK)
+        if tk.any():
+            d = xy - self.tasks.pickup[np.where(tk, self.target_id, 0)]
+            tk &= (d * d).sum(axis=1) <= cfg.pickup_radius ** 2
         for r in np.flatnonzero(tk):
             j = self.target_id[r]
-            if np.hypot(*(xy[r] - self.tasks.pickup[j])) > cfg.pickup_radius:
-                continue
             if self.tasks.state[j] != WAITING:  # sensor: the basket is gone
                 self.known[r, j] = False
                 self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
@@ -266,12 +267,13 @@ class OrchardWorld:
             self.busy_left[r] = self.load_time[r]
             self.busy_task[r] = j
         bk = free & (self.target_kind == TARGET_BASE) & (self.load > 0)
-        for r in np.flatnonzero(bk):
-            b = self.target_id[r]
-            if np.hypot(*(xy[r] - self.layout.base_xy[b])) <= cfg.base_radius:
+        if bk.any():
+            d = xy - self.layout.base_xy[np.where(bk, self.target_id, 0)]
+            bk &= (d * d).sum(axis=1) <= cfg.base_radius ** 2
+            for r in np.flatnonzero(bk):
                 self.phase[r] = PHASE_UNLOADING
                 self.busy_left[r] = self.unload_time[r]
-                self.busy_task[r] = b
+                self.busy_task[r] = self.target_id[r]
 
     def _busy_timers(self, t: float, dt: float) -> None:
         working = self.faults.active & ((self.phase == PHASE_LOADING)
@@ -325,7 +327,7 @@ class OrchardWorld:
     # ------------------------------------------------------------------ tasks
     def _publish(self, t: float) -> None:
         tasks, pk, r = self.tasks, self.pickers, self.n
-        full = pk.step(self.cfg.dt)
+        full = pk.step(t)
         if len(full):
             ids = tasks.publish(t, pk.pickup_xy[full], pk.draw_amounts(len(full)), full)
             pk.basket_published(full, ids)
