@@ -280,6 +280,46 @@ class OrchardEnv(ParallelEnv):
         tasks = np.stack([tk.state, tk.pickup[:, 0], tk.pickup[:, 1], tk.amount, age], axis=1)
         return np.concatenate([rob.ravel(), tasks.ravel(), [wd.t]]).astype(np.float32)
 
+    def oracle_state(self) -> dict[str, np.ndarray | float]:
+        """Structured global state for centralised / oracle baselines (never used by
+        decentralised policies). Copies of the true world state:
+
+        ``time`` [s]; ``robot_xy (R, 2)``, ``robot_heading (R,)``, ``robot_load``,
+        ``robot_capacity``, ``robot_threshold``, ``robot_v_max`` (after slowdowns),
+        ``robot_status`` (STATUS_*), ``robot_phase``, ``robot_target_kind``,
+        ``robot_target_id``, ``robot_busy_left``; ``task_id (N,)``, ``task_state``
+        (0 unpublished, 1 waiting, 2 loading, 3 done), ``task_xy (N, 2)`` pickup points,
+        ``task_amount``, ``task_t_publish`` for the N published tasks; ``base_xy (B, 2)``;
+        ``work_done`` (every basket published and collected)."""
+        wd = self.world
+        n = wd.tasks.n
+        return {
+            "time": wd.t,
+            "robot_xy": wd.backend.pose[:, :2].copy(),
+            "robot_heading": wd.backend.pose[:, 2].copy(),
+            "robot_load": wd.load.copy(),
+            "robot_capacity": wd.capacity.copy(),
+            "robot_threshold": wd.threshold.copy(),
+            "robot_v_max": wd.v_max0 * wd.faults.speed_factor,
+            "robot_status": wd.faults.status.copy(),
+            "robot_phase": wd.phase.copy(),
+            "robot_target_kind": wd.target_kind.copy(),
+            "robot_target_id": wd.target_id.copy(),
+            "robot_busy_left": wd.busy_left.copy(),
+            "task_id": np.arange(n),
+            "task_state": wd.tasks.state[:n].copy(),
+            "task_xy": wd.tasks.pickup[:n].copy(),
+            "task_amount": wd.tasks.amount[:n].copy(),
+            "task_t_publish": wd.tasks.t_publish[:n].copy(),
+            "base_xy": wd.layout.base_xy.copy(),
+            "work_done": bool(wd.work_done),
+        }
+
+    def slot_tasks(self, agent: str) -> np.ndarray:
+        """Task id held in each of ``agent``'s task slots in its last observation
+        (-1 = empty). The same ids appear in the observation's ``T_ID`` column."""
+        return self._slots[self._index[agent]].copy()
+
     @property
     def state_space(self) -> spaces.Box:
         n = self.config.n_robots * 8 + self.world.tasks_capacity * 5 + 1
