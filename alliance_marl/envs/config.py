@@ -326,8 +326,9 @@ class OrchardConfig:
     """Axle length L [m] (v_R = v + ωL/2, v_L = v − ωL/2)."""
     capacity: float | tuple[float, ...] = 60
     """Load capacity [apples], per robot."""
-    threshold: float | tuple[float, ...] = 40
-    """Load at or above which the robot may return to base [apples], per robot."""
+    threshold: float | tuple[float, ...] = 35
+    """Load at or above which the robot may return to base [apples], per robot. Must
+    be ``<= capacity - largest basket + 1`` so that a robot below it fits any basket."""
     load_time: float | tuple[float, ...] = 8.0
     """Time to load a basket [s], per robot."""
     unload_time: float | tuple[float, ...] = 12.0
@@ -427,6 +428,16 @@ class OrchardConfig:
         if self.amount_max > cap.min():
             _fail(s, "amount_max", self.amount_max,
                   f"<= the smallest robot capacity {cap.min()} (a basket loads whole)")
+        biggest = max([self.amount_max] + [int(it[3]) for it in self.schedule
+                                           if len(it) == 4 and isinstance(it[3], int)])
+        # below its threshold a robot may not return, so it must fit any basket
+        stuck = np.flatnonzero(thr > cap - biggest + 1)
+        if stuck.size:
+            i = int(stuck[0])
+            _fail(s, "threshold", self.threshold,
+                  f"<= capacity - largest basket + 1 for every robot (robot {i}: "
+                  f"{thr[i]} > {cap[i]} - {biggest} + 1); otherwise a robot below its "
+                  "threshold could hold a load no basket fits and never return")
         w, h = self.field_size
         for i, b in enumerate(self.bases or ()):
             if len(b) != 2 or not (0 <= b[0] <= w and 0 <= b[1] <= h):

@@ -37,10 +37,17 @@ def list_policies() -> list[str]:
     return sorted(_FACTORIES)
 
 
+ALLIANCE_PRESET = {"rate_jitter": 0.3}
+"""Defaults of the registered ``alliance`` policy on top of :class:`AlliancePolicy`'s:
+each robot's δ rates get a per-robot factor drawn from its seed (±30 %), which breaks
+the symmetry between identical robots that claim a task on the same step (SPEC §2).
+Pass ``rate_jitter=0.0`` for unjittered rates."""
+
+
 def _alliance(env: Any, **kw: Any) -> TeamPolicy:
     from alliance_marl.policies.alliance.policy import AlliancePolicy
 
-    return AlliancePolicy.from_env(env, **kw)
+    return AlliancePolicy.from_env(env, **{**ALLIANCE_PRESET, **kw})
 
 
 register_policy("alliance", _alliance)

@@ -22,6 +22,7 @@ from alliance_marl.envs.config import (
 @pytest.mark.parametrize("kw, field", [
     ({"capacity": 10, "threshold": 20, "amount_max": 10, "amount_min": 5}, "threshold"),
     ({"threshold": 0}, "threshold"),
+    ({"capacity": 60, "threshold": 50, "amount_max": 25}, "threshold"),
     ({"v_max": -1.0}, "v_max"),
     ({"v_max": (1.0, 1.0)}, "v_max"),  # 3 robots
     ({"load_time": 0}, "load_time"),
@@ -112,8 +113,8 @@ def test_actions_outside_the_space_raise_naming_the_agent():
 
 
 def test_per_robot_fields_for_heterogeneous_teams():
-    env = orchard_v0.parallel_env("small", n_robots=3, capacity=(30, 40, 50),
-                                  threshold=(20, 20, 25), v_max=(1.0, 0.5, 0.8))
+    env = orchard_v0.parallel_env("small", n_robots=3, capacity=(30, 40, 50), amount_max=10,
+                                  amount_min=5, threshold=(20, 20, 25), v_max=(1.0, 0.5, 0.8))
     obs, _ = env.reset(seed=0)
     assert [obs[a]["self"][6] for a in env.agents] == [30, 40, 50]
     assert [round(float(obs[a]["self"][14]), 3) for a in env.agents] == [1.0, 0.5, 0.8]

@@ -13,7 +13,7 @@ from tests.conftest import masked_random_actions
 CASES = [
     ("small", {}),
     ("small", {"action_mode": "velocity"}),
-    ("default", {"loss_prob": 0.3, "capacity": (40, 60, 80), "threshold": (25, 40, 60)}),
+    ("default", {"loss_prob": 0.3, "capacity": (40, 60, 80), "threshold": (16, 30, 56)}),
     ("default", {"faults": [{"kind": "fail", "robot": 0, "at": 200.0},
                             {"kind": "join", "robot": 2, "at": 100.0}],
                  "mttf": 600.0, "mttr": 30.0}),

@@ -63,7 +63,7 @@ def test_passing_robot_claiming_another_task_does_not_load():
 
 
 def test_no_partial_load_and_mask_is_capacity_feedback():
-    env = make(n_robots=1, capacity=30, threshold=30, amount_max=20,
+    env = make(n_robots=1, capacity=30, threshold=11, amount_max=20,
                schedule=((0.0, 9.0, 8.0, 20), (0.0, 15.0, 8.0, 20)),
                start_poses=((3.0, 7.5, 0.0),))
     def policy(o):

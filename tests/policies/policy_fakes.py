@@ -146,7 +146,7 @@ class TinyRadio:
             t = round(step * DT, 10)
             inbox, outbox = outbox, []
             targets = []
-            for i, c in enumerate(self.controllers):
+            for c in self.controllers:
                 tasks = [] if done_by is not None else [self.task_id]
                 obs = make_obs(t, tasks, n_slots=1, inbox=inbox)
                 targets.append(c.act(obs))

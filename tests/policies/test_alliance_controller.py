@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from .policy_fakes import Msg, Task, make_controller, make_obs, times
 
 from alliance_marl.envs.obs_layout import (
     FINISHED,
-    PHASE_AT_PICKUP,
     PHASE_COLLECTING,
     PHASE_LOAD_DONE,
     PHASE_LOADING,
+    PHASE_UNLOAD_DONE,
     PHASE_WORKING,
     STATUS_STALLED,
     TYPE_COLLECTION,
     TYPE_TIMED,
 )
+
+from .policy_fakes import Msg, Task, make_controller, make_obs, times
 
 
 def test_targets_follow_slots_and_bases_even_with_gaps():
@@ -67,14 +68,15 @@ def test_busy_loading_holds_the_set_then_own_finished_closes_it():
     assert c.motivation.counts["finished"] == 1
 
 
-def test_orchard_holds_on_idle_only_mask_timed_env_resets():
-    # orchard (bases): arriving at the pickup with an idle-only mask keeps the claim
-    c = make_controller(n_slots=2, n_bases=1, delta_fast=100.0)
-    for t in times(10):
-        c.act(make_obs(t, [7], n_slots=2, n_bases=1, mask=[1, 1, 0, 0]))
-    for t in times(5, start=10):
-        assert c.act(make_obs(t, [7], n_slots=2, n_bases=1, mask=[1, 0, 0, 0],
-                              phase=PHASE_AT_PICKUP)) == 1
+def test_idle_only_mask_after_finishing_drops_the_claim_unless_held():
+    # orchard UNLOAD_DONE: load 0, base no longer applicable -> the return set ends
+    for hold, expected in ((False, 0), (True, 3)):
+        c = make_controller(n_slots=2, n_bases=1, delta_fast=100.0, hold_on_idle_mask=hold)
+        for t in times(10):
+            a = c.act(make_obs(t, [], n_slots=2, n_bases=1, mask=[1, 0, 0, 1]))
+        assert a == 3
+        assert c.act(make_obs(1.0, [], n_slots=2, n_bases=1, mask=[1, 0, 0, 0],
+                              phase=PHASE_UNLOAD_DONE)) == expected
     # timed tasks (thesis model): the feedback window resets the motivation (SPEC §5)
     c = make_controller(n_slots=2, delta_fast=100.0)
     for t in times(10):
@@ -111,7 +113,7 @@ def test_teammate_attempts_are_monitored():
     (a1,) = log.closed(robot=1)
     assert (a1.start, a1.end, a1.outcome) == (0.4, 2.2, "finished")
     (a2,) = log.closed(robot=2)
-    assert a2.outcome == "silent" and a2.start == pytest.approx(0.9) and a2.end == pytest.approx(0.9)
+    assert (a2.outcome, a2.start, a2.end) == ("silent", 0.9, 0.9)
     assert log.durations(robot=1).tolist() == pytest.approx([1.8])
 
 

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 import yaml
-from .policy_fakes import make_obs
 
 from alliance_marl.envs.obs_layout import TYPE_COLLECTION, TYPE_RETURN
 from alliance_marl.policies.alliance import (
@@ -24,6 +23,8 @@ from alliance_marl.policies.alliance import (
     register_behaviour,
 )
 from alliance_marl.policies.alliance.behaviours import build_behaviours
+
+from .policy_fakes import make_obs
 
 K = (TYPE_COLLECTION, 3)
 
@@ -76,7 +77,7 @@ def test_params_reject_bad_values(kw, msg):
 def test_options_validation_and_record():
     assert AllianceOptions().as_dict() == {
         "reset_while_active": True, "clamp_at_theta": False, "tie_break": "random",
-        "broadcast_while_idle": False, "rate_jitter": 0.0, "hold_on_idle_mask": None}
+        "broadcast_while_idle": False, "rate_jitter": 0.0, "hold_on_idle_mask": False}
     for bad in (dict(tie_break="first"), dict(broadcast_while_idle=True),
                 dict(rate_jitter=1.5), dict(clamp_at_theta=1)):
         with pytest.raises(ValueError):
@@ -129,21 +130,43 @@ def test_navigate_safely_straight_arc_approach_and_stop():
     assert arb.current is None
 
 
-def test_avoid_turns_to_clearer_side_with_hysteresis():
+def test_avoid_episode_turn_until_clear_then_hold_straight():
     avoid, nav = Avoid(), NavigateSafely()
-    arb = Arbiter([avoid, nav], RobotGeometry())
-    right_clear = (3.0, 3.0, 0.3, 0.5, 0.5)  # offsets -45..+45 deg: right rays first
-    assert arb.step(_ctx_obs(prox=right_clear), 5.0, 0.0, 0.8).tolist() == pytest.approx(
-        [0.15, -1.0])
-    assert arb.current is avoid
-    # 0.6 m is beyond avoid_dist 0.45 but within the release distance 0.675: keep avoiding
-    assert arb.step(_ctx_obs(prox=(3.0, 3.0, 0.6, 3.0, 3.0)), 5.0, 0.0, 0.8)[0] == pytest.approx(0.15)
-    assert arb.step(_ctx_obs(prox=(3.0,) * 5), 5.0, 0.0, 0.8).tolist() == pytest.approx([1, 0])
+    arb = Arbiter([avoid, nav], RobotGeometry(), dt=0.1)
+    go = (5.0, 0.0, 0.8)  # goal 5 m straight ahead
+    right_clear = (3.0, 3.0, 0.3, 0.5, 0.5)  # rays right (-45 deg) to left (+45 deg)
+    assert arb.step(_ctx_obs(prox=right_clear), *go).tolist() == pytest.approx([0.15, -1.0])
+    assert arb.current is avoid and avoid.state == "running"
+    # 0.6 m is beyond avoid_dist 0.45 but within release 1.5 x 0.45: keep turning
+    assert arb.step(_ctx_obs(prox=(3.0, 3.0, 0.6, 3.0, 3.0)), *go).tolist()[1] == -1.0
+    # clear: straight on at clear_speed for hold = 1 s (10 ticks), then NavigateSafely
+    clear = _ctx_obs()
+    for _ in range(10):
+        assert arb.step(clear, *go).tolist() == pytest.approx([0.5, 0.0])
+    assert arb.step(clear, *go).tolist() == pytest.approx([1.0, 0.0])
     assert arb.current is nav and avoid.state == "paused"
+    # same activation: the turn side is kept even if the left is now clearer
+    left_clear = (0.5, 0.5, 0.3, 3.0, 3.0)
+    assert arb.step(_ctx_obs(prox=left_clear), *go).tolist() == pytest.approx([0.15, -1.0])
+    arb.start()  # a new activation chooses again
+    assert arb.step(_ctx_obs(prox=left_clear), *go).tolist() == pytest.approx([0.15, 1.0])
+    # too close: turn on the spot
+    assert arb.step(_ctx_obs(prox=(3.0, 3.0, 0.05, 3.0, 3.0)), *go).tolist()[0] == 0.0
+
+
+def test_avoid_corridor_geometry():
+    ctx_arb = Arbiter([Avoid(), NavigateSafely()], RobotGeometry(robot_radius=0.35))
+    # a hit at +45 deg, 1.0 m from the edge, lies 0.95 m to the side: outside the corridor
+    ctx_arb.step(_ctx_obs(prox=(3.0, 3.0, 3.0, 3.0, 1.0)), 5.0, 0.0, 0.8)
+    assert ctx_arb.ctx.front == math.inf and ctx_arb.current.name == "navigate_safely"
+    # a hit at -22.5 deg, 0.2 m away: lateral 0.21 m < 0.45 m, forward gap 0.158 m
+    ctx_arb.step(_ctx_obs(prox=(3.0, 0.2, 3.0, 3.0, 3.0)), 5.0, 0.0, 0.8)
+    assert ctx_arb.ctx.front == pytest.approx(0.55 * math.cos(math.pi / 8) - 0.35)
+    assert ctx_arb.current.name == "avoid"
     # an obstacle beyond the goal is ignored: goal 0.25 m ahead, tree 0.3 m ahead
+    arb = Arbiter([Avoid(), NavigateSafely()], RobotGeometry())
     twist = arb.step(_ctx_obs(prox=(3.0, 3.0, 0.3, 3.0, 3.0)), 0.25, 0.0, 0.1)
-    assert arb.current is nav and twist.tolist() == pytest.approx([0.2, 0.0])
-    assert arb.step(_ctx_obs(prox=(3.0, 3.0, 0.05, 3.0, 3.0)), 5.0, 0.0, 0.8).tolist()[0] == 0.0
+    assert arb.current.name == "navigate_safely" and twist.tolist() == pytest.approx([0.2, 0.0])
 
 
 class _Flag(Behaviour):

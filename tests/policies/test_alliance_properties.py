@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from .policy_fakes import DT, Msg, TinyRadio, make_controller, make_obs, times
 
 from alliance_marl.envs.obs_layout import TYPE_RETURN, TYPE_TIMED
+
+from .policy_fakes import DT, Msg, TinyRadio, make_controller, make_obs, times
 
 KEY = (TYPE_TIMED, 5)
 

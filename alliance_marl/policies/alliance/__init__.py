@@ -1,9 +1,9 @@
 """ALLIANCE (Parker 1998) as arrays: parameters, motivations, behaviours, controller.
 
-Modules: :mod:`.params` (parameter provider), :mod:`.attempts` (monitored task
-attempts), :mod:`.motivation` (motivational behaviours of one robot),
-:mod:`.behaviours` (Arbiter and Bug0 for velocity mode), :mod:`.controller` (one
-robot), :mod:`.policy` (the team).
+Modules: :mod:`.params` (parameter provider), :mod:`.options` (ambiguity options),
+:mod:`.attempts` (monitored task attempts), :mod:`.motivation` (motivational
+behaviours of one robot), :mod:`.behaviours` (Arbiter and Bug0 for velocity mode),
+:mod:`.controller` (one robot), :mod:`.policy` (the team).
 """
 
 from alliance_marl.policies.alliance.attempts import AttemptLog, TaskAttempt, TaskKey
@@ -18,7 +18,8 @@ from alliance_marl.policies.alliance.behaviours import (
     register_behaviour,
 )
 from alliance_marl.policies.alliance.controller import AllianceController
-from alliance_marl.policies.alliance.motivation import AllianceOptions, Motivation
+from alliance_marl.policies.alliance.motivation import Motivation
+from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import DEFAULTS, AllianceParams
 from alliance_marl.policies.alliance.policy import AlliancePolicy
 

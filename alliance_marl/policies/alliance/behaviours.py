@@ -209,7 +209,7 @@ class Avoid(Behaviour):
         self.hold = hold  # [s]
         self.clear_speed = clear_speed  # fraction of v_max
         self._side = 0.0
-        self._hold_left = 0.0
+        self._hold_left = 0  # ticks of straight driving left in this episode
 
     def take_control(self, obs: dict[str, np.ndarray]) -> bool:
         c = self.ctx
@@ -223,11 +223,11 @@ class Avoid(Behaviour):
     def run(self) -> None:
         super().run()
         self._side = 0.0
-        self._hold_left = self.hold
+        self._hold_left = 0
 
     def resume(self) -> None:
         super().resume()
-        self._hold_left = self.hold
+        self._hold_left = 0
 
     def action(self, obs: dict[str, np.ndarray]) -> tuple[float, float]:
         c = self.ctx
@@ -235,9 +235,9 @@ class Avoid(Behaviour):
         if not self._side:
             self._side = 1.0 if c.left >= c.right else -1.0
         if c.front < self.avoid_dist * self.release:
-            self._hold_left = self.hold
+            self._hold_left = max(1, round(self.hold / c.dt))
             return (self.speed if c.front > self.min_gap else 0.0), self._side * self.turn
-        self._hold_left -= c.dt
+        self._hold_left -= 1
         return self.clear_speed, 0.0
 
 

@@ -2,7 +2,8 @@
 
 Per step (:meth:`AllianceController.act`):
 
-1. ``t = obs["time"]`` snapped to the env's step grid (``round(t / dt) * dt``).
+1. ``t = obs["time"]`` snapped to the env's step grid (``round(t / dt) * dt``; the
+   observation is float32).
 2. Behaviour sets = the valid task slots (key ``(slot type, T_ID)``, in slot order)
    then one return set per base (key ``(TYPE_RETURN, b)``); target of slot ``k`` is
    ``1 + k``, of base ``b`` ``1 + n_task_slots + b``.
@@ -10,9 +11,11 @@ Per step (:meth:`AllianceController.act`):
    sender's timestamp is snapped to the step grid too).
 4. Sensory feedback of each set = ``action_mask`` at its target. Own knowledge on
    top: while the robot is **busy** with its active task, the set is held (it is
-   still working on it). Busy = status ACTIVE and phase LOADING or UNLOADING, or
-   (``hold_on_idle_mask``) the mask allows only idle while the active set is still
-   listed. Busy robots output the same target (and a zero twist).
+   still working on it: grows, is not reset, does not acquiesce). Busy = status
+   ACTIVE and phase LOADING or UNLOADING, or (option ``hold_on_idle_mask``, off by
+   default) the mask allows only idle while the active set is still listed. Busy
+   robots output the same target (and a zero twist); the env ignores it meanwhile.
+   An own FINISHED message ends the set at once (own knowledge).
 5. :meth:`Motivation.step`; the active set's target is the action (0 = idle).
 
 Task mode returns the target ``int``; velocity mode returns
@@ -59,7 +62,8 @@ from alliance_marl.policies.alliance.behaviours import (
     RobotGeometry,
     build_behaviours,
 )
-from alliance_marl.policies.alliance.motivation import AllianceOptions, Motivation
+from alliance_marl.policies.alliance.motivation import Motivation
+from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import AllianceParams, TaskKey
 
 __all__ = ["AllianceController", "BUSY_PHASES"]
@@ -67,7 +71,7 @@ __all__ = ["AllianceController", "BUSY_PHASES"]
 BUSY_PHASES = frozenset((PHASE_LOADING, PHASE_UNLOADING))
 """Phases in which the robot cannot do anything but its current task."""
 
-assert T_ID == T_VALID + 1, "controller reads T_VALID and T_ID as one column pair"
+assert T_ID == T_VALID + 1 and T_VALID % 2 == 0, "T_VALID, T_ID are read as one column pair"
 
 Action = int | dict[str, Any]
 
@@ -97,10 +101,11 @@ class AllianceController:
         self.n_task_slots = int(n_task_slots)
         self.n_bases = int(n_bases)
         self.dt = float(dt)
+        f = round(1.0 / self.dt)
+        self._steps_per_s = f if f >= 1 and abs(f * self.dt - 1.0) < 1e-12 else 0
         self.action_mode = action_mode
         self.options = options if options is not None else AllianceOptions()
-        self.hold_on_idle_mask = (self.n_bases > 0 if self.options.hold_on_idle_mask is None
-                                  else self.options.hold_on_idle_mask)
+        self.hold_on_idle_mask = self.options.hold_on_idle_mask
         self.slot_type = (slot_type if slot_type is not None
                           else TYPE_COLLECTION if self.n_bases > 0 else TYPE_TIMED)
         self.geometry = geometry if geometry is not None else RobotGeometry()
@@ -139,6 +144,9 @@ class AllianceController:
         self._slot_of: list[int] = []  # slot index, or -1 - b for base b
         self._compact = True
         self._n_slots_valid = 0
+        self._mask_sig: bytes | None = None
+        self._sf: list[int] = []
+        self._idle_only = False
         self._target = 0
         self._akey_prev: TaskKey | None = None
         if self.arbiter is not None:
@@ -148,36 +156,45 @@ class AllianceController:
     def act(self, obs: dict[str, np.ndarray]) -> Action:
         """This robot's action for its observation ``obs`` (see the module docstring)."""
         mot = self.motivation
-        dt = self.dt
-        t = round(round(float(obs["time"][0]) / dt) * dt, 9)
+        snap = self._snap
+        t = snap(obs["time"].item())
         tasks = obs["tasks"]
-        sig = tasks[:, T_VALID:T_ID + 1].tobytes()
+        sig = self._signature(tasks)
         if sig != self._sig:
             self._new_sets(tasks, sig)
+            self._mask_sig = None
         inbox = obs["inbox"]
-        col = inbox[:, I_VALID]
-        if np.count_nonzero(col):
+        rows = inbox[:, I_VALID].nonzero()[0]
+        n_msg = len(rows)
+        if n_msg:
             st = self.slot_type
-            for row in inbox[col > 0.5].tolist():
+            # the envs fill the inbox from row 0; slicing a prefix is cheaper than gathering
+            msgs = inbox[:n_msg] if rows[-1] == n_msg - 1 else inbox[rows]
+            for row in msgs.tolist():
                 typ = int(row[I_TYPE])
                 key = (TYPE_RETURN if typ == TYPE_RETURN else st, int(row[I_TASK]))
-                sent = round(round(row[I_TIME] / dt) * dt, 9)
-                mot.hear(t, int(row[I_SENDER]), key, int(row[I_KIND]), sent)
-        mk = obs["action_mask"].tolist()
-        if self._compact:
-            n = self._n_slots_valid
-            sf = mk[1:1 + n] + mk[1 + self.n_task_slots:] if self.n_bases else mk[1:1 + n]
-        else:
-            sf = [mk[i] for i in self._targets]
+                mot.hear(t, int(row[I_SENDER]), key, int(row[I_KIND]), snap(row[I_TIME]))
+        mask = obs["action_mask"]
+        msig = mask.tobytes()
+        if msig != self._mask_sig:
+            self._mask_sig = msig
+            mk = mask.tolist()
+            if self._compact:
+                n = self._n_slots_valid
+                sf = mk[1:1 + n] + mk[1 + self.n_task_slots:] if self.n_bases else mk[1:1 + n]
+            else:
+                sf = [mk[i] for i in self._targets]
+            self._sf = sf
+            self._idle_only = not any(mk[1:])
         busy = False
         if mot.active_key is not None:
             sv = obs["self"]
             if int(sv[S_STATUS]) == STATUS_ACTIVE:
                 if int(sv[S_PHASE]) in BUSY_PHASES:
                     busy = True
-                elif self.hold_on_idle_mask and mot.active_pos >= 0 and not any(mk[1:]):
+                elif self.hold_on_idle_mask and mot.active_pos >= 0 and self._idle_only:
                     busy = True
-        pos = mot.step(t, sf, busy)
+        pos = mot.step(t, self._sf, busy)
         akey = mot.active_key
         if akey is None:
             target = 0
@@ -191,6 +208,20 @@ class AllianceController:
         return {"target": target, "twist": self._twist(obs, akey, pos, busy)}
 
     # ------------------------------------------------------------------ helpers
+    def _snap(self, t: float) -> float:
+        """Snap a time [s] to the step grid (``k / f`` is exact when ``dt = 1 / f``)."""
+        f = self._steps_per_s
+        if f:
+            return round(t * f) / f
+        return round(t / self.dt) * self.dt
+
+    @staticmethod
+    def _signature(tasks: np.ndarray) -> bytes:
+        """Bytes of the (T_VALID, T_ID) column pair: changes iff the slot list does."""
+        if tasks.flags.c_contiguous and tasks.shape[1] % 2 == 0:
+            return tasks.view(np.float64)[:, T_VALID // 2].tobytes()  # both float32 at once
+        return tasks[:, T_VALID:T_ID + 1].tobytes()
+
     def _new_sets(self, tasks: np.ndarray, sig: bytes) -> None:
         self._sig = sig
         valid = tasks[:, T_VALID].tolist()

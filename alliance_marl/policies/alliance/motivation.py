@@ -45,16 +45,15 @@ the other sets are updated on the same step without suppression.
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from alliance_marl.envs.obs_layout import ACTIVATED, TYPE_RETURN
+from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import AllianceParams, TaskKey
 
-__all__ = ["AllianceOptions", "Motivation", "EPS_T"]
+__all__ = ["AllianceOptions", "Motivation", "EPS_T"]  # AllianceOptions re-exported
 
 EPS_T = 1e-6
 """Tolerance of time comparisons [s]."""
@@ -62,59 +61,6 @@ _REL_TOL = 1e-9
 _NUMPY_MIN = 64  # below this many sets, plain Python lists are faster than numpy
 _EMPTY: dict = {}
 _PENDING_OUTCOMES = ("gone", "infeasible")
-TIE_BREAKS = ("random", "lowest_id")
-
-
-@dataclass(frozen=True)
-class AllianceOptions:
-    """Readings of SPEC §2's ambiguities (literal reading by default) and presets."""
-
-    reset_while_active: bool = True
-    """Literal: a teammate's first message about j also resets an **active** a_ij.
-    False: only inactive sets are reset."""
-    clamp_at_theta: bool = False
-    """Literal: m grows without bound while active. True: m is clamped at θ."""
-    tie_break: str = "random"
-    """Several sets reach θ on the same step: ``"random"`` picks uniformly among
-    those with the largest motivation (the controller's seeded RNG);
-    ``"lowest_id"`` picks the first in target order (task slots, i.e. ascending task
-    id, then bases)."""
-    broadcast_while_idle: bool = False
-    """Whether idle robots broadcast. Only ``False`` is supported: broadcasts are
-    made by the env for the robot's declared target and the message format has no
-    'idle' kind, so a policy cannot make an idle robot broadcast. Kept for the
-    record."""
-    rate_jitter: float = 0.0
-    """Symmetry breaker (not in Parker): at reset each robot draws a factor
-    ``U(1 - j, 1 + j)`` from its seeded RNG and multiplies ``delta_fast`` by it, so
-    identical idle robots do not reach θ for a new task on the same step. 0 =
-    literal ALLIANCE (symmetry is then broken only by the env's per-robot ρ)."""
-    hold_on_idle_mask: bool | None = None
-    """Controller: treat an action mask that allows only idle as "busy" (keep the
-    active set). ``None`` = auto: on for envs with bases (orchard, where the mask
-    is idle-only while loading/unloading), off otherwise (timed tasks, where the
-    thesis model's feedback window must reset the motivation, SPEC §5)."""
-
-    def __post_init__(self) -> None:
-        for name in ("reset_while_active", "clamp_at_theta", "broadcast_while_idle"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"ALLIANCE option {name} = {getattr(self, name)!r}: "
-                                 "expected True or False")
-        if self.tie_break not in TIE_BREAKS:
-            raise ValueError(f"ALLIANCE option tie_break = {self.tie_break!r}: expected one "
-                             f"of {TIE_BREAKS}")
-        if self.broadcast_while_idle:
-            raise ValueError("ALLIANCE option broadcast_while_idle = True is not supported: "
-                             "the env broadcasts only the robot's declared target")
-        j = self.rate_jitter
-        if isinstance(j, bool) or not isinstance(j, (int, float)) or not 0 <= j < 1:
-            raise ValueError(f"ALLIANCE option rate_jitter = {j!r}: expected a number in [0, 1)")
-        if self.hold_on_idle_mask not in (None, True, False):
-            raise ValueError(f"ALLIANCE option hold_on_idle_mask = {self.hold_on_idle_mask!r}: "
-                             "expected None, True or False")
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 class Motivation:
@@ -153,7 +99,8 @@ class Motivation:
         """(task key, teammate) -> arrival time of its first-ever ACTIVATED message [s]."""
         self.last: dict[tuple[TaskKey, int], float] = {}
         """(task key, teammate) -> arrival time of its latest ACTIVATED message [s]."""
-        self._recent: dict[tuple[TaskKey, int], float] = {}  # pairs heard within tau
+        self._recent: dict[TaskKey, dict[int, float]] = {}  # key -> {k: last arrival}
+        self._sweep_at = 0.0
         self._resets: list[TaskKey] = []
         self._own_fin: list[tuple[TaskKey, float]] = []
         self._pending: dict[TaskKey, tuple[float, str]] = {}
@@ -217,11 +164,17 @@ class Motivation:
                 self.first[pair] = t
                 self._resets.append(key)
             self.last[pair] = t
-            self._recent[pair] = t
+            rec = self._recent.get(key)
+            if rec is None:
+                self._recent[key] = {sender: t}
+            else:
+                rec[sender] = t
         else:
             if self._tm.pop(tm_key, None) is not None:
                 self.params.attempts.close(sender, key, t_sent, "finished")
-            self._recent.pop((key, sender), None)
+            rec = self._recent.get(key)
+            if rec is not None:
+                rec.pop(sender, None)
 
     def set_sets(self, keys: tuple[TaskKey, ...]) -> None:
         """The robot's behaviour sets now, in target order. Sets that disappear lose
@@ -244,7 +197,9 @@ class Motivation:
         active set is held (grows, is not reset, does not acquiesce). Returns the
         position of the active set in :attr:`keys`, or -1 (none, or not listed)."""
         p = self.params
-        slow, heard = self._claims(t) if self._recent else (_EMPTY, _EMPTY)
+        recent = self._recent
+        if recent and t >= self._sweep_at:
+            self._sweep(t)
         resets = self._resets
         event = None
         skip = -1
@@ -257,10 +212,12 @@ class Motivation:
         if self._tm and t >= self._tm_next:
             self._prune_teammates(t)
         key = self._akey
+        slow: dict[TaskKey, float] = _EMPTY
         if key is not None:
-            rate = slow.get(key)
+            rate, heard = self._claim(key, t) if key in recent else (None, False)
             if rate is None:
-                rate = p.delta_fast(key, t) * self.jitter
+                fast = p.const_delta_fast
+                rate = (fast if fast is not None else p.delta_fast(key, t)) * self.jitter
             a = self._apos
             outcome = None
             if not busy:  # any zero factor ends the set; the label says which
@@ -269,7 +226,7 @@ class Motivation:
                     outcome = "gone"
                 elif not sf[a]:
                     outcome = "infeasible"
-                elif key in heard and dur > p.psi(key, t) + EPS_T:
+                elif heard and dur > p.psi(key, t) + EPS_T:
                     outcome = "acquiesced"
                 elif dur > p.lam(key, t) + EPS_T:
                     outcome = "gave_up"
@@ -285,6 +242,13 @@ class Motivation:
                 return a
             self._deactivate(t, outcome)
             skip, event = a, outcome
+        if recent:
+            pos = self._pos
+            slow = {}
+            for k in [k for k in recent if k in pos]:
+                r, _ = self._claim(k, t)
+                if r is not None:
+                    slow[k] = r
         return self._step_idle(t, sf, slow, resets, skip, event)
 
     def _step_idle(self, t: float, sf: list[int], slow: dict, resets: list, skip: int,
@@ -298,8 +262,9 @@ class Motivation:
             resets.clear()
             return -1
         dt = self.dt
-        if p.uniform_fast:
-            inc: Any = p.get("delta_fast") * self.jitter * dt
+        fast = p.const_delta_fast
+        if fast is not None:
+            inc: Any = fast * self.jitter * dt
             new = ([(v + inc) * s for v, s in zip(m, sf, strict=True)] if n < _NUMPY_MIN
                    else ((np.asarray(m) + inc) * np.asarray(sf)).tolist())
         else:
@@ -344,30 +309,45 @@ class Motivation:
         return self._apos
 
     # ------------------------------------------------------------------ helpers
-    def _claims(self, t: float) -> tuple[dict[TaskKey, float], set[TaskKey]]:
-        """Teammate claims: ``({key: min delta_slow over k with C1 and C2}, {keys with C1})``."""
+    def _claim(self, key: TaskKey, t: float) -> tuple[float | None, bool]:
+        """Teammate claims on ``key``: ``(min delta_slow over teammates with C1 and C2
+        or None, whether any teammate was heard within tau (C1))``."""
         p = self.params
+        rec = self._recent[key]
         tau = p.tau - EPS_T
-        first = self.first
-        slow: dict[TaskKey, float] = {}
-        heard: set[TaskKey] = set()
+        phi_c, slow_c = p.const_phi, p.const_delta_slow
+        best = None
+        heard = False
         dead = None
-        for pair, tl in self._recent.items():
+        for k, tl in rec.items():
             if t - tl >= tau:
                 if dead is None:
                     dead = []
-                dead.append(pair)
+                dead.append(k)
                 continue
-            key, k = pair
-            heard.add(key)
-            if t - first[pair] < p.phi(k, key, t) - EPS_T:
-                r = p.delta_slow(k, key, t)
-                if r < slow.get(key, math.inf):
-                    slow[key] = r
+            heard = True
+            phi = phi_c if phi_c is not None else p.phi(k, key, t)
+            if t - self.first[(key, k)] < phi - EPS_T:
+                r = slow_c if slow_c is not None else p.delta_slow(k, key, t)
+                if best is None or r < best:
+                    best = r
         if dead:
-            for pair in dead:
-                del self._recent[pair]
-        return slow, heard
+            for k in dead:
+                del rec[k]
+        if not rec:
+            del self._recent[key]
+        return best, heard
+
+    def _sweep(self, t: float) -> None:
+        """Drop claims older than tau on tasks not looked at (every tau / 2)."""
+        tau = self.params.tau - EPS_T
+        self._sweep_at = t + 0.5 * self.params.tau
+        for key in list(self._recent):
+            rec = self._recent[key]
+            for k in [k for k, tl in rec.items() if t - tl >= tau]:
+                del rec[k]
+            if not rec:
+                del self._recent[key]
 
     def _activate(self, i: int, v: float, t: float) -> None:
         key = self.keys[i]

@@ -40,7 +40,7 @@ __all__ = ["AllianceParams", "DEFAULTS", "TIME_PARAMS", "TaskKey"]
 
 DEFAULTS: dict[str, Any] = {
     "theta": 100.0,  # activation threshold [motivation]
-    "delta_fast": 100.0,  # [1/s]: a free task is taken theta/delta_fast = 1 s after it is seen
+    "delta_fast": 100.0,  # [1/s]: a free task activates on its theta/(delta_fast*dt)-th step
     "delta_slow": None,  # [1/s]; None = theta / phi(k, key, t) (L-ALLIANCE's rule)
     "phi": 90.0,  # [s] longer than a typical orchard collection (travel + load)
     "psi": 90.0,  # [s] = phi: the older robot yields when a teammate takes over after phi
@@ -119,9 +119,28 @@ class AllianceParams:
                                  f"{sorted(DEFAULTS)}")
         for name, value in values.items():
             setattr(self, "_" + name, _check(name, value))
-        self._uniform_fast = not callable(self._delta_fast) and not any(
-            "delta_fast" in o for o in self._task.values())
+        self._refresh_constants()
         return self
+
+    def _refresh_constants(self) -> None:
+        """``const_<name>``: the value if it is one number for every teammate, task
+        and time (no callable, no per-task override), else None. Hot-path shortcut."""
+        over = set().union(*self._task.values()) if self._task else set()
+        for name in TIME_PARAMS:
+            v = getattr(self, "_" + name)
+            const = None if (callable(v) or name in over) else v
+            setattr(self, "const_" + name, const)
+        if self._delta_slow is None and "delta_slow" not in over:
+            self.const_delta_slow = (self._theta / self.const_phi
+                                     if self.const_phi is not None else None)
+        self._uniform_fast = self.const_delta_fast is not None
+
+    def constant(self, name: str) -> float | None:
+        """The value of a time parameter if it is the same number for every teammate,
+        task and time, else None."""
+        if name not in TIME_PARAMS:
+            raise ValueError(f"constant(): {name!r} is not one of {TIME_PARAMS}")
+        return getattr(self, "const_" + name)
 
     def set_task(self, key: TaskKey, **values: Any) -> AllianceParams:
         """Override :data:`TIME_PARAMS` for one task key (``(type, id)``)."""

@@ -21,7 +21,7 @@ from gymnasium import spaces
 
 from alliance_marl.policies.alliance.behaviours import Behaviour, RobotGeometry
 from alliance_marl.policies.alliance.controller import AllianceController
-from alliance_marl.policies.alliance.motivation import AllianceOptions
+from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import DEFAULTS, AllianceParams
 from alliance_marl.policies.base import TeamPolicy
 
@@ -125,7 +125,6 @@ class AlliancePolicy(TeamPolicy):
         first = next(iter(self.controllers.values()))
         return {"policy": "alliance", "seed_entropy": _entropy(self._seed_seq),
                 "options": first.options.as_dict(),
-                "hold_on_idle_mask": first.hold_on_idle_mask,
                 "params": {a: c.params.as_dict() for a, c in self.controllers.items()},
                 "jitter": {a: c.motivation.jitter for a, c in self.controllers.items()},
                 **self._info}
