@@ -1,8 +1,11 @@
-"""Command line: ``alliance-marl run | bench``.
+"""Command line: ``alliance-marl run | experiment | bench``.
 
 ``alliance-marl run --env orchard_v0 --preset NAME --policy NAME --seed S
-[--set key=value ...] [--json]`` runs one episode and prints its metrics.
-``alliance-marl bench`` prints the speed table (see :mod:`alliance_marl.bench`).
+[--set key=value ...] [--json] [--record out.gif]`` runs one episode and prints its
+metrics. ``alliance-marl experiment NAME|thesis|orchard|all --seeds N --out DIR
+[--workers W] [--backend local|ray [--address A]]`` runs experiments and writes a
+results folder (see :mod:`alliance_marl.eval.report`). ``alliance-marl bench`` prints
+the speed table (see :mod:`alliance_marl.bench`).
 """
 
 from __future__ import annotations
@@ -46,6 +49,28 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from alliance_marl.eval.report import run_experiments
+
+    res = run_experiments(args.names, seeds=args.seeds, out=args.out, workers=args.workers,
+                          backend=args.backend, address=args.address,
+                          policies=args.policies, make_plots=not args.no_plots,
+                          latex=args.latex)
+    print(f"wrote {args.out}/results.csv and {args.out}/tables.md "
+          f"({len(res['rows'])} episodes, {res['wall_time']:.1f} s)")
+    return 0
+
+
+def add_sweep_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 10)")
+    p.add_argument("--out", default="results", help="results folder")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes")
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
+    p.add_argument("--latex", action="store_true", help="also write tables.tex")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="alliance-marl", description="ALLIANCE multi-robot task "
                                 "allocation in a PettingZoo orchard.")
@@ -61,6 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--record", default=None, metavar="PATH",
                    help="write a GIF/MP4 of the episode (needs the render extra)")
     r.set_defaults(func=cmd_run)
+    e = sub.add_parser("experiment", help="run experiments and write tables and plots")
+    e.add_argument("names", nargs="+", help="experiment names, 'thesis', 'orchard' or 'all'")
+    e.add_argument("--policies", nargs="+", default=None,
+                   help="override the experiments' policies (registry names)")
+    add_sweep_args(e)
+    e.set_defaults(func=cmd_experiment)
     b = sub.add_parser("bench", help="print env-steps/s (see alliance_marl.bench)",
                        add_help=False)
     b.set_defaults(func=None)

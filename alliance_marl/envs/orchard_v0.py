@@ -315,6 +315,12 @@ class OrchardEnv(ParallelEnv):
             "work_done": bool(wd.work_done),
         }
 
+    def task_times(self) -> tuple[np.ndarray, np.ndarray]:
+        """Publication and completion times of the published tasks ``(N,), (N,)`` [s]
+        (NaN = not completed), in task-id order."""
+        tk = self.world.tasks
+        return tk.t_publish[: tk.n].copy(), tk.t_complete[: tk.n].copy()
+
     def slot_tasks(self, agent: str) -> np.ndarray:
         """Task id held in each of ``agent``'s task slots in its last observation
         (-1 = empty). The same ids appear in the observation's ``T_ID`` column."""

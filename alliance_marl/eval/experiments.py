@@ -1,0 +1,178 @@
+"""Experiments defined as data (SPEC §5 and the orchard studies).
+
+An :class:`Experiment` is an env, a preset, policies, named conditions (config
+overrides) and a grid of swept config variables; each (condition, grid point,
+policy, seed) is one episode. Published thesis numbers sit in :data:`THESIS` and
+are set beside ours in the tables.
+
+========================= ================================================================
+name                      what it runs
+========================= ================================================================
+thesis-1                  timed tasks, 20 tasks at the start (gaps ≤ 1 s), robots 1..10
+thesis-2                  timed tasks, 3 robots, 10..100 tasks; thesis groups of 9 with
+                          80 s pauses, and all tasks at the start
+thesis-3                  timed tasks, 3 robots, 20 tasks: base / one fails after 10 tasks /
+                          2 + one joining after 10 tasks (it hears old tasks via beacons)
+orchard-team-size         orchard, robots x pickers
+orchard-loss              orchard, Bernoulli loss p ∈ {0, 0.1, 0.3, 0.5, 0.7}
+orchard-failures          orchard, k of 5 robots failing mid-mission
+orchard-latency           orchard, radio latency sweep
+========================= ================================================================
+
+Every thesis experiment runs under both work models of the timed-task env
+(``work_model`` ∈ {plain, thesis}).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A named set of config overrides; ``columns`` are written to each result row."""
+
+    name: str
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    preset: str | None = None
+    columns: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    env_id: str
+    preset: str
+    description: str
+    policies: tuple[str, ...] = ("alliance",)
+    conditions: tuple[Condition, ...] = (Condition("base"),)
+    grid: tuple[tuple[str, tuple], ...] = ()
+    seeds: int = 10
+    x: str | None = None  # the swept variable plotted on the x axis
+    policy_kwargs: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def jobs(self, seeds: int | None = None, policies: tuple[str, ...] | None = None,
+             seed0: int = 0) -> Iterator[dict[str, Any]]:
+        """Every episode of the experiment as a plain dict (picklable)."""
+        names = [g[0] for g in self.grid]
+        for cond in self.conditions:
+            for combo in itertools.product(*[g[1] for g in self.grid]):
+                swept = dict(zip(names, combo, strict=True))
+                for pol in policies or self.policies:
+                    for s in range(seeds if seeds is not None else self.seeds):
+                        yield {
+                            "experiment": self.name, "condition": cond.name, "policy": pol,
+                            "seed": seed0 + s, "env_id": self.env_id,
+                            "preset": cond.preset or self.preset,
+                            "overrides": {**dict(cond.overrides), **swept},
+                            "columns": {**dict(cond.columns), **swept},
+                            "policy_kwargs": dict(self.policy_kwargs.get(pol, {})),
+                        }
+
+
+WORK_MODELS = ("plain", "thesis")
+
+# Published results of the thesis (SPEC §5): (T_mission, μ(T_task), σ(T_task)) [s]
+THESIS: dict[str, dict[Any, tuple[float, float, float]]] = {
+    "thesis-1": {
+        1: (200.067, 111.504, 53.456), 2: (147.662, 78.989, 36.228),
+        3: (141.485, 73.659, 34.358), 4: (138.640, 72.506, 33.650),
+        5: (143.250, 73.656, 35.511), 6: (141.071, 73.564, 34.751),
+        7: (139.145, 74.450, 35.219), 8: (141.865, 74.778, 35.404),
+        9: (143.750, 74.843, 35.008), 10: (140.449, 75.153, 35.109),
+    },
+    "thesis-2": {
+        10: (102.226, 42.492, 18.594), 20: (197.044, 40.465, 15.763),
+        30: (287.328, 40.166, 15.185), 40: (379.513, 41.583, 14.830),
+        50: (470.327, 42.695, 16.110), 60: (564.600, 42.785, 15.398),
+        70: (656.471, 43.135, 15.579), 80: (750.893, 42.903, 15.618),
+        90: (837.581, 42.857, 15.493), 100: (952.614, 43.130, 15.732),
+    },
+    "thesis-3": {
+        "base": (145.425, 77.896, 35.950), "fail": (146.532, 77.236, 35.505),
+        "join": (150.030, 47.828, 18.013),
+    },
+}
+
+
+def thesis_reference(experiment: str, condition: str, columns: Mapping[str, Any]
+                     ) -> tuple[float, float, float] | None:
+    """The thesis's published figures for a result cell, if it has one."""
+    table = THESIS.get(experiment)
+    if table is None:
+        return None
+    if experiment == "thesis-1":
+        return table.get(columns.get("n_robots"))
+    if experiment == "thesis-2":
+        return table.get(columns.get("n_tasks")) if condition == "groups" else None
+    return table.get(condition)
+
+
+def _failures(k: int, n: int = 5, at: float = 300.0) -> Condition:
+    faults = tuple({"kind": "fail", "robot": r, "at": at} for r in range(k))
+    return Condition(f"fail-{k}", {"n_robots": n, "faults": faults}, columns={"k_failed": k})
+
+
+EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
+    Experiment(
+        "thesis-1", "timed_tasks_v0", "thesis-1",
+        "Horizontal scaling: 20 tasks at the start (gaps up to 1 s), robots 1..10.",
+        grid=(("work_model", WORK_MODELS), ("n_robots", tuple(range(1, 11)))),
+        x="n_robots"),
+    Experiment(
+        "thesis-2", "timed_tasks_v0", "thesis-2",
+        "Load: 3 robots, 10..100 tasks; the thesis's groups of 9 with 80 s pauses, "
+        "and every task released at the start.",
+        conditions=(Condition("groups", {"schedule": "groups"}),
+                    Condition("start", {"schedule": "start_gaps"})),
+        grid=(("work_model", WORK_MODELS), ("n_tasks", tuple(range(10, 101, 10)))),
+        x="n_tasks"),
+    Experiment(
+        "thesis-3", "timed_tasks_v0", "thesis-3-base",
+        "Robustness, 20 tasks: 3 robots; one killed after 10 tasks; 2 robots plus a "
+        "third joining after 10 tasks (old tasks reach it through beacons).",
+        conditions=(Condition("base", preset="thesis-3-base"),
+                    Condition("fail", preset="thesis-3-fail"),
+                    Condition("join", preset="thesis-3-join")),
+        grid=(("work_model", WORK_MODELS),)),
+    Experiment(
+        "orchard-team-size", "orchard_v0", "default", "Team size vs picker count.",
+        grid=(("n_pickers", (3, 6, 12)), ("n_robots", (1, 2, 3, 5))), x="n_robots"),
+    Experiment(
+        "orchard-loss", "orchard_v0", "default", "Bernoulli message loss sweep.",
+        grid=(("loss_prob", (0.0, 0.1, 0.3, 0.5, 0.7)),), x="loss_prob"),
+    Experiment(
+        "orchard-failures", "orchard_v0", "default",
+        "k of 5 robots fail silently at t = 300 s.",
+        conditions=tuple(_failures(k) for k in range(4)), x="k_failed"),
+    Experiment(
+        "orchard-latency", "orchard_v0", "default", "Radio latency sweep [s].",
+        grid=(("latency", (0.0, 0.5, 1.0, 2.0, 5.0)),), x="latency"),
+]}
+
+GROUPS = {
+    "thesis": ("thesis-1", "thesis-2", "thesis-3"),
+    "orchard": ("orchard-team-size", "orchard-loss", "orchard-failures", "orchard-latency"),
+}
+
+
+def resolve(names: list[str] | str) -> list[Experiment]:
+    """Experiments by name, group name (``thesis``, ``orchard``) or ``all``."""
+    if isinstance(names, str):
+        names = [names]
+    out: list[Experiment] = []
+    for n in names:
+        if n == "all":
+            keys = list(EXPERIMENTS)
+        elif n in GROUPS:
+            keys = list(GROUPS[n])
+        elif n in EXPERIMENTS:
+            keys = [n]
+        else:
+            raise ValueError(f"unknown experiment {n!r}; available: {sorted(EXPERIMENTS)} "
+                             f"or groups {sorted(GROUPS)} or 'all'")
+        out.extend(EXPERIMENTS[k] for k in keys if EXPERIMENTS[k] not in out)
+    return out

@@ -1,0 +1,146 @@
+"""Run experiments and write a results folder.
+
+``DIR/results.csv``  one row per episode: experiment, condition, policy, seed, the swept
+                     variables, then every metrics key;
+``DIR/tables.md``    per experiment, means ± 95 % CI (thesis figures and ratios beside
+                     ours for the thesis experiments), plus ``tables.tex`` if asked;
+``DIR/*.png``        the plots;
+``DIR/run.yaml``     package version, seeds, experiment definitions, policy options and
+                     the resolved env config of every condition.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from alliance_marl import __version__
+from alliance_marl.eval import plots, tables
+from alliance_marl.eval.experiments import Experiment, resolve
+from alliance_marl.eval.runner import make_env, make_team_policy
+from alliance_marl.eval.sweep import run_jobs
+
+PLOT_METRICS = ("T_mission", "T_task_mean")
+
+
+def run_experiments(names: Sequence[str] | str, seeds: int | None = None, out: str = "results",
+                    workers: int | None = None, backend: str = "local",
+                    address: str | None = None, policies: Sequence[str] | None = None,
+                    make_plots: bool = True, latex: bool = False,
+                    quiet: bool = False) -> dict[str, Any]:
+    """Run the named experiments; returns ``{"rows", "records", "wall_time", "out"}``."""
+    exps = resolve(list(names) if not isinstance(names, str) else names)
+    os.makedirs(out, exist_ok=True)
+    jobs = [j for e in exps for j in e.jobs(seeds, tuple(policies) if policies else None)]
+    t0 = time.perf_counter()
+    rows = run_jobs(jobs, workers=workers, backend=backend, address=address)
+    wall = time.perf_counter() - t0
+    tables.write_csv(rows, os.path.join(out, "results.csv"))
+    md = [f"# Results (alliance_marl {__version__})", "",
+          f"{len(rows)} episodes in {wall:.1f} s wall time; means ± 95 % CI over seeds.", ""]
+    tex = []
+    all_records = {}
+    for e in exps:
+        rs = [r for r in rows if r["experiment"] == e.name]
+        recs = tables.aggregate(rs)
+        all_records[e.name] = recs
+        md += [tables.markdown(recs, title=f"{e.name}: {e.description}"), ""]
+        md += _notes(e, recs)
+        if latex:
+            tex += [f"% {e.name}", tables.latex(recs)]
+        if make_plots and e.x:
+            for m in PLOT_METRICS:
+                plots.plot_sweep(recs, e.x, m, os.path.join(out, f"{e.name}_{m}.png"),
+                                 title=f"{e.name}: {m}")
+        if make_plots and e.name == "thesis-3":
+            _timeline(e, os.path.join(out, "thesis-3_timeline.png"))
+    with open(os.path.join(out, "tables.md"), "w", encoding="utf-8") as fh:
+        fh.write("\n".join(md))
+    if latex:
+        with open(os.path.join(out, "tables.tex"), "w", encoding="utf-8") as fh:
+            fh.write("\n".join(tex))
+    _write_run_yaml(out, exps, jobs, seeds, wall)
+    if not quiet:
+        print("\n".join(md))
+    return {"rows": rows, "records": all_records, "wall_time": wall, "out": out}
+
+
+def _notes(e: Experiment, recs: list[dict[str, Any]]) -> list[str]:
+    """Plain facts computed from the records, printed under each thesis table."""
+    if not e.name.startswith("thesis"):
+        return []
+    lines = []
+    ratios = [r["T_mission"][0] / r["reference"][0] for r in recs if r["reference"]]
+    if ratios:
+        lines.append(f"*Ratio ours / thesis on T_mission over the {len(ratios)} cells with a "
+                     f"published figure: {min(ratios):.2f} … {max(ratios):.2f}.*")
+    worst = min(r["F_ratio"][0] for r in recs)
+    lines.append(f"*Lowest mean F_ratio in this experiment: {worst:.1f} %.*")
+    return lines + [""]
+
+
+def _timeline(e: Experiment, path: str) -> None:
+    """Cumulative completions of seed 0 for each robustness scenario and work model."""
+    timelines = {}
+    for cond in e.conditions:
+        for wm in ("plain", "thesis"):
+            env = make_env(e.env_id, cond.preset or e.preset, {"work_model": wm})
+            pol = make_team_policy(e.policies[0], env)
+            pol.reset(seed=0)
+            obs, _ = env.reset(seed=0)
+            while env.agents:
+                obs, *_ = env.step(pol.act(obs))
+            timelines[f"{cond.name} ({wm})"] = list(env.unwrapped.task_times()[1])
+    plots.plot_timeline(timelines, path, title="thesis-3: cumulative completions (seed 0)")
+
+
+def _write_run_yaml(out: str, exps: Sequence[Experiment], jobs: list[dict[str, Any]],
+                    seeds: int | None, wall: float) -> None:
+    import yaml
+
+    from alliance_marl.envs.config import to_dict
+
+    configs = []
+    seen = set()
+    for j in jobs:
+        key = (j["experiment"], j["condition"], j["env_id"], j["preset"],
+               repr(sorted(j["overrides"].items())))
+        if key in seen:
+            continue
+        seen.add(key)
+        env = make_env(j["env_id"], j["preset"], j["overrides"])
+        configs.append({"experiment": j["experiment"], "condition": j["condition"],
+                        "env": j["env_id"], "preset": j["preset"],
+                        "overrides": _plain(j["overrides"]),
+                        "config": to_dict(env.unwrapped.config)})
+        env.close()
+    policy_records = {}
+    for e in exps:
+        for p in e.policies:
+            if p not in policy_records:
+                env = make_env(e.env_id, e.preset)
+                pol = make_team_policy(p, env, policy_kwargs=e.policy_kwargs.get(p))
+                policy_records[p] = _plain(pol.record())
+    doc = {
+        "package": "alliance_marl", "version": __version__, "wall_time_s": round(wall, 3),
+        "seeds": sorted({j["seed"] for j in jobs}),
+        "experiments": [_plain(dataclasses.asdict(e)) for e in exps],
+        "policies": policy_records, "configs": configs,
+    }
+    with open(os.path.join(out, "run.yaml"), "w", encoding="utf-8") as fh:
+        yaml.safe_dump(doc, fh, sort_keys=False)
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if hasattr(v, "item") and callable(v.item):
+        return v.item()
+    if isinstance(v, (str, int, float, bool)) or v is None:
+        return v
+    return repr(v)

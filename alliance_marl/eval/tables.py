@@ -1,0 +1,120 @@
+"""Metric tables: aggregate result rows over seeds (mean ± 95 % CI) and write Markdown,
+CSV and LaTeX. Columns come in a fixed order: F_ratio, T_mission, μ(T_task),
+σ(T_task), p95, then the orchard metrics. For the thesis experiments each row also
+carries the thesis's published figure and the ratio ours / thesis."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from alliance_marl.eval.experiments import thesis_reference
+from alliance_marl.eval.stats import mean_ci
+
+METRIC_COLUMNS = ["F_ratio", "T_mission", "T_task_mean", "T_task_std", "T_task_p95"]
+ORCHARD_COLUMNS = ["picker_wait_mean", "apples_delivered", "apples_stranded", "collisions",
+                   "distance_mean", "idle_share", "messages_sent", "messages_lost",
+                   "tasks_completed_twice", "recovery_time_mean"]
+HEADERS = {"F_ratio": "F_ratio %", "T_mission": "T_mission s", "T_task_mean": "μ(T_task) s",
+           "T_task_std": "σ(T_task) s", "T_task_p95": "p95 s"}
+KEY_COLUMNS = ["experiment", "condition", "policy", "seed"]
+NON_VARS = set(KEY_COLUMNS)
+
+
+def swept_columns(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Row columns between ``seed`` and the metrics (the swept variables)."""
+    if not rows:
+        return []
+    keys = list(rows[0])
+    start = keys.index("seed") + 1
+    end = keys.index("F_ratio") if "F_ratio" in keys else len(keys)
+    return keys[start:end]
+
+
+def write_csv(rows: Sequence[dict[str, Any]], path: str) -> None:
+    keys: list[str] = []
+    for r in rows:
+        keys.extend(k for k in r if k not in keys)
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys, restval="")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def aggregate(rows: Sequence[dict[str, Any]], metrics: Iterable[str] | None = None
+              ) -> list[dict[str, Any]]:
+    """One record per (experiment, condition, policy, swept values): for each metric
+    ``(mean, ci, n)``, plus ``reference`` (thesis figures) when published."""
+    swept = swept_columns(rows)
+    metrics = list(metrics or METRIC_COLUMNS + [c for c in ORCHARD_COLUMNS
+                                                  if rows and c in rows[0]])
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for r in rows:
+        key = (r["experiment"], r["condition"], r["policy"]) + tuple(r.get(c) for c in swept)
+        groups.setdefault(key, []).append(r)
+    out = []
+    for key, rs in groups.items():
+        cols = dict(zip(swept, key[3:], strict=True))
+        rec = {"experiment": key[0], "condition": key[1], "policy": key[2], **cols,
+               "seeds": len(rs)}
+        for m in metrics:
+            rec[m] = mean_ci([r.get(m, math.nan) for r in rs])
+        rec["reference"] = thesis_reference(key[0], key[1], cols)
+        out.append(rec)
+    return out
+
+
+def _fmt(mean: float, ci: float, digits: int = 2) -> str:
+    if math.isnan(mean):
+        return "–"
+    if math.isnan(ci):
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ± {ci:.{digits}f}"
+
+
+def markdown(records: Sequence[dict[str, Any]], title: str | None = None) -> str:
+    """A Markdown table (means ± 95 % CI half-widths)."""
+    if not records:
+        return ""
+    swept = [k for k in records[0] if k not in ("experiment", "condition", "policy", "seeds",
+                                                  "reference") and not isinstance(
+        records[0][k], tuple)]
+    metrics = [k for k in records[0] if isinstance(records[0][k], tuple) and k != "reference"]
+    has_ref = any(r["reference"] for r in records)
+    head = ["condition", "policy", *swept, "seeds"] + [HEADERS.get(m, m) for m in metrics]
+    if has_ref:
+        head += ["thesis T_mission", "ratio", "thesis μ", "ratio", "thesis σ", "ratio"]
+    lines = []
+    if title:
+        lines += [f"### {title}", ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in records:
+        cells = [str(r["condition"]), str(r["policy"])] + [str(r[c]) for c in swept]
+        cells.append(str(r["seeds"]))
+        cells += [_fmt(r[m][0], r[m][1]) for m in metrics]
+        if has_ref:
+            ref = r["reference"]
+            ours = [r["T_mission"][0], r["T_task_mean"][0], r["T_task_std"][0]]
+            for o, t in zip(ours, ref or (math.nan,) * 3, strict=True):
+                cells += ([f"{t:.3f}", f"{o / t:.2f}"] if ref and not math.isnan(o)
+                          else ["", ""])
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def latex(records: Sequence[dict[str, Any]]) -> str:
+    """A LaTeX ``tabular`` of the same table (booktabs)."""
+    md = markdown(records).strip().splitlines()
+    head = [c.strip() for c in md[0].strip("|").split("|")]
+    body = [[c.strip() for c in ln.strip("|").split("|")] for ln in md[2:]]
+    esc = str.maketrans({"%": r"\%", "_": r"\_", "±": r"$\pm$", "μ": r"$\mu$", "σ": r"$\sigma$"})
+    buf = io.StringIO()
+    buf.write("\\begin{tabular}{" + "l" * len(head) + "}\n\\toprule\n")
+    buf.write(" & ".join(h.translate(esc) for h in head) + " \\\\\n\\midrule\n")
+    for row in body:
+        buf.write(" & ".join(c.translate(esc) for c in row) + " \\\\\n")
+    buf.write("\\bottomrule\n\\end{tabular}\n")
+    return buf.getvalue()

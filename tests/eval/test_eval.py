@@ -1,0 +1,161 @@
+"""Evaluation suite: runner determinism, tables, plots, sweeps, CLI smoke tests."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from alliance_marl.eval import tables
+from alliance_marl.eval.experiments import EXPERIMENTS, Condition, Experiment, resolve
+from alliance_marl.eval.runner import run_episode
+from alliance_marl.eval.stats import mean_ci, t975
+from alliance_marl.eval.sweep import run_jobs
+
+TINY = Experiment("tiny", "timed_tasks_v0", "thesis-1", "tiny grid",
+                  conditions=(Condition("a"), Condition("b", {"loss_prob": 0.3})),
+                  grid=(("n_robots", (1, 2)),), seeds=2, x="n_robots")
+
+
+def test_runner_is_deterministic_across_calls():
+    a = run_episode("alliance", "timed_tasks_v0", "thesis-1", seed=3,
+                    overrides={"n_robots": 2, "loss_prob": 0.2})
+    b = run_episode("alliance", "timed_tasks_v0", "thesis-1", seed=3,
+                    overrides={"n_robots": 2, "loss_prob": 0.2})
+    for k in a:
+        if k != "wall_time":
+            assert a[k] == pytest.approx(b[k], nan_ok=True), k
+    c = run_episode("alliance", "timed_tasks_v0", "thesis-1", seed=4,
+                    overrides={"n_robots": 2, "loss_prob": 0.2})
+    assert (a["T_task_mean"], a["messages_lost"]) != (c["T_task_mean"], c["messages_lost"])
+
+
+def test_runner_orchard_alliance_completes():
+    row = run_episode("alliance", "orchard_v0", "small", seed=0)
+    assert row["F_ratio"] == 100.0 and row["tasks_completed_twice"] == 0
+    assert row["steps"] > 0 and row["wall_time"] > 0
+
+
+def test_mean_ci_matches_t_interval():
+    m, h, n = mean_ci([1.0, 2.0, 3.0, 4.0, float("nan")])
+    assert (m, n) == (2.5, 4)
+    assert h == pytest.approx(3.182 * math.sqrt(1.6666667 / 4), rel=1e-4)
+    assert t975(200) == pytest.approx(1.972, abs=0.003)
+
+
+def test_jobs_cover_the_grid():
+    jobs = list(TINY.jobs())
+    assert len(jobs) == 2 * 2 * 1 * 2
+    assert {(j["condition"], j["columns"]["n_robots"], j["seed"]) for j in jobs} == {
+        (c, n, s) for c in "ab" for n in (1, 2) for s in (0, 1)}
+    assert all(j["overrides"]["loss_prob"] == 0.3 for j in jobs if j["condition"] == "b")
+
+
+def test_table_format_on_a_tiny_grid(tmp_path):
+    rows = run_jobs(TINY.jobs(), workers=1)
+    path = tmp_path / "r.csv"
+    tables.write_csv(rows, str(path))
+    with open(path) as fh:
+        header = next(csv.reader(fh))
+    assert header[:5] == ["experiment", "condition", "policy", "seed", "n_robots"]
+    assert header[5:10] == tables.METRIC_COLUMNS
+    recs = tables.aggregate(rows)
+    assert len(recs) == 4 and all(r["seeds"] == 2 for r in recs)
+    md = tables.markdown(recs, "tiny")
+    lines = md.strip().splitlines()
+    assert lines[2].startswith("| condition | policy | n_robots | seeds | F_ratio %")
+    assert len(lines) == 4 + 4 and "±" in md
+    tex = tables.latex(recs)
+    assert tex.startswith("\\begin{tabular}") and "\\pm" in tex
+
+
+def test_thesis_reference_beside_ours():
+    rows = run_jobs(EXPERIMENTS["thesis-1"].jobs(seeds=2), workers=1)
+    rows = [r for r in rows if r["n_robots"] in (1, 10)]
+    recs = tables.aggregate(rows)
+    r10 = [r for r in recs if r["n_robots"] == 10 and r["work_model"] == "plain"][0]
+    assert r10["reference"] == (140.449, 75.153, 35.109)
+    md = tables.markdown(recs)
+    assert "140.449" in md and "thesis T_mission" in md
+
+
+def test_local_pool_matches_in_process():
+    jobs = list(TINY.jobs())
+    a = run_jobs(jobs, workers=1)
+    b = run_jobs(jobs, workers=2)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_time"} for r in rs]  # noqa
+    assert json.dumps(strip(a), default=str) == json.dumps(strip(b), default=str)
+
+
+@pytest.mark.slow
+def test_ray_backend_matches_local():
+    ray = pytest.importorskip("ray")
+    jobs = list(TINY.jobs())
+    a = run_jobs(jobs, workers=1)
+    try:
+        b = run_jobs(jobs, backend="ray")
+    finally:
+        ray.shutdown()
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_time"} for r in rs]  # noqa
+    assert json.dumps(strip(a), default=str) == json.dumps(strip(b), default=str)
+
+
+def test_plots_are_written(tmp_path):
+    pytest.importorskip("matplotlib")
+    from alliance_marl.eval import plots
+
+    recs = tables.aggregate(run_jobs(TINY.jobs(), workers=1))
+    p = plots.plot_sweep(recs, "n_robots", "T_mission", str(tmp_path / "t.png"))
+    t = plots.plot_timeline({"a": [1.0, 2.0, 5.0]}, str(tmp_path / "tl.png"))
+    for f in (p, t):
+        assert os.path.getsize(f) > 1000
+        with open(f, "rb") as fh:
+            assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_resolve_groups_and_errors():
+    assert [e.name for e in resolve("thesis")] == ["thesis-1", "thesis-2", "thesis-3"]
+    assert len(resolve("all")) == len(EXPERIMENTS)
+    with pytest.raises(ValueError, match="unknown experiment"):
+        resolve("nope")
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "alliance_marl.cli", *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def test_cli_run_json():
+    p = _cli("run", "--env", "timed_tasks_v0", "--policy", "alliance", "--seed", "1",
+             "--set", "n_robots=2", "--set", "loss_prob=0.1", "--json")
+    assert p.returncode == 0, p.stderr
+    m = json.loads(p.stdout)
+    assert m["F_ratio"] == 100.0 and m["tasks_published"] == 20
+
+
+def test_cli_experiment_writes_results(tmp_path):
+    out = tmp_path / "res"
+    p = _cli("experiment", "thesis-3", "--seeds", "2", "--out", str(out), "--workers", "1")
+    assert p.returncode == 0, p.stderr
+    assert (out / "results.csv").exists() and (out / "tables.md").exists()
+    assert (out / "run.yaml").exists() and (out / "thesis-3_timeline.png").exists()
+    text = (out / "tables.md").read_text()
+    assert "145.425" in text  # the thesis's base T_mission beside ours
+
+
+def test_cli_help_on_every_command():
+    for cmd in ([], ["run"], ["experiment"]):
+        p = _cli(*cmd, "--help")
+        assert p.returncode == 0 and "usage" in p.stdout.lower()
+    p = _cli("bench", "--help")
+    assert p.returncode == 0 and "robots" in p.stdout
+
+
+def test_cli_bad_input_is_a_clear_error():
+    p = _cli("run", "--policy", "alliance", "--set", "n_robotz=3")
+    assert p.returncode != 0 and "n_robotz" in p.stderr
