@@ -183,7 +183,7 @@ class OrchardEnv(ParallelEnv):
         if self.config.reward.shared:
             rewards = dict.fromkeys(self.agents, team)
         else:
-            pr = wd._per_robot_ev
+            pr = wd.per_robot_events
             shared_part = float(tv[2] * self._w[2]) / n
             ind = pr[0] * self._w[0] + pr[1] * self._w[1] + pr[2] * self._w[3] + shared_part
             rewards = {a: float(ind[i]) for a, i in index.items()}
@@ -192,8 +192,8 @@ class OrchardEnv(ParallelEnv):
         terminations = dict.fromkeys(self.agents, bool(done))
         truncations = dict.fromkeys(self.agents, bool(trunc))
         info = {"reward_terms": terms}
-        if wd._fault_records_step:
-            info = {**info, "faults": [r.as_dict() for r in wd._fault_records_step]}
+        if wd.fault_records:
+            info = {**info, "faults": [r.as_dict() for r in wd.fault_records]}
         infos = {a: info for a in self.agents}
         if done or trunc:
             self.agents = []

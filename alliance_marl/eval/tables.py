@@ -18,6 +18,9 @@ METRIC_COLUMNS = ["F_ratio", "T_mission", "T_task_mean", "T_task_std", "T_task_p
 ORCHARD_COLUMNS = ["picker_wait_mean", "apples_delivered", "apples_stranded", "collisions",
                    "distance_mean", "idle_share", "messages_sent", "messages_lost",
                    "tasks_completed_twice", "recovery_time_mean"]
+TIMED_COLUMNS = ["activations", "work_switches", "redundant_finishes", "work_wasted",
+                 "first_work_delay", "messages_sent", "messages_lost", "tasks_completed_twice",
+                 "recovery_time_mean"]
 HEADERS = {"F_ratio": "F_ratio %", "T_mission": "T_mission s", "T_task_mean": "μ(T_task) s",
            "T_task_std": "σ(T_task) s", "T_task_p95": "p95 s"}
 KEY_COLUMNS = ["experiment", "condition", "policy", "seed"]
@@ -49,8 +52,9 @@ def aggregate(rows: Sequence[dict[str, Any]], metrics: Iterable[str] | None = No
     """One record per (experiment, condition, policy, swept values): for each metric
     ``(mean, ci, n)``, plus ``reference`` (thesis figures) when published."""
     swept = swept_columns(rows)
-    metrics = list(metrics or METRIC_COLUMNS + [c for c in ORCHARD_COLUMNS
-                                                  if rows and c in rows[0]])
+    if metrics is None:
+        extra = ORCHARD_COLUMNS if rows and "apples_published" in rows[0] else TIMED_COLUMNS
+        metrics = METRIC_COLUMNS + [c for c in extra if rows and c in rows[0]]
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for r in rows:
         key = (r["experiment"], r["condition"], r["policy"]) + tuple(r.get(c) for c in swept)

@@ -119,7 +119,7 @@ class OrchardWorld:
         self.fault_tasks: dict[int, tuple[float, list[int]]] = {}
         self.taken: dict[int, float] = {}
         self.step_events: dict[str, float] = {}
-        self._fault_records_step: list = []
+        self.fault_records: list = []
         self._eow_sent = False
 
     def _start_poses(self) -> np.ndarray:
@@ -177,8 +177,9 @@ class OrchardWorld:
         ev = {"task_completed": 0.0, "apples_delivered": 0.0, "picker_wait": 0.0,
               "collision": 0.0}
         self.step_events = ev
-        per_robot_ev = np.zeros((3, self.n))  # tasks, apples, collisions per robot
-        self._per_robot_ev = per_robot_ev
+        # this step's completed tasks, delivered apples and collisions per robot (3, R)
+        per_robot_ev = np.zeros((3, self.n))
+        self.per_robot_events = per_robot_ev
         self._fault_step(t)
         self._publish(t)
 
@@ -288,7 +289,7 @@ class OrchardWorld:
                 self.load[r] += self.tasks.amount[j]
                 self.tasks.complete(j, t)
                 self.step_events["task_completed"] += 1
-                self._per_robot_ev[0, r] += 1
+                self.per_robot_events[0, r] += 1
                 self.known[r, j] = False
                 self.heard_done[r, j] = True
                 p = self.tasks.source[j]
@@ -301,7 +302,7 @@ class OrchardWorld:
                 amount = self.load[r]
                 self.delivered += amount
                 self.step_events["apples_delivered"] += amount
-                self._per_robot_ev[1, r] += amount
+                self.per_robot_events[1, r] += amount
                 self.load[r] = 0.0
                 self._send_one(t, r, j, rd.RETURN, rd.FINISHED)
                 self.phase[r] = PHASE_UNLOAD_DONE
@@ -412,7 +413,7 @@ class OrchardWorld:
     # ------------------------------------------------------------------ faults
     def _fault_step(self, t: float) -> None:
         recs = self.faults.step(t, self.tasks.n_completed)
-        self._fault_records_step = recs
+        self.fault_records = recs
         for rec in recs:
             r = rec.robot
             if rec.kind == "fail":
