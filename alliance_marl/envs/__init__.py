@@ -2,7 +2,10 @@
 
 Registered ids (``pettingzoo.make("parallel", id)`` / ``("aec", id)``):
 ``alliance_marl/orchard-small-v0``, ``alliance_marl/orchard-default-v0``,
-``alliance_marl/orchard-large-v0``, ``alliance_marl/orchard-thesis-v0``.
+``alliance_marl/orchard-large-v0``, ``alliance_marl/orchard-thesis-v0``, and
+``alliance_marl/timed-thesis-1-v0``, ``alliance_marl/timed-thesis-2-v0``,
+``alliance_marl/timed-thesis-3-base-v0``, ``alliance_marl/timed-thesis-3-fail-v0``,
+``alliance_marl/timed-thesis-3-join-v0``.
 """
 
 from __future__ import annotations
@@ -26,6 +29,9 @@ def _register() -> None:
             if rid not in aec_registry:
                 register("aec", rid, "alliance_marl.envs.orchard_v0:raw_env",
                          kwargs={"preset": name})
+    from alliance_marl.envs.timed_tasks_v0 import register_presets
+
+    register_presets()
 
 
 _register()

@@ -567,7 +567,7 @@ def with_overrides(cfg: Any, **overrides: Any) -> Any:
         if sec == "faults" and isinstance(base, (list, tuple)):
             base = FaultConfig(events=tuple(base))
         elif isinstance(base, Mapping):
-            base = from_dict(_SECTION_TYPES[sec], base, section=sec)
+            base = from_dict(type(getattr(cfg, sec)), base, section=sec)
         direct[sec] = dataclasses.replace(base, **kv)
     return dataclasses.replace(cfg, **direct)
 

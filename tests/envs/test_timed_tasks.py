@@ -78,6 +78,13 @@ def test_observation_keys_and_spaces():
     assert np.all(o["tasks"][:, [L.T_DX, L.T_DY, L.T_DIST]] == 0)
     st = env.state()
     assert st.dtype == np.float32 and env.state_space.shape == st.shape
+    pub, done = env.task_times()
+    assert len(pub) == len(done) >= 1 and np.isnan(done).all()
+    ids = env.slot_tasks("robot_0")
+    assert np.array_equal(ids[valid], o["tasks"][valid, L.T_ID].astype(int))
+    assert np.all(ids[~valid] == -1)
+    orc = env.oracle_state()
+    assert len(orc["task_state"]) == len(pub) and orc["task_progress"].shape == (3, len(pub))
 
 
 def test_render_rgb_array():
@@ -190,6 +197,27 @@ def test_thesis_windows_and_completion_step_exact():
     assert rew["robot_0"] == pytest.approx(1.0 - 0.01 * DT)
 
 
+def test_thesis_first_iteration_option():
+    """thesis_first_iteration=10: c = 10 on the first activation (step 2), B1 works
+    at once: c = 10..39 (steps 2..31) and c = 60..79: completion on step 2 + 69 = 71."""
+    env = one_task_env(work_model="thesis", thesis_first_iteration=10)
+    env.reset(seed=0)
+    env.step({"robot_0": 0})
+    k = 1
+    while env.agents:
+        k += 1
+        obs, _, term, *_ = env.step({"robot_0": 1})
+        if term["robot_0"]:
+            break
+        c_next = k + 1 - 2 + 10
+        assert env.work_state()["iterations"][0, 0] == c_next
+        assert obs["robot_0"]["action_mask"][1] == (0 if c_next % 50 < 10 else 1), k
+        if k == 2:
+            assert env.work_state()["b1_iterations"][0, 0] == 1
+    assert k == 71
+    assert env.metrics()["invalid_actions"] == 10  # c = 50..59
+
+
 def test_thesis_counter_runs_while_not_active():
     """Activate on step 2 (c = 0), idle on steps 3..40, then target whenever allowed.
     B1 steps while active: c = 39, c = 60..89 (31), then 19 more from c = 110: the task
@@ -242,6 +270,49 @@ def test_plain_completes_after_ceil_w_over_dt_active_steps(work_time, pattern, s
     assert term["robot_0"] and k == step
     assert env.metrics()["T_mission"] == pytest.approx(step * DT)
     assert active == math.ceil(work_time / DT - 1e-9)
+
+
+@pytest.mark.parametrize("model, step", [
+    ("plain", 11),  # 0.5 s at half rate: 10 steps, 2..11
+    ("thesis", 171),  # 100 B1 steps: c = 10..39, 60..89, 110..139, 160..169 -> 2 + 169
+])
+def test_slow_fault_halves_the_work_rate(model, step):
+    env = one_task_env(work_model=model, work_time=0.5 if model == "plain" else 5.0,
+                       faults=({"kind": "slow", "robot": 0, "at": 0.0, "factor": 0.5},))
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step({"robot_0": 0})
+    assert obs["robot_0"]["self"][L.S_SPEED_LIMIT] == 0.5
+    k = 1
+    while env.agents:
+        k += 1
+        obs, _, term, *_ = env.step({"robot_0": int(obs["robot_0"]["action_mask"][1])})
+        if term["robot_0"]:
+            break
+    assert k == step
+
+
+@pytest.mark.parametrize("first", [0, 7])
+def test_observation_matches_work_state(first):
+    """T_PROGRESS is the robot's own work; the mask is its thesis feedback window
+    (iteration index of the next step, cycle index below 10 = closed)."""
+    env = T.parallel_env("thesis-3-fail", work_model="thesis", loss_prob=0.3,
+                         thesis_first_iteration=first)
+    obs, _ = env.reset(seed=7)
+    rng = np.random.default_rng(7)
+    for _ in range(400):
+        obs, *_ = env.step(masked_random(obs, rng))
+        ws = env.work_state()
+        for i, a in enumerate(env.possible_agents):
+            tk, mask = obs[a]["tasks"], obs[a]["action_mask"]
+            v = tk[:, L.T_VALID] > 0
+            ids = tk[v, L.T_ID].astype(int)
+            assert np.allclose(tk[v, L.T_PROGRESS], ws["progress"][i, ids], atol=1e-5)
+            assert np.all(tk[~v] == 0)
+            it = ws["iterations"][i, ids]
+            active = obs[a]["self"][L.S_STATUS] == L.STATUS_ACTIVE
+            expect = active & ((it < 0) | (it % 50 >= 10))
+            assert np.array_equal(mask[1:][v], expect.astype(np.int8))
+            assert np.all(mask[1:][~v] == 0) and mask[0] == 1
 
 
 def test_two_robots_same_task_completes_once():
@@ -372,6 +443,7 @@ def test_list_schedule_publishes_on_the_step_grid():
     ({"schedule": "list", "publish_times": (0.0,)}, "publish_times"),
     ({"publish_times": (0.0,) * 20}, "publish_times"),
     ({"thesis_b2_start": 60}, "thesis_b2_start"),
+    ({"thesis_first_iteration": 50}, "thesis_first_iteration"),
     ({"dt": 0.0}, "dt"),
     ({"broadcast_period_max": 0.1}, "broadcast_period_max"),
     ({"n_task_slots": 0}, "n_task_slots"),

@@ -49,10 +49,11 @@ def fill_inbox(rcv: np.ndarray, msgs: np.ndarray, n_robots: int,
     sel = order[keep]
     rr, kk = rs[keep], rank[keep]
     box[rr, kk, L.I_VALID] = 1.0
-    box[rr, kk, L.I_SEQ] = msgs[sel, rd.F_SEQ]
-    box[rr, kk, L.I_TIME] = msgs[sel, rd.F_TIME]
-    box[rr, kk, L.I_SENDER] = msgs[sel, rd.F_SENDER]
-    box[rr, kk, L.I_TASK] = msgs[sel, rd.F_TASK]
-    box[rr, kk, L.I_TYPE] = msgs[sel, rd.F_TYPE]
-    box[rr, kk, L.I_KIND] = msgs[sel, rd.F_KIND]
+    box[rr, kk, L.I_SEQ:] = msgs[sel]
     return box, int((~keep).sum())
+
+
+# the inbox columns after I_VALID are the radio's message fields, in order
+assert (L.I_SEQ, L.I_TIME, L.I_SENDER, L.I_TASK, L.I_TYPE, L.I_KIND) == tuple(
+    1 + f for f in (rd.F_SEQ, rd.F_TIME, rd.F_SENDER, rd.F_TASK, rd.F_TYPE, rd.F_KIND))
+assert L.N_INBOX == 1 + rd.N_FIELDS

@@ -66,6 +66,17 @@ class Radio:
             self._ge_pi = a / (a + b) if a + b > 0 else 0.0
             self._ge_lam = 1.0 - a - b
         self._fixed_steps = max(1, math.ceil(cfg.latency / dt - 1e-9))
+        self._rx = np.arange(n_robots)
+        self._unlimited = math.isinf(cfg.comm_range)
+        self._lossless = not self._ge and cfg.loss_prob == 0.0
+        self._in_range_cache: dict[int, np.ndarray] = {}
+
+    def _all_in_range(self, m: int) -> np.ndarray:
+        out = self._in_range_cache.get(m)
+        if out is None:
+            out = self._in_range_cache[m] = np.ones((m, self.n_robots), dtype=bool)
+            out.setflags(write=False)
+        return out
 
     # ------------------------------------------------------------------ sending
     def send(self, step: int, t: float, sender: np.ndarray, sender_xy: np.ndarray,
@@ -101,17 +112,22 @@ class Radio:
         self.counts["announcements_sent"] += n_ann
         self.counts["messages_sent"] += m - n_ann
 
-        own = sender[:, None] == np.arange(r)[None, :]  # (M, R)
+        own = sender[:, None] == self._rx[None, :]  # (M, R)
         ok = own.copy()
-        d2 = ((sender_xy[:, None, :] - rx_xy[None, :, :]) ** 2).sum(-1)
-        in_range = own | (d2 <= self.cfg.comm_range ** 2)
+        if self._unlimited:
+            in_range = self._all_in_range(m)
+        else:
+            d2 = ((sender_xy[:, None, :] - rx_xy[None, :, :]) ** 2).sum(-1)
+            in_range = own | (d2 <= self.cfg.comm_range ** 2)
         cand = in_range & ~own
         lost = np.zeros_like(ok)
         if cand.any():
             lost[cand] = self._draw_loss(step, sender, cand)
             ok |= cand & ~lost
-        self._count(is_ann, ~in_range, "out_of_range")
-        self._count(is_ann, lost, "lost")
+        if not self._unlimited:
+            self._count(is_ann, ~in_range, "out_of_range")
+        if not self._lossless:
+            self._count(is_ann, lost, "lost")
         mi, ri = np.nonzero(ok)
         if len(mi) == 0:
             return
@@ -133,6 +149,8 @@ class Radio:
     def _draw_loss(self, step: int, sender: np.ndarray, cand: np.ndarray) -> np.ndarray:
         """Loss draws for the candidate deliveries ``cand (M, R)`` (row-major order)."""
         mi, ri = np.nonzero(cand)
+        if self._lossless:
+            return np.zeros(len(mi), dtype=bool)
         u = self.rng.random(len(mi))
         if not self._ge:
             return u < self.cfg.loss_prob

@@ -1,0 +1,466 @@
+"""The timed-task world (SPEC §5): tasks that need ``work_time`` of work, no navigation.
+
+No gymnasium or pettingzoo here. State is struct-of-arrays over robots ``(R,)`` and
+(robot, task) pairs ``(R, N)``. The step has no loop over tasks: it reacts to events
+(publications, beacons, completions, faults, deliveries) with numpy, and updates the
+work of the robots that have a target (at most R pairs) with scalar element access,
+which costs less than numpy's per-call overhead for teams of up to tens of robots.
+
+Step ``k`` (sim time ``t = k * dt``) given each robot's target task id (``-1`` idle):
+
+1. faults and team changes fire (the shared :class:`Faults`); a failed or stalled
+   robot drops its target;
+2. the task board (radio node ``n_robots``) announces every task due by ``t``, and
+   re-announces every outstanding task each ``radio.beacon_period``;
+3. targets are applied for active robots (others are idle);
+4. work accumulates (below); the first robot to reach the requirement completes the
+   task, forgets it and broadcasts FINISHED; the task completes once. A robot that
+   reaches it on a task already completed by a teammate (it had not heard the
+   FINISHED) also forgets it and broadcasts FINISHED; this is a *redundant finish*,
+   not a second completion. Several robots finishing on one step: the lowest index
+   completes;
+5. robots with a target broadcast ACTIVATED (task type TIMED) at their period ρ_i;
+6. the radio delivers what is due: announcements make tasks known, FINISHED makes
+   them forgotten (for good), robot messages go to the inbox.
+
+Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
+``slow`` fault factor; ``progress = work_units * dt`` [s]; the requirement is
+``progress >= work_time[r]``, i.e. ``ceil(work_time / dt)`` steps at full rate):
+
+``plain``
+    One unit per step in which ``j`` is robot ``r``'s target and ``r`` is active.
+``thesis`` (SPEC §5)
+    ``k0[r, j]`` = the env step at which ``r`` first targeted ``j``. From then on, on
+    every step ``k`` the iteration index is ``c = k - k0 + thesis_first_iteration``
+    (default 0 on the first activation), whatever ``r`` does (idle, another task,
+    stalled). Cycle index
+    ``p = c % thesis_period``: nobody in control for ``p < b1_start``,
+    DefaultBehavior1 for ``b1_start <= p < b2_start``, DefaultBehavior2 above. Work
+    (and the B1 iteration count ``b1_iters``) grows only on steps where ``j`` is the
+    target, ``r`` is active and B1 is in control. The task finishes on such a step
+    once ``b1_iters > thesis_min_b1_iterations`` and the work requirement holds.
+    Sensory feedback (the task's ``action_mask`` entry, see
+    :meth:`TimedWorld.window_closed`) is 0 for the steps whose ``p < b1_start``.
+    With the defaults (50, 10, 40, 30, first 0; 5 s, 0.1 s) a robot that always
+    targets the task finishes on ``c = 79``: 30 B1 steps at ``c = 10..39``, 20 at
+    ``c = 60..79``, i.e. 80 steps after the first activation (70 with first 10).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from alliance_marl.envs.config import per_robot
+from alliance_marl.envs.core import radio as rd
+from alliance_marl.envs.core.faults import Faults
+from alliance_marl.envs.core.metrics import episode_metrics, recovery_times
+from alliance_marl.envs.timed_config import TimedTasksConfig
+
+EPS = 1e-9
+
+
+def publish_times(cfg: TimedTasksConfig, rng: np.random.Generator) -> np.ndarray:
+    """Publication times ``(n_tasks,)`` [s], non-decreasing (see ``cfg.schedule``)."""
+    n = cfg.n_tasks
+    if cfg.schedule == "list":
+        return np.sort(np.asarray(cfg.publish_times, dtype=np.float64), kind="stable")
+    gaps = rng.uniform(0.0, cfg.max_gap, n - 1)
+    if cfg.schedule == "groups":
+        first = np.arange(1, n) % cfg.group_size == 0  # gap before a group's first task
+        gaps[first] = cfg.group_pause
+    return np.concatenate([[0.0], np.cumsum(gaps)])
+
+
+class TimedWorld:
+    """Core state and step of ``timed_tasks_v0``. Create once; call :meth:`reset`."""
+
+    def __init__(self, cfg: TimedTasksConfig) -> None:
+        self.cfg = cfg
+        n = cfg.n_robots
+        self.n = n
+        self.n_tasks = cfg.n_tasks
+        self.thesis = cfg.work_model == "thesis"
+        self.work_time = per_robot(cfg.work_time, n)
+        self.req_units = self.work_time / cfg.dt - EPS  # work_units needed, per robot
+        # thesis model at full speed: B1 steps needed (work and > min iterations)
+        self._need_r = np.maximum(np.ceil(self.req_units), cfg.thesis_min_b1_iterations + 1)
+        self.robot_xy = (np.asarray(cfg.robot_positions, dtype=np.float64)
+                         if cfg.robot_positions is not None
+                         else np.tile(np.asarray(cfg.board_position, dtype=np.float64), (n, 1)))
+        self.node_xy = np.vstack([self.robot_xy, [cfg.board_position]])
+        p = np.arange(cfg.thesis_period)
+        self._b1_on = ((p >= cfg.thesis_b1_start) & (p < cfg.thesis_b2_start)).tolist()
+        self._req_l = self.req_units.tolist()
+        self._need_l = [int(v) for v in self._need_r]
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, rng: np.random.Generator) -> None:
+        cfg, n, nt = self.cfg, self.n, self.n_tasks
+        self.rng = rng
+        self.t = 0.0
+        self.k = 0
+        if cfg.broadcast_period is None:
+            self.period = rng.uniform(cfg.broadcast_period_min, cfg.broadcast_period_max, n)
+        else:
+            self.period = per_robot(cfg.broadcast_period, n)
+        self.publish_at = publish_times(cfg, rng)
+        self.radio = rd.Radio(cfg.radio, n, 1, cfg.dt, rng)
+        self.faults = Faults(cfg.faults, n, rng)
+        # tasks (N,)
+        self.n_published = 0
+        self.n_completed = 0
+        self.t_publish = np.full(nt, np.nan)
+        self.t_complete = np.full(nt, np.nan)
+        self.completions = np.zeros(nt, dtype=np.int64)
+        self.completer = np.full(nt, -1, dtype=np.int64)
+        self.taken_t = np.full(nt, np.nan)  # first time a robot took it up (since a fault)
+        # (robot, task)
+        self.known = np.zeros((n, nt), dtype=bool)
+        self.heard_done = np.zeros((n, nt), dtype=bool)
+        self.first_heard = np.full((n, nt), np.nan)
+        self.last_heard = np.full((n, nt), np.nan)
+        self.work_units = np.zeros((n, nt))
+        self.b1_iters = np.zeros((n, nt), dtype=np.int64)
+        self.k0 = np.full((n, nt), -1, dtype=np.int64)
+        # robots (R,)
+        self.target = np.full(n, -1, dtype=np.int64)
+        self.last_task = np.full(n, -1, dtype=np.int64)
+        self.seg_start = np.full(n, np.nan)
+        self.next_tx = [0.0] * n  # next ACTIVATED broadcast time per robot [s]
+        self._period_l = self.period.tolist()
+        self.next_beacon = cfg.radio.beacon_period
+        self.segments: list[tuple[int, int, float, float]] = []  # (robot, task, t0, t1)
+        self.per_robot_completed = np.zeros(n, dtype=np.int64)
+        self.activations = 0
+        self.work_switches = 0
+        self.redundant_finishes = 0
+        self.invalid_actions = 0
+        self.dropped_inbox = 0
+        self.idle_steps = 0
+        self.deployed_steps = 0
+        self.first_work_t = math.nan
+        self.fault_tasks: dict[int, tuple[float, list[int]]] = {}
+        self.step_events = {"task_completed": 0.0, "task_wait": 0.0}
+        self.step_completers: list[int] = []  # robots that completed a task this step
+        self.gained: list[tuple[int, int]] = []  # (robot, task) pairs that worked this step
+        self.fault_records_step: list = []
+        self.inbox_rcv, self.inbox_msgs = rd._EMPTY_R, rd._EMPTY_M
+        self._out: list[tuple[np.ndarray, np.ndarray, int]] = []
+        # versions let the API layer rebuild cached observation parts only on change
+        self.known_version = 0  # known tasks changed
+        self.status_version = 0  # fault status / work-rate factors changed
+        self.target_version = 0  # some robot's target changed
+        self.k0_version = 0  # a first activation happened (thesis windows)
+        self._set_targets([-1] * n)
+        self._refresh_status()
+        self._publish(0.0)
+        self._flush()
+
+    def _refresh_status(self) -> None:
+        f = self.faults
+        self.active = f.active
+        self.can_radio = f.can_radio
+        self._active_l = self.active.tolist()
+        self._radio_l = self.can_radio.tolist()
+        self.all_active = all(self._active_l)
+        self.all_failed = bool(f.failed.all())
+        self.n_deployed = int((f.status != 0).sum() - f.failed.sum())
+        self.speed = f.speed_factor.copy()
+        self._speed_l = self.speed.tolist()
+        self._full_speed = all(v == 1.0 for v in self._speed_l)
+        self.status_version += 1
+
+    def _set_targets(self, new: list[int]) -> None:
+        """Install targets ``new`` (R ints, -1 idle) and the caches the step reads."""
+        self._tlist = new
+        self.target = np.array(new, dtype=np.int64)
+        self._pairs = [(r, j) for r, j in enumerate(new) if j >= 0]
+        ntx = self.next_tx
+        self._next_due = min((ntx[r] for r, _ in self._pairs), default=math.inf)
+        self.target_version += 1
+
+    # ------------------------------------------------------------------ step
+    def step(self, tid: Sequence[int] | np.ndarray) -> dict[str, float]:
+        """Advance ``dt``. ``tid``: R ints (list or int array), each robot's target task
+        id or ``-1`` for idle; the API layer has already turned masked-out choices into
+        -1, and targets of robots that are not active are ignored. Returns this step's
+        reward terms: ``task_completed`` (count) and ``task_wait`` (task-seconds of
+        waiting during the step)."""
+        dt = self.cfg.dt
+        self.t = t = round(self.t + dt, 9)
+        self.k = k = self.k + 1
+        ev = {"task_completed": 0.0, "task_wait": 0.0}
+        self.step_events = ev
+        self.step_completers = []
+        self.gained = []
+        # waiting during this step: published before it, not completed before it
+        ev["task_wait"] = (self.n_published - self.n_completed) * dt
+        recs = self.faults.step(t, self.n_completed) if self.faults.any_fault else []
+        self.fault_records_step = recs
+        if recs:
+            self._apply_faults(t, recs)
+        if self.n_published < self.n_tasks and self.publish_at[self.n_published] <= t + EPS:
+            self._publish(t)
+        if t + EPS >= self.next_beacon:
+            self._beacon(t)
+        tl = tid.tolist() if isinstance(tid, np.ndarray) else [int(j) for j in tid]
+        if not self.all_active:
+            act = self._active_l
+            tl = [j if act[r] else -1 for r, j in enumerate(tl)]
+        if tl != self._tlist:
+            self._retarget(t, k, tl)
+        n_work = len(self._pairs)
+        if n_work:
+            self._work(t, k)
+        self.deployed_steps += self.n_deployed
+        self.idle_steps += self.n_deployed - n_work
+        if t + EPS >= self._next_due:  # ACTIVATED at each robot's period while it works
+            ntx, radio_ok, per = self.next_tx, self._radio_l, self._period_l
+            due = [(r, j) for r, j in self._pairs if ntx[r] <= t + EPS and radio_ok[r]]
+            for r, _ in due:
+                ntx[r] = t + per[r]
+            if due:
+                self._out.append((np.array([r for r, _ in due]),
+                                  np.array([j for _, j in due]), rd.ACTIVATED))
+            nd = min((ntx[r] for r, _ in self._pairs), default=math.inf)
+            self._next_due = nd if nd > t + EPS else t + dt  # overdue: robots without radio
+        self._flush()
+        self._deliver(t)
+        return ev
+
+    def _retarget(self, t: float, k: int, new: list[int]) -> None:
+        """Targets changed: segments, activation counters, thesis first activations."""
+        dt = self.cfg.dt
+        for r, (old, j) in enumerate(zip(self._tlist, new, strict=True)):
+            if old == j:
+                continue
+            if old >= 0:
+                self.segments.append((r, old, float(self.seg_start[r]), t - dt))
+            if j < 0:
+                continue
+            self.activations += 1
+            last = int(self.last_task[r])
+            if last >= 0 and last != j and self.completions[last] == 0:
+                self.work_switches += 1
+            self.last_task[r] = j
+            self.seg_start[r] = t - dt
+            if math.isnan(self.taken_t[j]):
+                self.taken_t[j] = t
+            if math.isnan(self.first_work_t):
+                self.first_work_t = t
+            if self.k0[r, j] < 0:  # first activation
+                self.k0[r, j] = k
+                self.k0_version += 1
+        self._set_targets(list(new))
+
+    def _work(self, t: float, k: int) -> None:
+        """Accumulate work for the (robot, target) pairs; finish tasks (in robot order)."""
+        wu, speed, req = self.work_units, self._speed_l, self._req_l
+        done: list[tuple[int, int]] = []
+        gained = self.gained = []  # pairs whose work grew this step (for the API layer)
+        if self.thesis:
+            cfg = self.cfg
+            k0, b1, on, per = self.k0, self.b1_iters, self._b1_on, cfg.thesis_period
+            full, need, n_min = self._full_speed, self._need_l, cfg.thesis_min_b1_iterations
+            kc = k + cfg.thesis_first_iteration
+            for r, j in self._pairs:
+                if not on[(kc - k0.item(r, j)) % per]:
+                    continue
+                n1 = b1.item(r, j) + 1
+                b1[r, j] = n1
+                gained.append((r, j))
+                if full:  # work_units == b1_iters
+                    wu[r, j] = n1
+                    if n1 >= need[r]:
+                        done.append((r, j))
+                else:
+                    u = wu.item(r, j) + speed[r]
+                    wu[r, j] = u
+                    if u >= req[r] and n1 > n_min:
+                        done.append((r, j))
+        else:
+            gained.extend(self._pairs)
+            for r, j in self._pairs:
+                u = wu.item(r, j) + speed[r]
+                wu[r, j] = u
+                if u >= req[r]:
+                    done.append((r, j))
+        for r, j in done:
+            self._finish(t, r, j)
+
+    def _finish(self, t: float, r: int, j: int) -> None:
+        self.known[r, j] = False
+        self.heard_done[r, j] = True
+        self.known_version += 1
+        self.segments.append((r, j, float(self.seg_start[r]), t))
+        new = list(self._tlist)
+        new[r] = -1
+        self._set_targets(new)
+        if self._radio_l[r]:
+            self._out.append((np.array([r]), np.array([j]), rd.FINISHED))
+        if self.completions[j] == 0:
+            self.completions[j] = 1
+            self.completer[j] = r
+            self.t_complete[j] = t
+            self.n_completed += 1
+            self.per_robot_completed[r] += 1
+            self.step_completers.append(r)
+            self.step_events["task_completed"] += 1.0
+        else:
+            self.redundant_finishes += 1
+
+    # ------------------------------------------------------------------ tasks
+    def _publish(self, t: float) -> None:
+        i0 = self.n_published
+        i1 = int(np.searchsorted(self.publish_at, t + EPS, side="right"))
+        if i1 <= i0:
+            return
+        ids = np.arange(i0, i1)
+        self.t_publish[ids] = t
+        self.n_published = i1
+        self._out.append((np.full(len(ids), self.n), ids, rd.ANNOUNCE))
+
+    def _beacon(self, t: float) -> None:
+        self.next_beacon += self.cfg.radio.beacon_period
+        out = np.flatnonzero(self.completions[: self.n_published] == 0)
+        if len(out):
+            self._out.append((np.full(len(out), self.n), out, rd.ANNOUNCE))
+
+    @property
+    def finished(self) -> bool:
+        """Every task published and completed, or every robot failed."""
+        return self.n_completed >= self.n_tasks or self.all_failed
+
+    # ------------------------------------------------------------------ radio
+    def _flush(self) -> None:
+        out = self._out
+        if not out:
+            return
+        if len(out) == 1:
+            snd, task, kind = out[0]
+        else:
+            snd = np.concatenate([o[0] for o in out])
+            task = np.concatenate([o[1] for o in out])
+            kind = np.concatenate([np.full(len(o[0]), o[2]) for o in out])
+        self._out = []
+        self.radio.send(self.k, self.t, snd, self.node_xy[snd], task, rd.TIMED, kind,
+                        self.robot_xy)
+
+    def _deliver(self, t: float) -> None:
+        rcv, msgs = self.radio.collect(self.k, self.can_radio)
+        self.inbox_rcv, self.inbox_msgs = rcv, msgs
+        if len(rcv) and np.count_nonzero(msgs[:, rd.F_KIND]):  # not all ACTIVATED (0)
+            kind = msgs[:, rd.F_KIND]
+            ann = kind == rd.ANNOUNCE
+            if np.count_nonzero(ann):
+                ar, aj = rcv[ann], msgs[ann, rd.F_TASK].astype(np.int64)
+                ok = ~self.heard_done[ar, aj]
+                ar, aj = ar[ok], aj[ok]
+                new = ~self.known[ar, aj]
+                if np.count_nonzero(new):
+                    nr, nj = ar[new], aj[new]
+                    self.known[nr, nj] = True
+                    fh = self.first_heard[nr, nj]
+                    self.first_heard[nr, nj] = np.where(np.isnan(fh), t, fh)
+                    self.known_version += 1
+                self.last_heard[ar, aj] = t
+                rest = ~ann
+                rcv, msgs = rcv[rest], msgs[rest]
+                self.inbox_rcv, self.inbox_msgs = rcv, msgs
+                kind = kind[rest]
+            fin = kind == rd.FINISHED
+            if np.count_nonzero(fin):
+                fr, fj = rcv[fin], msgs[fin, rd.F_TASK].astype(np.int64)
+                self.heard_done[fr, fj] = True
+                if self.known[fr, fj].any():
+                    self.known[fr, fj] = False
+                    self.known_version += 1
+        exp = self.cfg.radio.task_expiry
+        if math.isfinite(exp):
+            stale = self.known & (t - self.last_heard > exp)
+            if stale.any():
+                self.known[stale] = False
+                self.known_version += 1
+
+    # ------------------------------------------------------------------ faults
+    def _apply_faults(self, t: float, recs: list) -> None:
+        for rec in recs:
+            r = rec.robot
+            if rec.kind not in ("fail", "stall"):
+                continue
+            j = self._tlist[r]
+            if j >= 0:
+                self.segments.append((r, j, float(self.seg_start[r]), t - self.cfg.dt))
+                new = list(self._tlist)
+                new[r] = -1
+                self._set_targets(new)
+            if rec.kind == "fail":
+                held = [j] if j >= 0 else []
+                self.fault_tasks[r] = (t, held)
+                if j >= 0:  # orphaned: taken up again when another robot targets it
+                    self.taken_t[j] = t if j in self._tlist else math.nan
+        self._refresh_status()
+
+    # ------------------------------------------------------------------ queries
+    def window_closed(self, k_next: int, k0: np.ndarray) -> np.ndarray:
+        """Thesis model: True where the feedback of a task first activated at step
+        ``k0`` (-1 = never, array of any shape) is 0 at step ``k_next``."""
+        cfg = self.cfg
+        p = (k_next + cfg.thesis_first_iteration - k0) % cfg.thesis_period
+        return (k0 >= 0) & (p < cfg.thesis_b1_start)
+
+    def behaviour(self) -> np.ndarray:
+        """Thesis model: behaviour in control of each robot's target on the last step,
+        ``(R,)``: 0 none (idle, or cycle index below ``b1_start``), 1 DefaultBehavior1,
+        2 DefaultBehavior2. Plain model: 1 while the robot has a target."""
+        out = np.zeros(self.n, dtype=np.int64)
+        w = np.flatnonzero(self.target >= 0)
+        if not self.thesis:
+            out[w] = 1
+            return out
+        cfg = self.cfg
+        c = self.k + cfg.thesis_first_iteration - self.k0[w, self.target[w]]
+        p = c % cfg.thesis_period
+        out[w] = np.where(p >= cfg.thesis_b2_start, 2, np.where(p >= cfg.thesis_b1_start, 1, 0))
+        return out
+
+    def iterations(self) -> np.ndarray:
+        """Thesis iteration index each (robot, task) will have on the next step,
+        ``(R, N)`` (``k + 1 - k0``), -1 where the robot never activated the task."""
+        c = self.k + 1 + self.cfg.thesis_first_iteration - self.k0
+        return np.where(self.k0 >= 0, c, -1)
+
+    # ------------------------------------------------------------------ metrics
+    def metrics(self) -> dict[str, float]:
+        n = self.n_published
+        taken = {int(j): float(v) for j, v in enumerate(self.taken_t) if not math.isnan(v)}
+        rec = recovery_times(self.fault_tasks, taken)
+        dt = self.cfg.dt
+        work = self.work_units * dt
+        done = self.completer >= 0
+        own = work[self.completer[done], np.flatnonzero(done)].sum()
+        t0 = np.nanmin(self.t_publish) if n else math.nan
+        extra = {
+            "collisions": 0, "collisions_tree": 0, "collisions_robot": 0,
+            "collisions_picker": 0, "distance_total": 0.0, "distance_mean": 0.0,
+            "idle_share": float(self.idle_steps / max(self.deployed_steps, 1)),
+            "messages_dropped_inbox": self.dropped_inbox,
+            "invalid_actions": self.invalid_actions,
+            "faults": len(self.faults.log),
+            "recovery_time_mean": float(np.mean(rec)) if rec else math.nan,
+            "activations": self.activations,
+            "work_switches": self.work_switches,
+            "redundant_finishes": self.redundant_finishes,
+            "work_total": float(work.sum()),
+            "work_wasted": float(work[:, done].sum() - own),
+            "first_work_delay": float(self.first_work_t - t0),
+            "tasks_per_robot_max": int(self.per_robot_completed.max()),
+            "tasks_per_robot_min": int(self.per_robot_completed.min()),
+        }
+        return episode_metrics(t_now=self.t, t_publish=self.t_publish[:n],
+                               t_complete=self.t_complete[:n],
+                               completions=self.completions[:n],
+                               radio_counts=self.radio.counts, extra=extra)

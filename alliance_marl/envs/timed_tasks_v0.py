@@ -1,0 +1,462 @@
+"""Timed tasks: the thesis's experiment scenario (SPEC §5) — work, no navigation.
+
+A task board publishes tasks on a schedule; each task needs ``work_time`` seconds
+(thesis: 5 s) of active work by one robot. PettingZoo ``ParallelEnv`` over the numpy
+core in :mod:`alliance_marl.envs.core.timed`.
+
+Usage::
+
+    from alliance_marl.envs import timed_tasks_v0
+    env = timed_tasks_v0.parallel_env(preset="thesis-1", n_robots=5, work_model="thesis")
+    obs, infos = env.reset(seed=0)
+    while env.agents:
+        actions = {a: env.action_space(a).sample(obs[a]["action_mask"]) for a in env.agents}
+        obs, rewards, terms, truncs, infos = env.step(actions)
+    print(env.unwrapped.metrics())
+
+Arguments
+    ``preset`` (below); ``config`` a :class:`TimedTasksConfig` instead; any config
+    field by name as an override (``n_robots``, ``n_tasks``, ``work_model``,
+    ``work_time``, ``schedule``, ``max_time``, ``render_mode``, ``loss_prob``,
+    ``latency``, ``comm_range``, ``faults``, ...). Unknown names raise ``ConfigError``.
+
+Presets (:data:`alliance_marl.envs.timed_config.TIMED_PRESETS`; registered as
+``alliance_marl/timed-<name>-v0`` by :func:`register_presets`)
+
+    ================ =============================================================
+    name             scenario (all ``work_model="plain"`` unless overridden)
+    ================ =============================================================
+    thesis-1         20 tasks at the start, gaps U(0, 1 s); 3 robots (1..10)
+    thesis-2         3 robots, 100 tasks (10..100) in groups of 9, 80 s pauses
+    thesis-3-base    3 robots, 20 tasks as thesis-1
+    thesis-3-fail    as base; robot 2 fails silently after 10 completed tasks
+    thesis-3-join    as base; robot 2 joins after 10 completed tasks
+    ================ =============================================================
+
+Agents
+    ``robot_0 .. robot_{n-1}``; every robot stays in ``agents`` for the whole episode
+    (failed, stalled and not-yet-joined robots too: their ``self[S_STATUS]`` says so,
+    their ``action_mask`` allows only idle and their actions are ignored). A robot
+    missing from the action dict idles.
+
+Observation (``Dict``; layout in :mod:`alliance_marl.envs.obs_layout`)
+    ``self`` ``(N_SELF,)``: ``S_STATUS``, ``S_PHASE`` (``PHASE_WORKING`` while the robot
+    has a target, else ``PHASE_INITIAL``), ``S_TARGET_KIND``/``S_TARGET_ID`` (the task
+    it works on), ``S_SPEED_LIMIT`` = its work-rate factor (1, less after a ``slow``
+    fault); the other columns are 0. ``tasks`` ``(n_task_slots, N_TASK)``: the tasks
+    the robot knows (heard announced, not heard FINISHED), oldest id first;
+    ``T_AMOUNT`` = 1, ``T_DX = T_DY = T_DIST = 0``, ``T_AGE`` time since first heard
+    [s], ``T_PROGRESS`` the robot's own accumulated work on it [s]. ``inbox``
+    robot messages delivered this step. ``time`` ``(1,)`` [s]. ``action_mask``
+    ``(1 + n_task_slots,)`` int8, the robot's sensory feedback: idle always; a slot
+    when it holds a task and the robot is active, except (``work_model="thesis"``)
+    on steps whose iteration index for that task has ``c % 50 < 10``. No
+    ``proximity`` or ``bases`` keys.
+
+Action
+    ``Discrete(1 + n_task_slots)``: 0 idle, ``1 + k`` work on the task in slot ``k``
+    of the previous observation. A masked-out choice is treated as idle and counted
+    in ``invalid_actions``; an action outside the space raises ``ValueError``, an
+    unknown agent ``KeyError``. While a robot has a target it broadcasts ACTIVATED
+    (type TIMED) at its period ρ_i; it broadcasts FINISHED when it completes.
+    Work semantics (``plain`` / ``thesis``): see :mod:`alliance_marl.envs.core.timed`.
+    The thesis iteration counters are not in the observation (``T_PROGRESS`` keeps its
+    meaning); ``env.unwrapped.work_state()`` exposes them, and the mask shows the
+    feedback windows.
+
+Reward
+    Team-shared by default: ``reward.task_completed`` per completed task plus
+    ``reward.task_wait`` per task-second of waiting (published, not completed).
+    ``info[agent]["reward_terms"]`` holds the raw terms of the step.
+
+Episode end
+    Terminated when every scheduled task has been published and completed (or every
+    robot has failed); truncated at ``max_time``.
+
+Metrics
+    ``env.unwrapped.metrics()``: the keys of :mod:`alliance_marl.envs.core.metrics`
+    (``picker_wait_*`` = task waiting; collisions and distances are 0) plus
+    ``activations``, ``work_switches`` (a robot takes up another task while its last
+    one is still not completed), ``redundant_finishes``, ``work_total``,
+    ``work_wasted`` (work by non-completers on completed tasks) [s],
+    ``first_work_delay`` [s], ``tasks_per_robot_max``/``_min``.
+
+Other accessors (``env.unwrapped``)
+    ``state()`` / ``state_space`` (centralised critics), ``oracle_state()`` (centralised
+    baselines), ``task_times()``, ``slot_tasks(agent)``, ``work_state()``, ``world``
+    (the core :class:`TimedWorld`, read only), ``config``.
+
+Version history
+    v0: initial release.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from alliance_marl.envs import obs_layout as L
+from alliance_marl.envs.config import ConfigError, with_overrides
+from alliance_marl.envs.core.observe import fill_inbox, known_slots
+from alliance_marl.envs.core.timed import TimedWorld
+from alliance_marl.envs.spaces import check_discrete_action, observation_space
+from alliance_marl.envs.timed_config import TIMED_PRESETS, TimedTasksConfig, timed_preset
+
+__all__ = ["TimedTasksEnv", "parallel_env", "raw_env", "env", "make_config",
+           "register_presets"]
+
+
+def make_config(preset: str = "thesis-1", config: TimedTasksConfig | None = None,
+                **overrides: Any) -> TimedTasksConfig:
+    """A preset (or ``config``) with ``overrides`` applied by field name."""
+    base = config if config is not None else timed_preset(preset)
+    if not isinstance(base, TimedTasksConfig):
+        raise ConfigError(f"config = {base!r}: expected a TimedTasksConfig")
+    return with_overrides(base, **overrides)
+
+
+class TimedTasksEnv(ParallelEnv):
+    """The timed-task ``ParallelEnv``. Build it with :func:`parallel_env`."""
+
+    metadata = {"name": "timed_tasks_v0", "render_modes": ["rgb_array"], "render_fps": 10,
+                "is_parallelizable": True}
+
+    def __init__(self, config: TimedTasksConfig) -> None:
+        self.config = config
+        self.render_mode = config.render_mode
+        self.world = TimedWorld(config)
+        n = config.n_robots
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.n_slots = config.task_slots
+        self.n_targets = config.n_targets
+        obs_space = observation_space(L.N_SELF, 0, self.n_slots, 0, config.radio.inbox_size,
+                                      self.n_targets, config.max_time)
+        act_space = spaces.Discrete(self.n_targets)
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: act_space for a in self.possible_agents}
+        self._obs_space, self._act_space = obs_space, act_space
+        self._w_done = float(config.reward.task_completed)
+        self._w_wait = float(config.reward.task_wait)
+        self._rows = np.arange(n)
+        p = config.thesis_period
+        self._period = p
+        # [window by (k - k0) % P + P for 2P entries | P ones | P zeros]
+        self._mask_lut = np.zeros(4 * p, dtype=np.int8)
+        first = config.thesis_first_iteration  # window_closed adds it; k0 = first cancels
+        self._mask_lut[:2 * p] = ~self.world.window_closed(np.arange(2 * p) - p, first)
+        self._mask_lut[2 * p:3 * p] = 1
+        self._rng: np.random.Generator | None = None
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self._obs_space
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self._act_space
+
+    @property
+    def state_space(self) -> spaces.Box:
+        n = self.config.n_robots * 5 + self.config.n_tasks * 4 + 1
+        return spaces.Box(-np.inf, np.inf, (n,), dtype=np.float32)
+
+    # ------------------------------------------------------------------ reset / step
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        else:  # a fresh, reproducible stream per unseeded reset
+            self._rng = np.random.default_rng(self._rng.integers(2**63))
+        self.world.reset(self._rng)
+        self.agents = list(self.possible_agents)
+        self._kv = self._sv = self._tv = self._k0v = -1
+        return self._observe(), {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended; call reset()")
+        wd = self.world
+        tid = [-1] * wd.n
+        index, space, nt = self._index, self._act_space, self.n_targets
+        mask, ids = self._mask, self._slot_ids
+        for agent, act in actions.items():
+            i = index.get(agent)
+            if i is None:
+                raise KeyError(f"action for unknown agent {agent!r}; agents are "
+                               f"{self.possible_agents}")
+            a = check_discrete_action(agent, act, nt, space)
+            if a:
+                if mask.item(i, a):
+                    tid[i] = ids.item(i, a)
+                elif wd.active.item(i):  # masked out: idle, counted
+                    wd.invalid_actions += 1
+        terms = wd.step(tid)
+        obs = self._observe()
+        team = terms["task_completed"] * self._w_done + terms["task_wait"] * self._w_wait
+        if self.config.reward.shared or not terms["task_completed"]:
+            r = team if self.config.reward.shared else terms["task_wait"] * self._w_wait / wd.n
+            rewards = dict.fromkeys(self.agents, float(r))
+        else:
+            ind = np.full(wd.n, terms["task_wait"] * self._w_wait / wd.n)
+            np.add.at(ind, wd.step_completers, self._w_done)
+            rewards = {a: float(ind[i]) for a, i in index.items()}
+        done = wd.finished
+        trunc = (not done) and wd.t >= self.config.max_time - 1e-9
+        info: dict[str, Any] = {"reward_terms": terms}
+        if wd.fault_records_step:
+            info["faults"] = [rec.as_dict() for rec in wd.fault_records_step]
+        terminations = dict.fromkeys(self.agents, bool(done))
+        truncations = dict.fromkeys(self.agents, bool(trunc))
+        infos = {a: info for a in self.agents}
+        if done or trunc:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    # ------------------------------------------------------------------ observe
+    def _observe(self) -> dict[str, dict[str, np.ndarray]]:
+        wd = self.world
+        if wd.known_version != self._kv:
+            self._kv = wd.known_version
+            self._known_changed()
+        if wd.status_version != self._sv:
+            self._sv = wd.status_version
+            self._status_changed()
+        if wd.thesis and wd.k0_version != self._k0v:
+            self._k0v = wd.k0_version
+            self._windows_changed()
+        if wd.target_version != self._tv:
+            self._tv = wd.target_version
+            s = self._self_base
+            for r, j in enumerate(wd.target.tolist()):
+                s[r, L.S_TARGET_ID] = j
+                s[r, L.S_TARGET_KIND] = L.TARGET_TASK if j >= 0 else L.TARGET_NONE
+                s[r, L.S_PHASE] = L.PHASE_WORKING if j >= 0 else L.PHASE_INITIAL
+        t = wd.t
+        tasks = self._tasks_base.copy()
+        tasks[..., L.T_AGE] = t * self._fv - self._age0
+        prog = self._prog
+        if wd.gained:  # only the pairs that worked this step changed
+            pos, wu, dt = self._slot_pos, wd.work_units, self.config.dt
+            for r, j in wd.gained:
+                k = pos.item(r, j)
+                if k >= 0:
+                    prog[r, k] = wu.item(r, j) * dt
+        tasks[..., L.T_PROGRESS] = prog
+        if not wd.thesis:
+            mask = self._mask_base.copy()
+        else:  # thesis feedback windows: one table look-up
+            mask = self._mask_lut.take(self._mask_off + (wd.k + 1) % self._period)
+        self._mask = mask
+        s = self._self_base.copy()
+        n = wd.n
+        if len(wd.inbox_rcv):
+            inbox, dropped = fill_inbox(wd.inbox_rcv, wd.inbox_msgs, n,
+                                        self.config.radio.inbox_size)
+            wd.dropped_inbox += dropped
+        else:
+            inbox = np.zeros((n, self.config.radio.inbox_size, L.N_INBOX), dtype=np.float32)
+        tarr = np.array([t], dtype=np.float32)
+        return {a: {"self": s[i], "tasks": tasks[i], "inbox": inbox[i], "time": tarr,
+                    "action_mask": mask[i]}
+                for i, a in enumerate(self.possible_agents)}
+
+    def _known_changed(self) -> None:
+        """Rebuild the slot caches (which task sits in which slot)."""
+        wd, n, ns = self.world, self.world.n, self.n_slots
+        slots = known_slots(wd.known, wd.n_published, ns)
+        has = slots >= 0
+        sj = np.maximum(slots, 0)
+        self._has = has
+        self._flat = self._rows[:, None] * wd.n_tasks + sj
+        self._fv = has.astype(np.float32)
+        self._prog = np.where(has, wd.work_units.take(self._flat) * self.config.dt, 0.0)
+        pos = np.full((n, wd.n_tasks), -1, dtype=np.int64)
+        r_idx, k_idx = np.nonzero(has)
+        pos[r_idx, slots[r_idx, k_idx]] = k_idx
+        self._slot_pos = pos
+        self._age0 = np.where(has, wd.first_heard.take(self._flat), 0.0).astype(np.float32)
+        base = np.zeros((n, ns, L.N_TASK), dtype=np.float32)
+        base[..., L.T_VALID] = has
+        base[..., L.T_ID] = np.where(has, slots, 0)
+        base[..., L.T_AMOUNT] = has
+        self._tasks_base = base
+        ids = np.full((n, 1 + ns), -1, dtype=np.int64)
+        ids[:, 1:] = slots
+        self._slot_ids = ids
+        self._sv = -1  # the mask depends on the slots
+
+    def _status_changed(self) -> None:
+        """Rebuild the base action mask and the status columns of ``self``."""
+        wd, n = self.world, self.world.n
+        m = np.zeros((n, self.n_targets), dtype=np.int8)
+        m[:, 0] = 1
+        m[:, 1:] = self._has & wd.active[:, None]
+        self._mask_base = m
+        s = np.zeros((n, L.N_SELF), dtype=np.float32)
+        s[:, L.S_STATUS] = wd.faults.status
+        s[:, L.S_SPEED_LIMIT] = wd.speed
+        self._self_base = s
+        self._tv = self._k0v = -1
+
+    def _windows_changed(self) -> None:
+        """Thesis model: look-up offsets of each slot's feedback window,
+        ``mask(k) = _mask_lut[_mask_off + k % P]``: ``P - (k0 - first) % P`` for an
+        activated task (its window), ``2P`` (always 1) or ``3P`` (always 0) otherwise."""
+        wd, m, p = self.world, self._mask_base, self._period
+        k0s = np.where(self._has, wd.k0.take(self._flat), -1)
+        off = np.full(m.shape, 3 * p, dtype=np.int64)
+        off[m == 1] = 2 * p
+        started = (k0s >= 0) & (m[:, 1:] == 1)
+        first = self.config.thesis_first_iteration
+        off[:, 1:][started] = p - (k0s[started] - first) % p
+        self._mask_off = off
+
+    # ------------------------------------------------------------------ extras
+    def metrics(self) -> dict[str, float]:
+        """Flat dict of the episode's metrics so far (module docstring, core.metrics)."""
+        return self.world.metrics()
+
+    def work_state(self) -> dict[str, np.ndarray]:
+        """Copies of the work-model state: ``progress (R, N)`` own work [s],
+        ``iterations (R, N)`` thesis iteration index of the next step (-1 = never
+        activated), ``b1_iterations (R, N)`` active DefaultBehavior1 steps (thesis),
+        ``behaviour (R,)`` in control on the last step (0/1/2), ``target (R,)`` task
+        ids (-1 idle), ``known (R, N)`` bool."""
+        wd = self.world
+        return {"progress": wd.work_units * self.config.dt, "iterations": wd.iterations(),
+                "b1_iterations": wd.b1_iters.copy(), "behaviour": wd.behaviour(),
+                "target": wd.target.copy(), "known": wd.known.copy()}
+
+    def task_times(self) -> tuple[np.ndarray, np.ndarray]:
+        """Publication and completion times of the published tasks ``(N,), (N,)`` [s]
+        (NaN = not completed), in task-id order (as ``orchard_v0``)."""
+        wd = self.world
+        n = wd.n_published
+        return wd.t_publish[:n].copy(), wd.t_complete[:n].copy()
+
+    def slot_tasks(self, agent: str) -> np.ndarray:
+        """Task id held in each of ``agent``'s task slots in its last observation
+        (-1 = empty). The same ids appear in the observation's ``T_ID`` column."""
+        return self._slot_ids[self._index[agent], 1:].copy()
+
+    def oracle_state(self) -> dict[str, Any]:
+        """Structured global state for centralised / oracle baselines (never used by
+        decentralised policies), copies: ``time`` [s]; ``robot_status`` (STATUS_*),
+        ``robot_target_id`` (-1 idle), ``robot_work_rate`` (slowdown factor);
+        ``task_id``, ``task_state`` (1 waiting, 3 done, as the orchard's codes),
+        ``task_t_publish`` [s] for the published tasks; ``task_progress (R, N)`` each
+        robot's own work on them [s]; ``work_time (R,)`` [s]."""
+        wd = self.world
+        n = wd.n_published
+        return {"time": wd.t, "robot_status": wd.faults.status.copy(),
+                "robot_target_id": wd.target.copy(), "robot_work_rate": wd.speed.copy(),
+                "task_id": np.arange(n),
+                "task_state": np.where(wd.completions[:n] > 0, 3, 1),
+                "task_t_publish": wd.t_publish[:n].copy(),
+                "task_progress": wd.work_units[:, :n] * self.config.dt,
+                "work_time": wd.work_time.copy()}
+
+    def state(self) -> np.ndarray:
+        """Global state for centralised critics, float32, fixed size: per robot (status,
+        target id, own work on the target [s], work-rate factor, broadcast period [s]),
+        per task (state 0 unpublished / 1 outstanding / 2 done, time since publication
+        [s], largest robot progress [s], robots working on it), then the time."""
+        wd = self.world
+        prog = wd.work_units * self.config.dt
+        tg = wd.target
+        own = np.where(tg >= 0, prog[self._rows, np.maximum(tg, 0)], 0.0)
+        rob = np.stack([wd.faults.status, tg, own, wd.speed, wd.period], axis=1)
+        pub = ~np.isnan(wd.t_publish)
+        st = np.where(wd.completions > 0, 2, pub.astype(np.int64))
+        age = np.where(pub, wd.t - wd.t_publish, 0.0)
+        busy = np.bincount(tg[tg >= 0], minlength=wd.n_tasks)
+        tasks = np.stack([st, age, prog.max(axis=0), busy], axis=1)
+        return np.concatenate([rob.ravel(), tasks.ravel(), [wd.t]]).astype(np.float32)
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        return gantt_image(self.world)
+
+    def close(self) -> None:
+        pass
+
+    def __getstate__(self):
+        return self.__dict__.copy()
+
+
+# ---------------------------------------------------------------------- rendering
+
+_COLOURS = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
+                     [148, 103, 189], [140, 86, 75], [227, 119, 194], [127, 127, 127],
+                     [188, 189, 34], [23, 190, 207]], dtype=np.uint8)
+
+
+def gantt_image(world: TimedWorld, width: int = 640, row: int = 4) -> np.ndarray:
+    """RGB Gantt chart ``(H, width, 3)`` uint8: one row per task (waiting span light
+    grey, each robot's work spans in its colour, completion as a black tick), time
+    along x up to the current time. Reads the world only."""
+    nt = world.n_tasks
+    h = 4 + nt * row + 4
+    img = np.full((h, width, 3), 255, dtype=np.uint8)
+    horizon = max(world.t, float(world.publish_at[-1]), world.cfg.dt)
+
+    def x(tv: float) -> int:
+        return int(min(max(tv / horizon, 0.0), 1.0) * (width - 1))
+
+    t_now = world.t
+    for j in range(world.n_published):
+        y = 4 + j * row
+        t1 = world.t_complete[j] if world.completions[j] else t_now
+        img[y:y + row - 1, x(world.t_publish[j]):x(t1) + 1] = 225
+    open_segs = [(r, int(world.target[r]), float(world.seg_start[r]), t_now)
+                 for r in range(world.n) if world.target[r] >= 0]
+    for r, j, t0, t1 in world.segments + open_segs:
+        y = 4 + j * row
+        img[y:y + row - 1, x(t0):x(t1) + 1] = _COLOURS[r % len(_COLOURS)]
+    for j in np.flatnonzero(world.completions > 0):
+        y = 4 + j * row
+        xc = x(world.t_complete[j])
+        img[y:y + row - 1, max(xc - 1, 0):xc + 1] = 0
+    img[-2:, :] = 0
+    return img
+
+
+# ---------------------------------------------------------------------- module API
+
+
+def parallel_env(preset: str = "thesis-1", config: TimedTasksConfig | None = None,
+                 **overrides: Any) -> TimedTasksEnv:
+    """The timed-task scenario as a PettingZoo ``ParallelEnv``."""
+    return TimedTasksEnv(make_config(preset, config, **overrides))
+
+
+def raw_env(preset: str = "thesis-1", config: TimedTasksConfig | None = None,
+            **overrides: Any):
+    """The timed-task scenario as an AEC env (``parallel_to_aec``)."""
+    return parallel_to_aec(parallel_env(preset, config, **overrides))
+
+
+env = raw_env
+
+
+def register_presets() -> None:
+    """Register every preset as ``alliance_marl/timed-<name>-v0`` (parallel and AEC)."""
+    import warnings
+
+    from pettingzoo.env_registry.registration import aec_registry, parallel_registry, register
+
+    for name in TIMED_PRESETS:
+        rid = f"alliance_marl/timed-{name}-v0"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            if rid not in parallel_registry:
+                register("parallel", rid, "alliance_marl.envs.timed_tasks_v0:parallel_env",
+                         kwargs={"preset": name})
+            if rid not in aec_registry:
+                register("aec", rid, "alliance_marl.envs.timed_tasks_v0:raw_env",
+                         kwargs={"preset": name})
