@@ -13,6 +13,8 @@ thesis-2                  timed tasks, 3 robots, 10..100 tasks; thesis groups of
                           80 s pauses, and all tasks at the start
 thesis-3                  timed tasks, 3 robots, 20 tasks: base / one fails after 10 tasks /
                           2 + one joining after 10 tasks (it hears old tasks via beacons)
+thesis-1-window           investigation: thesis-1 under the thesis work model with the
+                          first activation at iteration 0 (literal) or 10 (window open)
 orchard-team-size         orchard, robots x pickers
 orchard-loss              orchard, Bernoulli loss p ∈ {0, 0.1, 0.3, 0.5, 0.7}
 orchard-failures          orchard, k of 5 robots failing mid-mission
@@ -101,11 +103,12 @@ THESIS: dict[str, dict[Any, tuple[float, float, float]]] = {
 def thesis_reference(experiment: str, condition: str, columns: Mapping[str, Any]
                      ) -> tuple[float, float, float] | None:
     """The thesis's published figures for a result cell, if it has one."""
-    table = THESIS.get(experiment)
+    table = THESIS.get(experiment, THESIS["thesis-1"] if experiment == "thesis-1-window"
+                       else None)
     if table is None:
         return None
-    if experiment == "thesis-1":
-        return table.get(columns.get("n_robots"))
+    if experiment in ("thesis-1", "thesis-1-window"):
+        return THESIS["thesis-1"].get(columns.get("n_robots"))
     if experiment == "thesis-2":
         return table.get(columns.get("n_tasks")) if condition == "groups" else None
     return table.get(condition)
@@ -138,6 +141,16 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
                     Condition("fail", preset="thesis-3-fail"),
                     Condition("join", preset="thesis-3-join")),
         grid=(("work_model", WORK_MODELS),)),
+    Experiment(
+        "thesis-1-window", "timed_tasks_v0", "thesis-1",
+        "Thesis work model: does the first activation start in the closed [0, 10) "
+        "window (literal) or at iteration 10?",
+        conditions=(Condition("first-0", {"work_model": "thesis", "thesis_first_iteration": 0},
+                              columns={"thesis_first_iteration": 0}),
+                    Condition("first-10", {"work_model": "thesis",
+                                           "thesis_first_iteration": 10},
+                              columns={"thesis_first_iteration": 10})),
+        grid=(("n_robots", tuple(range(1, 11))),), x="n_robots"),
     Experiment(
         "orchard-team-size", "orchard_v0", "default", "Team size vs picker count.",
         grid=(("n_pickers", (3, 6, 12)), ("n_robots", (1, 2, 3, 5))), x="n_robots"),
