@@ -365,6 +365,19 @@ class OrchardConfig:
     """Truncation time [s]."""
     physics: str = "kinematic"
     """Physics backend: ``"kinematic"`` (numpy) or ``"bullet"``."""
+    physics_rate: float = 240.0
+    """Bullet: physics steps per simulated second [Hz]; an env step is
+    ``round(dt * physics_rate)`` physics steps of equal length (at least one)."""
+    bullet_mass: float = 10.0
+    """Bullet: robot chassis mass [kg] (wheels and casters add 0.7 kg)."""
+    bullet_wheel_friction: float = 1.0
+    """Bullet: wheel–ground friction coefficient (casters are frictionless)."""
+    bullet_motor_accel: float = 4.0
+    """Bullet: acceleration the wheel-motor torque limit allows [m/s²]."""
+    render_view: str = "map"
+    """Frames of ``render()``: ``"map"`` (numpy top-down map, any backend) or, with
+    ``physics="bullet"``, a pybullet TinyRenderer camera: ``"top"`` (whole field from
+    above) or ``"chase"`` (behind robot 0)."""
     render_mode: str | None = None
     """``None``, ``"rgb_array"`` or ``"human"``."""
     # ---- sections
@@ -400,6 +413,16 @@ class OrchardConfig:
         _check_choice(s, "action_mode", self.action_mode, ("task", "velocity"))
         _check_choice(s, "physics", self.physics, ("kinematic", "bullet"))
         _check_choice(s, "render_mode", self.render_mode, (None, "rgb_array", "human"))
+        for name in ("physics_rate", "bullet_mass", "bullet_wheel_friction",
+                     "bullet_motor_accel"):
+            _check_real(s, name, getattr(self, name), lo=0.0, lo_open=True)
+        if self.physics_rate * self.dt < 1 - 1e-9:
+            _fail(s, "physics_rate", self.physics_rate,
+                  f">= 1/dt = {1 / self.dt} (at least one physics step per env step)")
+        _check_choice(s, "render_view", self.render_view, ("map", "top", "chase"))
+        if self.render_view != "map" and self.physics != "bullet":
+            _fail(s, "render_view", self.render_view,
+                  "'map' unless physics = 'bullet' (the cameras are pybullet's)")
         if 2 * self.tree_radius >= self.tree_spacing:
             _fail(s, "tree_radius", self.tree_radius, f"< tree_spacing/2 = {self.tree_spacing/2}")
         if 2 * (self.tree_radius + self.robot_radius) >= self.row_spacing:

@@ -338,7 +338,12 @@ class OrchardEnv(ParallelEnv):
             from alliance_marl.envs.render import Renderer
 
             self._renderer = Renderer(self.config, self.world.layout)
-        frame = self._renderer.draw(self.world)
+        view = self.config.render_view
+        if view == "map":
+            frame = self._renderer.draw(self.world)
+        else:  # pybullet camera, same frame size as the map
+            frame = self.world.backend.render_rgb(self._renderer.w, self._renderer.h,
+                                                  view=view, robot=0)
         if self.render_mode == "human":
             self._renderer.show(frame)
             return None
