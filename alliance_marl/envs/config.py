@@ -285,7 +285,7 @@ class OrchardConfig:
     bases: tuple[tuple[float, float], ...] | None = None
     """Base (depot) positions [m]; ``None`` = one base near the left field edge, halfway up
     (out of the headland travel lanes)."""
-    base_radius: float = 2.0
+    base_radius: float = 3.0
     """A robot within this distance of a base can unload there [m]."""
     # ---- pickers and tasks
     n_pickers: int = 6

@@ -51,3 +51,17 @@ def _alliance(env: Any, **kw: Any) -> TeamPolicy:
 
 
 register_policy("alliance", _alliance)
+
+
+def _l_alliance(env: Any, **kw: Any) -> TeamPolicy:
+    from alliance_marl.policies.l_alliance import make_l_alliance
+
+    return make_l_alliance(env, **kw)
+
+
+register_policy("l-alliance", _l_alliance)
+
+
+from alliance_marl.policies.baselines import register_baselines  # noqa: E402
+
+register_baselines(register_policy)

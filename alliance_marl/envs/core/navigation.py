@@ -12,7 +12,8 @@ Behaviours (vectorised over robots), as in the thesis:
   when the heading error is small, a slow arc when it exceeds ``ARC_THRESHOLD``;
   slow down on approach; stop within the stop radius.
 - Avoid: while the forward rays see an obstacle nearer than ``AVOID_DIST`` (and
-  nearer than the goal) the robot waits. After ``WAIT_BEFORE_AVOID`` seconds it
+  nearer than the goal), or its odometry says it has not moved although it was
+  commanded to (a contact outside the rays), the robot waits. After ``WAIT_BEFORE_AVOID`` seconds it
   overtakes in the opposite lane for ``OVERTAKE_TIME``; blocked again while
   overtaking, it turns towards the clearer side at low linear speed (Bug0's Avoid).
 
@@ -62,6 +63,7 @@ class Navigator:
         self.avoid_left = [0.0] * n
         self.overtake_left = [0.0] * n
         self.turn = [1.0] * n
+        self.cmd_v = [0.0] * n
 
     def waypoint(self, x: float, y: float, gx: float, gy: float) -> tuple[float, float, bool]:
         """Next lane point to aim at, and whether it is the goal itself."""
@@ -85,21 +87,29 @@ class Navigator:
 
     def command(self, xy: np.ndarray, heading: np.ndarray, goal: np.ndarray,
                 prox: np.ndarray, v_max: np.ndarray, w_max: np.ndarray,
-                stop_radius: np.ndarray, moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Commands ``(v, ω)`` of shape ``(R,)``; robots with ``moving`` False get 0."""
+                stop_radius: np.ndarray, moving: np.ndarray,
+                speed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Commands ``(v, ω)`` of shape ``(R,)``; robots with ``moving`` False get 0.
+        ``speed (R,)``: the linear speed the odometry measured on the last step."""
         n = len(xy)
+        speed_l = speed.tolist() if speed is not None else [1.0] * n
         v_out = [0.0] * n
         w_out = [0.0] * n
         xy_l, hd_l, goal_l = xy.tolist(), heading.tolist(), goal.tolist()
         prox_l = prox.tolist()
         vmax_l, wmax_l, stop_l = v_max.tolist(), w_max.tolist(), stop_radius.tolist()
         dt = self.dt
-        for i in np.flatnonzero(moving).tolist():
+        movers = np.flatnonzero(moving).tolist()
+        if len(movers) < n:
+            self.cmd_v = [c if m else 0.0 for c, m in zip(self.cmd_v, moving.tolist(),
+                                                         strict=True)]
+        for i in movers:
             x, y = xy_l[i]
             gx, gy = goal_l[i]
             goal_dist = math.hypot(gx - x, gy - y)
             if goal_dist <= stop_l[i]:
                 self.wait[i] = 0.0
+                self.cmd_v[i] = 0.0
                 continue
             wx, wy, final = self.waypoint(x, y, gx, gy)
             dx, dy = wx - x, wy - y
@@ -121,7 +131,8 @@ class Navigator:
             rays = prox_l[i]
             if rays:
                 front = min(rays[k] for k in self.front)
-                blocked = front < AVOID_DIST and front < goal_dist
+                stuck = self.cmd_v[i] > 0.05 and abs(speed_l[i]) < 1e-3
+                blocked = (front < AVOID_DIST and front < goal_dist) or stuck
                 self.wait[i] = self.wait[i] + dt if blocked else 0.0
                 late = self.wait[i] > WAIT_BEFORE_AVOID and self.avoid_left[i] <= 0
                 if late and self.overtake_left[i] <= 0:
@@ -139,7 +150,8 @@ class Navigator:
                     self.avoid_left[i] = max(self.avoid_left[i] - dt, 0.0)
                     v = AVOID_SPEED * vm if front > 0.1 else 0.0
                     w = self.turn[i] * wm
-                elif blocked:
+                elif blocked and not stuck:
                     v = w = 0.0
             v_out[i], w_out[i] = v, w
+            self.cmd_v[i] = v
         return np.array(v_out), np.array(w_out)

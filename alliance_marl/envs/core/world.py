@@ -203,7 +203,7 @@ class OrchardWorld:
             if twist is None:
                 goal, stop = self._goals()
                 vv, ww = self.nav.command(pose[:, :2], pose[:, 2], goal, prox, vmax, wmax,
-                                          stop, moving)
+                                          stop, moving, self.v_ach)
             else:
                 vv = np.clip(twist[:, 0], -1, 1) * vmax
                 ww = np.clip(twist[:, 1], -1, 1) * wmax
