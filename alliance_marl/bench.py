@@ -82,6 +82,42 @@ def time_trivial(n: int, keys: list[str], steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def time_alliance(env, steps: int, seed: int = 0) -> tuple[float, float]:
+    """ALLIANCE in the loop: (real-time factor, policy µs per robot per step)."""
+    from alliance_marl.policies.registry import make_policy
+
+    pol = make_policy("alliance", env)
+    pol.reset(seed=seed)
+    obs, _ = env.reset(seed=seed)
+    t_pol = 0.0
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        if not env.agents:
+            pol.reset()
+            obs, _ = env.reset()
+        t1 = time.perf_counter()
+        acts = pol.act(obs)
+        t_pol += time.perf_counter() - t1
+        obs, *_ = env.step(acts)
+    wall = time.perf_counter() - t0
+    n = len(env.possible_agents)
+    return steps * env.unwrapped.config.dt / wall, t_pol / steps / n * 1e6
+
+
+def alliance_table(robots: list[int], steps: int, seed: int) -> None:
+    from alliance_marl.envs import orchard_v0, timed_tasks_v0
+
+    print(f"ALLIANCE in the loop, {steps} steps")
+    print(f"{'env':>28} {'robots':>6} {'real-time x':>12} {'policy us/robot/step':>21}")
+    cases = [("timed thesis-2 (100 tasks)", lambda n: timed_tasks_v0.parallel_env(
+        "thesis-2", n_robots=n, schedule="start_gaps"))]
+    cases.append(("orchard default", lambda n: orchard_v0.parallel_env("default", n_robots=n)))
+    for name, make in cases:
+        for n in robots:
+            rtf, us = time_alliance(make(n), steps, seed)
+            print(f"{name:>28} {n:>6} {rtf:>12,.0f} {us:>21,.1f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     from alliance_marl.envs import orchard_v0
 
@@ -92,7 +128,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--preset", default="default")
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--alliance", action="store_true",
+                   help="instead: real-time factor and policy cost with ALLIANCE in the loop")
     args = p.parse_args(argv)
+    if args.alliance:
+        alliance_table(args.robots, args.steps, args.seed)
+        return 0
     print(f"orchard_v0 preset={args.preset}, random masked actions, {args.steps} steps")
     print(f"{'robots':>6} {'mode':>8} {'env-steps/s':>12} {'agent-steps/s':>14} "
           f"{'real-time x':>12} {'trivial env-steps/s':>20}")
