@@ -8,6 +8,8 @@ default    5 rows x 10 trees, 3 robots, 6 pickers x 3 baskets, 180 s ± 42 s fil
 large      10 rows x 20 trees, 10 robots, 30 pickers x 2 baskets, 2 bases.
 thesis     the thesis's field trial: 3 robots, 9 pickers (1:3), 7 min ± 0.7 min tray
            fills (SPEC §1), 2 trays each, ρ drawn from 0.2–0.4 s.
+hetero-*   heterogeneous teams where learning the parameters should matter (see
+           :mod:`alliance_marl.envs.hetero_presets`).
 ========== ============================================================================
 """
 
@@ -16,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 
 from alliance_marl.envs.config import OrchardConfig
+from alliance_marl.envs.hetero_presets import HETERO_PRESETS
 
 ORCHARD_PRESETS: dict[str, OrchardConfig] = {
     "small": OrchardConfig(n_rows=3, trees_per_row=6, n_robots=2, n_pickers=3,
@@ -29,6 +32,9 @@ ORCHARD_PRESETS: dict[str, OrchardConfig] = {
                             baskets_per_picker=2, fill_time_mean=420.0, fill_time_std=42.0,
                             max_time=3600.0),
 }
+
+
+ORCHARD_PRESETS.update(HETERO_PRESETS)
 
 
 def orchard_preset(name: str) -> OrchardConfig:
