@@ -19,6 +19,8 @@ orchard-team-size         orchard, robots x pickers
 orchard-loss              orchard, Bernoulli loss p ∈ {0, 0.1, 0.3, 0.5, 0.7}
 orchard-failures          orchard, k of 5 robots failing mid-mission
 orchard-latency           orchard, radio latency sweep
+baselines                 orchard: ALLIANCE and the classical baselines with no faults,
+                          30 % loss and one robot failing at t = 300 s
 ========================= ================================================================
 
 Every thesis experiment runs under both work models of the timed-task env
@@ -161,6 +163,13 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
         "orchard-failures", "orchard_v0", "default",
         "k of 5 robots fail silently at t = 300 s.",
         conditions=tuple(_failures(k) for k in range(4)), x="k_failed"),
+    Experiment(
+        "baselines", "orchard_v0", "default",
+        "ALLIANCE against the classical baselines on the default orchard.",
+        policies=("alliance", "greedy", "hungarian-oracle", "auction-centralised", "random"),
+        conditions=(Condition("no-faults"), Condition("loss-30", {"loss_prob": 0.3}),
+                    Condition("one-fails", {"faults": ({"kind": "fail", "robot": 0,
+                                                        "at": 300.0},)}))),
     Experiment(
         "orchard-latency", "orchard_v0", "default", "Radio latency sweep [s].",
         grid=(("latency", (0.0, 0.5, 1.0, 2.0, 5.0)),), x="latency"),
