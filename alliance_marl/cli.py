@@ -1,10 +1,12 @@
-"""Command line: ``alliance-marl run | experiment | bench``.
+"""Command line: ``alliance-marl run | experiment | train | bench``.
 
 ``alliance-marl run --env orchard_v0 --preset NAME --policy NAME --seed S
 [--set key=value ...] [--json] [--record out.gif]`` runs one episode and prints its
 metrics. ``alliance-marl experiment NAME|thesis|orchard|all --seeds N --out DIR
 [--workers W] [--backend local|ray [--address A]]`` runs experiments and writes a
-results folder (see :mod:`alliance_marl.eval.report`). ``alliance-marl bench`` prints
+results folder (see :mod:`alliance_marl.eval.report`). ``alliance-marl train
+params|marl|tune|info`` trains learned policies (see :mod:`alliance_marl.train.cli`;
+needs the ``train`` extra). ``alliance-marl bench`` prints
 the speed table (see :mod:`alliance_marl.bench`).
 """
 
@@ -92,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the experiments' policies (registry names)")
     add_sweep_args(e)
     e.set_defaults(func=cmd_experiment)
+    from alliance_marl.train.cli import add_train_parser
+
+    add_train_parser(sub)
     b = sub.add_parser("bench", help="print env-steps/s (see alliance_marl.bench)",
                        add_help=False)
     b.set_defaults(func=None)

@@ -27,10 +27,16 @@ def register_policy(name: str, factory: Callable[..., TeamPolicy], *,
 
 
 def make_policy(name: str, env: Any, **kw: Any) -> TeamPolicy:
-    """Build the policy registered as ``name`` for ``env``."""
-    if name not in _FACTORIES:
+    """Build the policy registered as ``name`` for ``env``. ``NAME:PATH`` (e.g.
+    ``rl-params:ckpt.npz``) passes ``path=PATH`` to the factory of ``NAME``."""
+    base, sep, path = name.partition(":")
+    if base not in _FACTORIES:
         raise ValueError(f"unknown policy {name!r}; registered: {list_policies()}")
-    return _FACTORIES[name](env, **kw)
+    if sep:
+        if not path:
+            raise ValueError(f"policy {name!r}: expected NAME:PATH with a path after ':'")
+        kw = {**kw, "path": path}
+    return _FACTORIES[base](env, **kw)
 
 
 def list_policies() -> list[str]:
@@ -65,3 +71,7 @@ register_policy("l-alliance", _l_alliance)
 from alliance_marl.policies.baselines import register_baselines  # noqa: E402
 
 register_baselines(register_policy)
+
+from alliance_marl.train.policies import register as _register_learned  # noqa: E402
+
+_register_learned(register_policy)

@@ -1,0 +1,239 @@
+"""``alliance-marl train ...`` subcommands (hooked into :mod:`alliance_marl.cli` with
+:func:`add_train_parser`).
+
+::
+
+    alliance-marl train params --algo ppo|sac --timesteps N --env NAME --seed S [S ...]
+                               [--scope robot|team] [--out PATH] [--preset P]
+                               [--set key=value ...] [--decision-period SEC]
+                               [--params phi delta_slow delta_fast psi] [--max-factor F]
+                               [--base key=value ...] [--eval-seeds N]
+                               [--workers W] [--backend local|ray [--address A]]
+    alliance-marl train marl --timesteps N --env NAME --seed S [S ...] [--out PATH]
+                             [--action-repeat K] ...
+    alliance-marl train tune --trials N [--tune-seeds 0 1 2] [--out best.json] ...
+    alliance-marl train info PATH
+
+Several seeds are separate training runs, distributed with
+:func:`alliance_marl.eval.sweep.run_jobs` (``--backend ray`` spreads them over a Ray
+cluster); with several seeds ``--out`` is a directory. Training needs the ``train``
+extra.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from typing import Any
+
+__all__ = ["add_train_parser", "run_train_job"]
+
+
+def _parse_set(items: list[str] | None) -> dict[str, Any]:
+    from alliance_marl.cli import parse_set
+
+    return parse_set(items or [])
+
+
+def _common(p: argparse.ArgumentParser, timesteps: int) -> None:
+    p.add_argument("--timesteps", type=int, default=timesteps,
+                   help=f"learner samples (default {timesteps})")
+    p.add_argument("--env", default="orchard_v0", help="orchard_v0 or timed_tasks_v0")
+    p.add_argument("--preset", default=None, help="env preset (default: the env's default)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="env config override, repeatable (e.g. --set loss_prob=0.3)")
+    p.add_argument("--seed", type=int, nargs="+", default=[0],
+                   help="training seed(s) (< 10000); several = several runs")
+    p.add_argument("--out", default=None,
+                   help="checkpoint path (one seed) or directory (several seeds)")
+    p.add_argument("--n-envs", type=int, default=1, help="env copies per run")
+    p.add_argument("--vec-mode", choices=["dummy", "subproc"], default="dummy",
+                   help="env copies in this process or in subprocesses")
+    p.add_argument("--eval-seeds", type=int, default=5,
+                   help="held-out evaluation seeds (10000, 10001, ...); 0 = none")
+    p.add_argument("--workers", type=int, default=1, help="parallel runs (local backend)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``train`` (with ``params``, ``marl``, ``tune``, ``info``) to ``subparsers``
+    of the main parser; each leaf sets ``func``."""
+    t = subparsers.add_parser("train", help="train RL parameter policies or MARL, tune "
+                              "constant parameters (needs the train extra)")
+    ts = t.add_subparsers(dest="train_command", required=True)
+
+    p = ts.add_parser("params", help="train a parameter policy for ALLIANCE (PPO or SAC)")
+    p.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
+    p.add_argument("--scope", choices=["robot", "team"], default="robot",
+                   help="robot: per-robot shared policy (decentralised); team: one "
+                   "setting from team summaries (centralised)")
+    p.add_argument("--decision-period", type=float, default=5.0, help="[s] of sim time")
+    p.add_argument("--params", nargs="+", default=None,
+                   help="controlled parameters (default phi delta_slow delta_fast psi; "
+                   "also lam, return_fast)")
+    p.add_argument("--max-factor", type=float, default=4.0,
+                   help="multipliers range over [1/F, F]")
+    p.add_argument("--base", action="append", metavar="KEY=VALUE",
+                   help="base ALLIANCE parameter, repeatable (e.g. --base phi=300)")
+    p.add_argument("--reward", action="append", metavar="TERM=WEIGHT",
+                   help="reward weight, repeatable: wait (per task-second, default "
+                   "-1/60), completed, latency, collision")
+    _common(p, 3000)
+    p.set_defaults(func=cmd_params)
+
+    m = ts.add_parser("marl", help="train end-to-end shared-parameter MaskablePPO")
+    m.add_argument("--action-repeat", type=int, default=5,
+                   help="env steps each chosen target is held")
+    m.add_argument("--no-commit", action="store_true",
+                   help="re-decide every action-repeat steps instead of keeping a chosen "
+                   "task or base until it is done")
+    _common(m, 20000)
+    m.set_defaults(func=cmd_marl)
+
+    u = ts.add_parser("tune", help="Optuna over constant ALLIANCE parameters")
+    u.add_argument("--trials", type=int, default=20)
+    u.add_argument("--tune-seeds", type=int, nargs="+", default=[0, 1, 2],
+                   help="training seeds scored per trial (< 10000)")
+    u.add_argument("--env", default="orchard_v0")
+    u.add_argument("--preset", default=None)
+    u.add_argument("--set", action="append", metavar="KEY=VALUE")
+    u.add_argument("--params", nargs="+", default=None)
+    u.add_argument("--max-factor", type=float, default=4.0)
+    u.add_argument("--base", action="append", metavar="KEY=VALUE")
+    u.add_argument("--objective", default="T_task_mean")
+    u.add_argument("--seed", type=int, default=0, help="sampler seed")
+    u.add_argument("--out", default="tuned-constants.json")
+    u.add_argument("--workers", type=int, default=1)
+    u.add_argument("--backend", choices=["local", "ray"], default="local")
+    u.add_argument("--quiet", action="store_true")
+    u.set_defaults(func=cmd_tune)
+
+    i = ts.add_parser("info", help="print a checkpoint's metadata")
+    i.add_argument("path")
+    i.add_argument("--full", action="store_true", help="all metadata as JSON")
+    i.set_defaults(func=cmd_info)
+    return t
+
+
+# --------------------------------------------------------------------------- jobs
+
+
+def run_train_job(job: dict[str, Any]) -> dict[str, Any]:
+    """One training run (a job dict from the CLI) → its result dict. Top-level so the
+    sweep runner can ship it to worker processes or Ray."""
+    from alliance_marl.train.train import train_marl, train_params
+
+    kind = job.pop("kind")
+    if kind == "params":
+        return train_params(**job)
+    if kind == "marl":
+        return train_marl(**job)
+    raise ValueError(f"unknown training job kind {kind!r}")
+
+
+def _outs(out: str | None, seeds: list[int], prefix: str) -> list[str | None]:
+    if len(seeds) == 1:
+        return [out]
+    d = out or "."
+    return [os.path.join(d, f"{prefix}-s{s}.npz") for s in seeds]
+
+
+def _run(jobs: list[dict[str, Any]], args: argparse.Namespace) -> int:
+    from alliance_marl.eval.sweep import run_jobs
+
+    results = run_jobs(jobs, workers=args.workers, backend=args.backend,
+                       address=args.address, desc="training runs", fn=run_train_job)
+    if args.json:
+        print(json.dumps(results, default=str))
+        return 0
+    for r in results:
+        tr = r["training"]
+        print(f"checkpoint {r['checkpoint']}: {tr['learner_samples']} samples, "
+              f"{tr['env_steps']} env steps ({tr['sim_time_s']:.0f} s simulated), "
+              f"{tr['episodes']} episodes, {tr['wall_time_s']:.1f} s wall")
+        ev = r.get("evaluation") or {}
+        for label, res in ev.get("policies", {}).items():
+            tt, fr = res["T_task_mean"], res["F_ratio"]
+            hw = 0.0 if math.isnan(tt["ci95"]) else tt["ci95"]
+            print(f"  {label:<10} mu(T_task) {tt['mean']:8.2f} ± {hw:5.2f} s   "
+                  f"F_ratio {fr['mean']:6.1f} %   ({tt['n']} held-out seeds)")
+    return 0
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    from alliance_marl.train.param_actions import DEFAULT_NAMES
+
+    seeds = list(args.seed)
+    jobs = []
+    for s, out in zip(seeds, _outs(args.out, seeds, f"rl-params-{args.env}"), strict=True):
+        jobs.append({"kind": "params", "algo": args.algo, "timesteps": args.timesteps,
+                     "env": args.env, "preset": args.preset,
+                     "overrides": _parse_set(args.set), "scope": args.scope, "seed": s,
+                     "decision_period": args.decision_period,
+                     "params": tuple(args.params or DEFAULT_NAMES),
+                     "max_factor": args.max_factor, "base_params": _parse_set(args.base),
+                     "reward": _parse_set(args.reward) or None,
+                     "n_envs": args.n_envs, "vec_mode": args.vec_mode,
+                     "eval_seeds": args.eval_seeds, "out": out,
+                     "progress": not args.quiet})
+    return _run(jobs, args)
+
+
+def cmd_marl(args: argparse.Namespace) -> int:
+    seeds = list(args.seed)
+    jobs = []
+    for s, out in zip(seeds, _outs(args.out, seeds, f"marl-{args.env}"), strict=True):
+        jobs.append({"kind": "marl", "timesteps": args.timesteps, "env": args.env,
+                     "preset": args.preset, "overrides": _parse_set(args.set), "seed": s,
+                     "action_repeat": args.action_repeat, "commit": not args.no_commit,
+                     "n_envs": args.n_envs,
+                     "vec_mode": args.vec_mode, "eval_seeds": args.eval_seeds, "out": out,
+                     "progress": not args.quiet})
+    return _run(jobs, args)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from alliance_marl.train.param_actions import DEFAULT_NAMES
+    from alliance_marl.train.static_tuning import tune_constants
+
+    res = tune_constants(args.env, args.preset, _parse_set(args.set), n_trials=args.trials,
+                         seeds=args.tune_seeds, params=tuple(args.params or DEFAULT_NAMES),
+                         max_factor=args.max_factor, base_params=_parse_set(args.base),
+                         objective=args.objective, seed=args.seed, out=args.out,
+                         workers=args.workers, backend=args.backend,
+                         progress=not args.quiet)
+    print(f"wrote {args.out}: best {args.objective} {res['value']:.3f} "
+          f"(hand-set {res['hand_set_value']:.3f}) with "
+          + ", ".join(f"{k}={v:.4g}" for k, v in res["params"].items()))
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from alliance_marl.train.checkpoint import CheckpointError, load_checkpoint
+
+    try:
+        ck = load_checkpoint(args.path)
+    except (CheckpointError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(ck.meta if args.full else ck.summary(), indent=1, default=str))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone entry (``python -m alliance_marl.train.cli params ...``)."""
+    parser = argparse.ArgumentParser(prog="alliance-marl")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_train_parser(sub)
+    args = parser.parse_args(["train", *(sys.argv[1:] if argv is None else argv)])
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

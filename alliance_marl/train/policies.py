@@ -1,0 +1,239 @@
+"""Learned team policies from checkpoints, registered as ``rl-params`` and ``marl``.
+
+``rl-params[:PATH]`` — :class:`RLParamsPolicy`
+    ALLIANCE (the hand-set ``alliance`` policy's options and base parameters, as
+    recorded in the checkpoint) whose parameters are set every decision period by
+    the trained parameter policy, acting on the same features as in training
+    (:mod:`alliance_marl.train.features`). ``robot`` scope: each robot's copy of the
+    shared network acts on its own observations and sets its own parameters
+    (decentralised). ``team`` scope: one setting from the team summaries of every
+    robot's observations (centralised).
+
+``marl[:PATH]`` — :class:`MarlPolicy`
+    The trained shared-parameter MaskablePPO network acting per robot on the flat
+    features of its own observations (:class:`~alliance_marl.train.marl_env.MarlEncoder`),
+    choosing targets (masked argmax), each held for ``action_repeat`` steps and, as
+    in training with ``commit``, kept until done, gone or masked out.
+
+Without ``PATH`` the checkpoint shipped in ``alliance_marl/train/checkpoints/`` for
+the env is used. Inference is numpy only (no torch needed); checkpoints load
+without pickle (:mod:`alliance_marl.train.checkpoint`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from alliance_marl.policies.base import TeamPolicy
+from alliance_marl.train.checkpoint import Checkpoint, load_checkpoint
+
+__all__ = ["RLParamsPolicy", "MarlPolicy", "register", "default_checkpoint",
+           "CHECKPOINT_DIR", "SHIPPED"]
+
+CHECKPOINT_DIR = os.path.join(os.path.dirname(__file__), "checkpoints")
+SHIPPED = {
+    ("rl-params", "orchard_v0"): "rl-params-orchard.npz",
+    ("marl", "orchard_v0"): "marl-orchard.npz",
+}
+"""Shipped checkpoints by (kind, env id); commands and costs in checkpoints/README.md."""
+
+_ENV_CLASSES = {"OrchardEnv": "orchard_v0", "TimedTasksEnv": "timed_tasks_v0"}
+
+
+def _env_id(env: Any) -> str | None:
+    return _ENV_CLASSES.get(type(env.unwrapped).__name__)
+
+
+def default_checkpoint(kind: str, env: Any) -> str:
+    """Path of the shipped ``kind`` checkpoint for ``env``'s env id."""
+    eid = _env_id(env)
+    name = SHIPPED.get((kind, eid or ""))
+    if name is None:
+        raise ValueError(f"no shipped {kind!r} checkpoint for env {eid!r} (shipped: "
+                         f"{sorted(SHIPPED)}); pass '{kind}:PATH'")
+    return os.path.join(CHECKPOINT_DIR, name)
+
+
+def _check_env(ck: Checkpoint, env: Any, allow_other_env: bool) -> None:
+    want = ck.config.get("env_id")
+    got = _env_id(env)
+    if want != got and not allow_other_env:
+        raise ValueError(f"checkpoint {ck.path} was trained on {want!r}, the env is {got!r}; "
+                         "pass allow_other_env=True to use it anyway")
+    mode = getattr(env.unwrapped.config, "action_mode", "task")
+    if mode != "task":
+        raise ValueError(f"{ck.kind} policies run in task mode; the env has action_mode="
+                         f"{mode!r}")
+
+
+class RLParamsPolicy(TeamPolicy):
+    """ALLIANCE with learned parameter settings (see the module docstring)."""
+
+    def __init__(self, env: Any, checkpoint: Checkpoint, *, allow_other_env: bool = False,
+                 trace: bool = False) -> None:
+        from alliance_marl.policies.alliance.policy import AlliancePolicy, robot_index
+        from alliance_marl.train.features import RobotFeatures, scales_from_env
+        from alliance_marl.train.param_actions import ParamSpec
+
+        if checkpoint.kind != "rl-params":
+            raise ValueError(f"{checkpoint.path} is a {checkpoint.kind!r} checkpoint, "
+                             "expected 'rl-params'")
+        _check_env(checkpoint, env, allow_other_env)
+        tun = checkpoint.config["tuning"]
+        self.checkpoint = checkpoint
+        self.scope = tun["scope"]
+        self.spec = ParamSpec.from_dict(tun["spec"])
+        self.actor = checkpoint.actor()
+        cfg = env.unwrapped.config
+        self.dt = float(cfg.dt)
+        self.period_steps = max(1, int(round(float(tun["decision_period"]) / self.dt)))
+        self.n_bases = int(getattr(cfg, "n_bases", 0) or 0)
+        kw = {**tun["alliance_kwargs"], **{k: v for k, v in self.spec.base.items()
+                                            if v is not None}}
+        self.team = AlliancePolicy.from_env(env, trace=trace, **kw)
+        self.possible_agents = list(env.possible_agents)
+        sc = tun["scales"]
+        scales = scales_from_env(env, age_scale=float(sc["age_scale"]), tau=float(sc["tau"]))
+        self.trackers = {a: RobotFeatures(robot_index(a, i), scales)
+                         for i, a in enumerate(self.possible_agents)}
+        n_in = self.actor.in_dim
+        from alliance_marl.train.features import N_ROBOT
+
+        expect = (2 if self.scope == "team" else 1) * N_ROBOT + self.spec.size
+        if n_in != expect or self.actor.out_dim != self.spec.size:
+            raise ValueError(f"{checkpoint.path}: actor {n_in} -> {self.actor.out_dim} does "
+                             f"not match the {self.scope} features ({expect}) and "
+                             f"{self.spec.size} parameters")
+        self.history: list[dict[str, Any]] = []
+        self.keep_history = trace
+        self._calls = 0
+        self._prev = np.zeros((len(self.possible_agents), self.spec.size))
+
+    def reset(self, seed: int | None = None) -> None:
+        self.team.reset(seed)
+        for tr in self.trackers.values():
+            tr.reset()
+        self._calls = 0
+        self._prev[:] = 0.0
+        self.history = []
+
+    def act(self, observations: Mapping[str, Any]) -> dict[str, Any]:
+        trs = self.trackers
+        for a, o in observations.items():
+            trs[a].observe(o)
+        if self._calls % self.period_steps == 0:
+            self._decide()
+        self._calls += 1
+        return self.team.act(observations)
+
+    def _decide(self) -> None:
+        from alliance_marl.train.features import team_vector
+
+        agents = self.possible_agents
+        feats = np.stack([self.trackers[a].vector() for a in agents])
+        if self.scope == "team":
+            x = np.concatenate([team_vector(feats), self._prev[0]]).astype(np.float32)
+            a = self.actor.act(x)
+            vals = self.spec.apply(self.team, a, None, self.n_bases)
+            self._prev[:] = a
+            rec = {"all": vals}
+        else:
+            x = np.concatenate([feats, self._prev], axis=1).astype(np.float32)
+            acts = self.actor.act(x)
+            rec = {}
+            for i, ag in enumerate(agents):
+                rec[ag] = self.spec.apply(self.team, acts[i], ag, self.n_bases)
+            self._prev[:] = acts
+        for tr in self.trackers.values():
+            tr.start_period()
+        if self.keep_history:
+            self.history.append({"step": self._calls, "params": rec})
+
+    def record(self) -> dict[str, Any]:
+        s = self.checkpoint.summary()
+        return {"policy": "rl-params", "checkpoint": self.checkpoint.path,
+                "sha256": self.checkpoint.meta["sha256"], "algo": s["algo"],
+                "scope": self.scope, "params": list(self.spec.names),
+                "alliance": self.team.record()}
+
+
+class MarlPolicy(TeamPolicy):
+    """End-to-end shared-parameter policy (see the module docstring)."""
+
+    def __init__(self, env: Any, checkpoint: Checkpoint, *, allow_other_env: bool = False
+                 ) -> None:
+        from alliance_marl.policies.alliance.policy import robot_index
+        from alliance_marl.train.marl_env import MarlEncoder, TargetHold, encoder_layout
+
+        if checkpoint.kind != "marl":
+            raise ValueError(f"{checkpoint.path} is a {checkpoint.kind!r} checkpoint, "
+                             "expected 'marl'")
+        _check_env(checkpoint, env, allow_other_env)
+        self.checkpoint = checkpoint
+        self.actor = checkpoint.actor()
+        lay = encoder_layout(env)
+        if self.actor.in_dim != lay["size"] or self.actor.out_dim != lay["n_targets"]:
+            raise ValueError(f"{checkpoint.path}: network {self.actor.in_dim} -> "
+                             f"{self.actor.out_dim} does not fit this env's features "
+                             f"({lay['size']}) and targets ({lay['n_targets']}); same "
+                             "n_task_slots and bases as in training are needed")
+        self.action_repeat = int(checkpoint.config["marl"]["action_repeat"])
+        self.commit = bool(checkpoint.config["marl"].get("commit", False))
+        self.possible_agents = list(env.possible_agents)
+        self.encoders = {a: MarlEncoder(robot_index(a, i), env)
+                         for i, a in enumerate(self.possible_agents)}
+        self.holds = {a: TargetHold(lay["n_slots"]) for a in self.possible_agents}
+        self._calls = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        for e in self.encoders.values():
+            e.reset()
+        for h in self.holds.values():
+            h.kind, h.ref = 0, -1
+        self._calls = 0
+
+    def act(self, observations: Mapping[str, Any]) -> dict[str, Any]:
+        agents = [a for a in self.possible_agents if a in observations]
+        x = np.stack([self.encoders[a].encode(observations[a]) for a in agents])
+        if self._calls % self.action_repeat == 0:
+            masks = np.stack([self.holds[a].decision_mask(observations[a], self.commit)
+                              for a in agents]).astype(bool)
+            choice = self.actor.act(x, masks)
+            for a, c in zip(agents, choice.tolist(), strict=True):
+                self.holds[a].choose(int(c), observations[a])
+        self._calls += 1
+        return {a: self.holds[a].action(observations[a]) for a in agents}
+
+    def record(self) -> dict[str, Any]:
+        return {"policy": "marl", "checkpoint": self.checkpoint.path,
+                "sha256": self.checkpoint.meta["sha256"], "algo": self.checkpoint.algo,
+                "action_repeat": self.action_repeat, "commit": self.commit}
+
+
+def _rl_params(env: Any, path: str | None = None, **kw: Any) -> RLParamsPolicy:
+    ck = load_checkpoint(path or default_checkpoint("rl-params", env), kind="rl-params")
+    return RLParamsPolicy(env, ck, **kw)
+
+
+def _marl(env: Any, path: str | None = None, **kw: Any) -> MarlPolicy:
+    ck = load_checkpoint(path or default_checkpoint("marl", env), kind="marl")
+    return MarlPolicy(env, ck, **kw)
+
+
+FACTORIES: dict[str, Callable[..., TeamPolicy]] = {"rl-params": _rl_params, "marl": _marl}
+"""``factory(env, path=None, **kw)`` by registry name."""
+
+
+def register(register_policy: Callable[..., None] | None = None) -> list[str]:
+    """Register ``rl-params`` and ``marl`` (idempotent). Each factory takes
+    ``factory(env, path=None, **kw)``; the registry passes ``path`` for names
+    written ``rl-params:PATH`` / ``marl:PATH``."""
+    if register_policy is None:
+        from alliance_marl.policies.registry import register_policy
+    for name, fn in FACTORIES.items():
+        register_policy(name, fn, overwrite=True)
+    return list(FACTORIES)
