@@ -39,7 +39,6 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from alliance_marl.policies.base import TeamPolicy
 from alliance_marl.policies.baselines.common import BIG, check_observations, env_info
@@ -114,6 +113,11 @@ class HungarianOraclePolicy(TeamPolicy):
             return
         cost, bases = assignment_costs(self.planner, view, rows, self.base_cost,
                                        self.idle_cost)
+        try:
+            from scipy.optimize import linear_sum_assignment
+        except ImportError as exc:  # pragma: no cover - depends on extras
+            raise ImportError("the hungarian baseline needs scipy: "
+                              "pip install 'alliance_marl[eval]'") from exc
         ri, ci = linear_sum_assignment(cost)
         w = len(view.waiting)
         out: dict[int, Plan] = {}
