@@ -19,6 +19,7 @@ orchard-team-size         orchard, robots x pickers
 orchard-loss              orchard, Bernoulli loss p ∈ {0, 0.1, 0.3, 0.5, 0.7}
 orchard-failures          orchard, k of 5 robots failing mid-mission
 orchard-latency           orchard, radio latency sweep
+heterogeneous             orchard hetero-* presets: ALLIANCE vs L-ALLIANCE after learning
 baselines                 orchard: ALLIANCE and the classical baselines with no faults,
                           30 % loss and one robot failing at t = 300 s
 ========================= ================================================================
@@ -170,6 +171,15 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
         conditions=(Condition("no-faults"), Condition("loss-30", {"loss_prob": 0.3}),
                     Condition("one-fails", {"faults": ({"kind": "fail", "robot": 0,
                                                         "at": 300.0},)}))),
+    Experiment(
+        "heterogeneous", "orchard_v0", "hetero-speed-capacity",
+        "Heterogeneous teams: ALLIANCE with hand-set constants vs L-ALLIANCE after learning "
+        "over 3 missions (seeds 1000-1002, disjoint from the evaluation seeds).",
+        policies=("alliance", "l-alliance"),
+        conditions=(Condition("speed-capacity", preset="hetero-speed-capacity"),
+                    Condition("degrading", preset="hetero-degrading"),
+                    Condition("sensor", preset="hetero-sensor")),
+        policy_kwargs={"l-alliance": {"learn_missions": 3, "learn_seed": 1000}}),
     Experiment(
         "orchard-latency", "orchard_v0", "default", "Radio latency sweep [s].",
         grid=(("latency", (0.0, 0.5, 1.0, 2.0, 5.0)),), x="latency"),

@@ -19,6 +19,7 @@ from alliance_marl.policies.l_alliance import (
     LAllianceSettings,
     PerformanceMonitor,
     RobotLearner,
+    SingleClass,
     StatsFormatError,
     fast_delay,
     learn_over_missions,
@@ -173,6 +174,28 @@ def test_categories_off_makes_every_task_shortest_first():
     assert p.delta_fast(FAR, 0.0) == pytest.approx(100.0 / (1.0 + 30.0 * 9.0 / 40.0))
 
 
+def test_distance_normalisation_scales_per_metre_times_by_the_task():
+    p = AllianceParams()
+    lr = RobotLearner(0, p, teammates=[1], classifier=SingleClass(), slot_type=TYPE_COLLECTION,
+                      n_bases=1, settings=LAllianceSettings(normalise="base_distance"))
+    lr.observe(make_obs(0.0, [Task(1, dx=5.0), Task(2, dx=30.0)], n_bases=1,
+                        bases=[(0.0, 0.0)]))
+    for _ in range(3):
+        p.attempts.open(0, NEAR, 0.0)
+        p.attempts.close(0, NEAR, 10.0, "finished")  # 10 s over 5 m: 2 s/m
+        p.attempts.open(0, RET, 0.0)
+        p.attempts.close(0, RET, 20.0, "finished")  # returns are not normalised
+    p.attempts.open(1, FAR, 0.0)
+    p.attempts.close(1, FAR, 90.0, "finished")  # teammate: 90 s over 30 m: 3 s/m
+    assert lr.monitor.trials(0, "collection") == [2.0] * 3
+    assert lr.monitor.trials(1, "collection") == [3.0]
+    # tt(i, 1) = 10, tt(i, 2) = 60, tt(k, 1) = 15, tt(k, 2) = 90, return 20: low 10, high 90
+    assert p.psi(FAR, 0.0) == pytest.approx(60.0)
+    assert lr.category(NEAR) == lr.category(FAR) == 1
+    assert p.delta_fast(NEAR, 0.0) == pytest.approx(100.0 / 10.0)
+    assert p.delta_fast(FAR, 0.0) == pytest.approx(100.0 / (10.0 - 50.0 * 9.0 / 80.0))
+
+
 def test_teammate_based_phi_option():
     lr, p = _learner(LAllianceSettings(phi_source="teammate", active_budget=100))
     _script(lr.monitor, {(0, "near"): [10.0] * 3, (0, "far"): [40.0] * 3,
@@ -210,13 +233,21 @@ def test_active_learning_uses_constants_then_adaptive_is_pessimistic():
     lr.monitor.record(0, "far", 40.0, "finished")
     assert lr.phase == "adaptive"
     assert p.phi(1, FAR, 0.0) == pytest.approx(40.0)
-    budget, q = _learner(LAllianceSettings(min_trials=3, active_budget=6))
+    budget, q = _learner(LAllianceSettings(min_trials=3, active_budget=6),
+                         teammates=(1, 2))
     _script(budget.monitor, {(0, "near"): [10.0] * 4, (0, "return:0"): [20.0] * 2,
-                             (1, "far"): [30.0]})
+                             (1, "far"): [30.0], (2, "far"): [25.0], (1, "near"): [50.0]})
     assert budget.phase == "adaptive"  # 6 own trials: budget used up, far never learned
-    assert budget.category(FAR) == 2
-    assert q.delta_fast(FAR, 0.0) == pytest.approx(100.0 / 10.0)  # as the slowest
-    assert q.phi(1, FAR, 0.0) == pytest.approx(30.0) == q.psi(FAR, 0.0)  # = high
+    assert budget.category(FAR) == 2  # assumed as slow as the slowest teammate on far
+    scale = 9.0 / (50.0 - 10.0)
+    assert q.delta_fast(FAR, 0.0) == pytest.approx(100.0 / (1.0 + (30.0 - 10.0) * scale))
+    assert q.phi(1, FAR, 0.0) == pytest.approx(30.0) == q.psi(FAR, 0.0)
+    alone, r = _learner(LAllianceSettings(min_trials=3, active_budget=6))
+    _script(alone.monitor, {(0, "near"): [10.0] * 4, (0, "return:0"): [20.0] * 2,
+                            (1, "near"): [50.0]})
+    assert alone.phase == "adaptive"
+    assert r.psi(FAR, 0.0) == pytest.approx(50.0)  # no teammate time on far: high
+    assert r.delta_fast(FAR, 0.0) == pytest.approx(100.0 / 10.0)
 
 
 # ---------------------------------------------------------------------- real missions
@@ -330,7 +361,25 @@ def test_registered_and_reads_only_the_public_surface():
     assert pol.params("robot_2").phi(0, (0, 1), 0.0) == 50.0  # constants while learning
     rec = pol.record()
     assert rec["policy"] == "l-alliance" and rec["l_alliance"]["mu"] == 10
+    for kw in ({"classifier": "robot"}, {"normalise": "robot_distance"}):
+        alt = LAlliancePolicy.from_env(env, seed=0, **kw)
+        assert alt.act({"robot_1": make_obs(0.0, [4], n_slots=3, n_bases=1)}) == {"robot_1": 0}
     with pytest.raises(TypeError, match="delta_slow"):
         LAlliancePolicy.from_env(env, delta_slow=3.0)
     with pytest.raises(ValueError, match="phi_source"):
         LAlliancePolicy.from_env(env, phi_source="nobody")
+
+
+@pytest.mark.parametrize("name", sorted(HETERO_PRESETS))
+def test_hetero_presets_are_valid_parallel_envs(name):
+    from pettingzoo.test import parallel_api_test
+
+    cfg = hetero_preset(name)
+    assert isinstance(cfg, OrchardConfig)
+    parallel_api_test(orchard_v0.parallel_env(config=cfg), num_cycles=30)
+    if name == "hetero-degrading":
+        assert [(e.kind, e.robot, e.factor) for e in cfg.faults.events] == [("slow", 0, 0.25)]
+    if name == "hetero-sensor":
+        assert cfg.load_time == (8.0, 8.0, 60.0) and cfg.unload_time == 12.0
+    with pytest.raises(KeyError, match="available"):
+        hetero_preset("nope")

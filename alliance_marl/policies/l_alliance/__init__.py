@@ -10,8 +10,9 @@ Usage::
     make_policy("l-alliance", env, learn_missions=3, learn_seed=1000)  # same, by name
 
 Modules: :mod:`.classes` (task classes: which monitor an attempt goes to),
-:mod:`.monitor` (task-time windows and how attempts count), :mod:`.learner` (the
-SPEC §3 parameter updates, categories, phases; one per robot), :mod:`.persistence`
+:mod:`.monitor` (task-time windows and how attempts count), :mod:`.settings`
+(options and the δ_fast formula), :mod:`.learner` (the SPEC §3 parameter updates,
+categories, phases; one per robot), :mod:`.persistence`
 (JSON save/load with validation), :mod:`.policy` (team policy, learning helper,
 registry factory).
 """

@@ -32,8 +32,8 @@ import os
 from collections.abc import Mapping
 from typing import Any
 
-from alliance_marl.policies.l_alliance.learner import LAllianceSettings
 from alliance_marl.policies.l_alliance.monitor import COUNT_KEYS, _stats
+from alliance_marl.policies.l_alliance.settings import LAllianceSettings
 
 __all__ = ["FORMAT", "VERSION", "StatsFormatError", "validate_stats", "load_stats",
            "save_stats", "dumps"]

@@ -31,7 +31,7 @@ from alliance_marl.policies.l_alliance.classes import (
     classifier_name,
     default_classifier,
 )
-from alliance_marl.policies.l_alliance.learner import LAllianceSettings, RobotLearner
+from alliance_marl.policies.l_alliance.learner import RobotLearner
 from alliance_marl.policies.l_alliance.persistence import (
     FORMAT,
     VERSION,
@@ -39,6 +39,7 @@ from alliance_marl.policies.l_alliance.persistence import (
     load_stats,
     save_stats,
 )
+from alliance_marl.policies.l_alliance.settings import LAllianceSettings
 
 __all__ = ["LAlliancePolicy", "learn_over_missions", "make_l_alliance", "L_ALLIANCE_PRESET"]
 
