@@ -51,6 +51,14 @@ class Backend(Protocol):
         """Release resources."""
 
 
+def ray_offsets(cfg) -> np.ndarray:
+    """Ray angles relative to the heading ``(n_rays,)`` [rad], spread evenly over
+    ``ray_fov`` (negative = right); a single ray points straight ahead. Every backend
+    uses this layout."""
+    k = cfg.n_rays
+    return np.zeros(1) if k == 1 else np.linspace(-cfg.ray_fov / 2, cfg.ray_fov / 2, k)
+
+
 def make_backend(cfg, layout) -> Backend:
     """Instantiate the backend named by ``cfg.physics``."""
     if cfg.physics == "kinematic":

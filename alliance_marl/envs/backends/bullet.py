@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from alliance_marl.envs.backends import bullet_bodies as bb
-from alliance_marl.envs.backends.base import MotionResult
+from alliance_marl.envs.backends.base import MotionResult, ray_offsets
 from alliance_marl.envs.config import ConfigError
 
 INSTALL_HINT = "pip install 'alliance_marl[bullet]'"
@@ -107,9 +107,7 @@ class BulletBackend:
         n = cfg.n_robots
         self.n = n
         self.r = float(cfg.robot_radius)
-        k = cfg.n_rays
-        self.ray_offsets = (np.zeros(1) if k == 1 else
-                            np.linspace(-cfg.ray_fov / 2, cfg.ray_fov / 2, k))
+        self.ray_offsets = ray_offsets(cfg)
         self.ray_range = float(cfg.ray_range)
         self.wheel_radius = float(cfg.wheel_radius)
         self.axle = float(cfg.axle)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from alliance_marl.envs.backends.base import MotionResult
+from alliance_marl.envs.backends.base import MotionResult, ray_offsets
 
 _TWO_PI = 2 * np.pi
 
@@ -31,9 +31,7 @@ class KinematicBackend:
         n = cfg.n_robots
         self.n = n
         self.r = float(cfg.robot_radius)
-        k = cfg.n_rays
-        self.ray_offsets = (np.zeros(1) if k == 1 else
-                            np.linspace(-cfg.ray_fov / 2, cfg.ray_fov / 2, k))
+        self.ray_offsets = ray_offsets(cfg)
         self.ray_range = float(cfg.ray_range)
         self.pose = np.zeros((n, 3))
         self.picker_xy = np.zeros((0, 2))
