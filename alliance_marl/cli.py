@@ -1,10 +1,13 @@
-"""Command line: ``alliance-marl run | experiment | train | bench``.
+"""Command line: ``alliance-marl run | experiment | compare | train | bench``.
 
 ``alliance-marl run --env orchard_v0 --preset NAME --policy NAME --seed S
 [--set key=value ...] [--json] [--record out.gif]`` runs one episode and prints its
 metrics. ``alliance-marl experiment NAME|thesis|orchard|all --seeds N --out DIR
 [--workers W] [--backend local|ray [--address A]]`` runs experiments and writes a
-results folder (see :mod:`alliance_marl.eval.report`). ``alliance-marl train
+results folder (see :mod:`alliance_marl.eval.report`). ``alliance-marl compare --seeds N
+--out DIR [--policies ...] [--conditions ...] [--preset P]`` runs the ``compare``
+experiment (every policy, shipped checkpoints, held-out seeds from 10 000, no faults /
+30 % loss / one robot failing) and writes the same folder. ``alliance-marl train
 params|marl|tune|info`` trains learned policies (see :mod:`alliance_marl.train.cli`;
 needs the ``train`` extra). ``alliance-marl bench`` prints
 the speed table (see :mod:`alliance_marl.bench`).
@@ -63,6 +66,33 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from alliance_marl.eval.experiments import EXPERIMENTS
+    from alliance_marl.eval.report import run_experiments
+
+    exp = EXPERIMENTS["compare"]
+    changes: dict[str, Any] = {}
+    if args.conditions:
+        known = {c.name: c for c in exp.conditions}
+        bad = [c for c in args.conditions if c not in known]
+        if bad:
+            raise SystemExit(f"--conditions: unknown {bad}; available: {list(known)}")
+        changes["conditions"] = tuple(known[c] for c in args.conditions)
+    if args.preset:
+        changes["preset"] = args.preset
+    if changes:
+        exp = dataclasses.replace(exp, **changes)
+    res = run_experiments([exp], seeds=args.seeds, out=args.out, workers=args.workers,
+                          backend=args.backend, address=args.address,
+                          policies=args.policies, make_plots=not args.no_plots,
+                          latex=args.latex)
+    print(f"wrote {args.out}/results.csv and {args.out}/tables.md "
+          f"({len(res['rows'])} episodes, {res['wall_time']:.1f} s)")
+    return 0
+
+
 def add_sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 10)")
     p.add_argument("--out", default="results", help="results folder")
@@ -94,6 +124,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the experiments' policies (registry names)")
     add_sweep_args(e)
     e.set_defaults(func=cmd_experiment)
+    c = sub.add_parser("compare", help="the main comparison: every policy under no faults, "
+                       "30 %% loss and one robot failing, on held-out seeds")
+    c.add_argument("--policies", nargs="+", default=None,
+                   help="subset of the policies (default: all of the experiment's)")
+    c.add_argument("--conditions", nargs="+", default=None,
+                   help="subset of no-faults, loss-30, one-fails")
+    c.add_argument("--preset", default=None, help="orchard preset (default: default)")
+    add_sweep_args(c)
+    c.set_defaults(func=cmd_compare)
     from alliance_marl.train.cli import add_train_parser
 
     add_train_parser(sub)

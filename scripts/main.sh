@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
-# Install what the main job needs into .venv, then run it: the thesis's experiments
-# with their comparison tables (see README). Extra arguments go to the command.
+# Install what the main job needs into .venv, then run it (see README): the main
+# comparison (every policy under no faults, 30 % loss and one robot failing, held-out
+# seeds) into results/compare, then the thesis's experiments with their published
+# numbers beside ours into results/thesis. Extra arguments go to both commands.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup_venv.sh "eval"
-exec .venv/bin/alliance-marl experiment thesis --out results "$@"
+.venv/bin/alliance-marl compare --out results/compare "$@"
+exec .venv/bin/alliance-marl experiment thesis --out results/thesis "$@"

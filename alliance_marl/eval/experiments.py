@@ -22,6 +22,9 @@ orchard-latency           orchard, radio latency sweep
 heterogeneous             orchard hetero-* presets: ALLIANCE vs L-ALLIANCE after learning
 baselines                 orchard: ALLIANCE and the classical baselines with no faults,
                           30 % loss and one robot failing at t = 300 s
+compare                   the main comparison (``alliance-marl compare``): alliance,
+                          l-alliance, tuned constants, rl-params, marl and every baseline
+                          under the ``baselines`` conditions, on held-out seeds from 10 000
 ========================= ================================================================
 
 Every thesis experiment runs under both work models of the timed-task env
@@ -58,10 +61,12 @@ class Experiment:
     seeds: int = 10
     x: str | None = None  # the swept variable plotted on the x axis
     policy_kwargs: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    seed0: int = 0  # first seed; seeds are seed0, seed0 + 1, ...
 
     def jobs(self, seeds: int | None = None, policies: tuple[str, ...] | None = None,
-             seed0: int = 0) -> Iterator[dict[str, Any]]:
+             seed0: int | None = None) -> Iterator[dict[str, Any]]:
         """Every episode of the experiment as a plain dict (picklable)."""
+        seed0 = self.seed0 if seed0 is None else seed0
         names = [g[0] for g in self.grid]
         for cond in self.conditions:
             for combo in itertools.product(*[g[1] for g in self.grid]):
@@ -117,6 +122,22 @@ def thesis_reference(experiment: str, condition: str, columns: Mapping[str, Any]
     return table.get(condition)
 
 
+FAULT_CONDITIONS = (
+    Condition("no-faults"),
+    Condition("loss-30", {"loss_prob": 0.3}),
+    Condition("one-fails", {"faults": ({"kind": "fail", "robot": 0, "at": 300.0},)}),
+)
+"""No faults, 30 % Bernoulli loss, robot 0 failing silently at t = 300 s."""
+
+BASELINES = ("greedy", "hungarian-oracle", "auction-centralised", "random")
+
+HELD_OUT_SEED0 = 10_000
+"""Evaluation seeds of ``compare``; training and tuning use seeds below this."""
+
+L_ALLIANCE_LEARNING = {"learn_missions": 3, "learn_seed": 1000}
+"""L-ALLIANCE's learning phase in the experiments: 3 missions on seeds 1000-1002."""
+
+
 def _failures(k: int, n: int = 5, at: float = 300.0) -> Condition:
     faults = tuple({"kind": "fail", "robot": r, "at": at} for r in range(k))
     return Condition(f"fail-{k}", {"n_robots": n, "faults": faults}, columns={"k_failed": k})
@@ -167,10 +188,14 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
     Experiment(
         "baselines", "orchard_v0", "default",
         "ALLIANCE against the classical baselines on the default orchard.",
-        policies=("alliance", "greedy", "hungarian-oracle", "auction-centralised", "random"),
-        conditions=(Condition("no-faults"), Condition("loss-30", {"loss_prob": 0.3}),
-                    Condition("one-fails", {"faults": ({"kind": "fail", "robot": 0,
-                                                        "at": 300.0},)}))),
+        policies=("alliance", *BASELINES), conditions=FAULT_CONDITIONS),
+    Experiment(
+        "compare", "orchard_v0", "default",
+        "ALLIANCE, L-ALLIANCE, tuned constants, the learned policies (shipped checkpoints) "
+        "and the baselines on held-out seeds.",
+        policies=("alliance", "l-alliance", "tuned", "rl-params", "marl", *BASELINES),
+        conditions=FAULT_CONDITIONS, seed0=HELD_OUT_SEED0,
+        policy_kwargs={"l-alliance": L_ALLIANCE_LEARNING}),
     Experiment(
         "heterogeneous", "orchard_v0", "hetero-speed-capacity",
         "Heterogeneous teams: ALLIANCE with hand-set constants vs L-ALLIANCE after learning "
@@ -179,7 +204,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
         conditions=(Condition("speed-capacity", preset="hetero-speed-capacity"),
                     Condition("degrading", preset="hetero-degrading"),
                     Condition("sensor", preset="hetero-sensor")),
-        policy_kwargs={"l-alliance": {"learn_missions": 3, "learn_seed": 1000}}),
+        policy_kwargs={"l-alliance": L_ALLIANCE_LEARNING}),
     Experiment(
         "orchard-latency", "orchard_v0", "default", "Radio latency sweep [s].",
         grid=(("latency", (0.0, 0.5, 1.0, 2.0, 5.0)),), x="latency"),
@@ -191,12 +216,17 @@ GROUPS = {
 }
 
 
-def resolve(names: list[str] | str) -> list[Experiment]:
-    """Experiments by name, group name (``thesis``, ``orchard``) or ``all``."""
+def resolve(names: list[str | Experiment] | str) -> list[Experiment]:
+    """Experiments by name, group name (``thesis``, ``orchard``) or ``all``;
+    :class:`Experiment` objects pass through."""
     if isinstance(names, str):
         names = [names]
     out: list[Experiment] = []
     for n in names:
+        if isinstance(n, Experiment):
+            if n not in out:
+                out.append(n)
+            continue
         if n == "all":
             keys = list(EXPERIMENTS)
         elif n in GROUPS:

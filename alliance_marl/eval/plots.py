@@ -5,6 +5,8 @@
   published points when there are some (figures 7.2–7.5 of the thesis).
 - :func:`plot_timeline`: cumulative completed tasks over time, one line per scenario
   (figure 7.6).
+- :func:`plot_bars`: a metric per condition, one bar per policy, 95 % CI error bars
+  (experiments without a swept variable, e.g. ``compare``).
 """
 
 from __future__ import annotations
@@ -74,6 +76,33 @@ def plot_timeline(timelines: dict[str, Sequence[float]], path: str, title: str =
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_bars(records: Sequence[dict[str, Any]], metric: str, path: str,
+              title: str = "") -> str:
+    """Grouped bars: conditions on the x axis, one bar per policy (in record order)."""
+    plt = _plt()
+    conds = list(dict.fromkeys(r["condition"] for r in records))
+    pols = list(dict.fromkeys(r["policy"] for r in records))
+    cell = {(r["condition"], r["policy"]): r[metric] for r in records}
+    width = 0.8 / max(len(pols), 1)
+    fig, ax = plt.subplots(figsize=(max(6.4, 1.1 * len(conds) * len(pols) * 0.35), 4.2),
+                           dpi=110)
+    for k, pol in enumerate(pols):
+        xs = [i + (k - (len(pols) - 1) / 2) * width for i in range(len(conds))]
+        vals = [cell.get((c, pol), (math.nan, math.nan, 0)) for c in conds]
+        ys = [v[0] for v in vals]
+        es = [0.0 if math.isnan(v[1]) else v[1] for v in vals]
+        ax.bar(xs, ys, width=width, yerr=es, capsize=2, label=pol)
+    ax.set_xticks(range(len(conds)), conds)
+    ax.set_ylabel(HEADERS.get(metric, metric))
+    ax.set_title(title)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7, ncol=min(len(pols), 3))
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

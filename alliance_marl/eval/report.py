@@ -26,12 +26,14 @@ from alliance_marl.eval.sweep import run_jobs
 PLOT_METRICS = ("T_mission", "T_task_mean")
 
 
-def run_experiments(names: Sequence[str] | str, seeds: int | None = None, out: str = "results",
+def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None = None,
+                    out: str = "results",
                     workers: int | None = None, backend: str = "local",
                     address: str | None = None, policies: Sequence[str] | None = None,
                     make_plots: bool = True, latex: bool = False,
                     quiet: bool = False) -> dict[str, Any]:
-    """Run the named experiments; returns ``{"rows", "records", "wall_time", "out"}``."""
+    """Run the named experiments (names, groups, or :class:`Experiment` objects); returns
+    ``{"rows", "records", "wall_time", "out"}``."""
     exps = resolve(list(names) if not isinstance(names, str) else names)
     os.makedirs(out, exist_ok=True)
     jobs = [j for e in exps for j in e.jobs(seeds, tuple(policies) if policies else None)]
@@ -55,6 +57,10 @@ def run_experiments(names: Sequence[str] | str, seeds: int | None = None, out: s
             for m in PLOT_METRICS:
                 plots.plot_sweep(recs, e.x, m, os.path.join(out, f"{e.name}_{m}.png"),
                                  title=f"{e.name}: {m}")
+        if make_plots and not e.x and len({r["policy"] for r in recs}) > 1:
+            for m in PLOT_METRICS:
+                plots.plot_bars(recs, m, os.path.join(out, f"{e.name}_{m}.png"),
+                                title=f"{e.name}: {m}")
         if make_plots and e.name == "thesis-3":
             _timeline(e, os.path.join(out, "thesis-3_timeline.png"))
     with open(os.path.join(out, "tables.md"), "w", encoding="utf-8") as fh:
@@ -118,9 +124,10 @@ def _write_run_yaml(out: str, exps: Sequence[Experiment], jobs: list[dict[str, A
                         "config": to_dict(env.unwrapped.config)})
         env.close()
     policy_records = {}
+    ran = {(j["experiment"], j["policy"]) for j in jobs}
     for e in exps:
-        for p in e.policies:
-            if p not in policy_records:
+        for p in dict.fromkeys(j["policy"] for j in jobs if j["experiment"] == e.name):
+            if p not in policy_records and (e.name, p) in ran:
                 env = make_env(e.env_id, e.preset)
                 pol = make_team_policy(p, env, policy_kwargs=e.policy_kwargs.get(p))
                 policy_records[p] = _plain(pol.record())

@@ -9,6 +9,10 @@
     (decentralised). ``team`` scope: one setting from the team summaries of every
     robot's observations (centralised).
 
+``tuned[:PATH]`` — the registry's ``alliance`` policy with the constant parameters of a
+    tuned-constants JSON file (:mod:`alliance_marl.train.static_tuning`), the "tuned
+    constants" control. Decentralised, like ``alliance``.
+
 ``marl[:PATH]`` — :class:`MarlPolicy`
     The trained shared-parameter MaskablePPO network acting per robot on the flat
     features of its own observations (:class:`~alliance_marl.train.marl_env.MarlEncoder`),
@@ -38,6 +42,7 @@ CHECKPOINT_DIR = os.path.join(os.path.dirname(__file__), "checkpoints")
 SHIPPED = {
     ("rl-params", "orchard_v0"): "rl-params-orchard.npz",
     ("marl", "orchard_v0"): "marl-orchard.npz",
+    ("tuned", "orchard_v0"): "tuned-constants-orchard.json",
 }
 """Shipped checkpoints by (kind, env id); commands and costs in checkpoints/README.md."""
 
@@ -224,14 +229,24 @@ def _marl(env: Any, path: str | None = None, **kw: Any) -> MarlPolicy:
     return MarlPolicy(env, ck, **kw)
 
 
-FACTORIES: dict[str, Callable[..., TeamPolicy]] = {"rl-params": _rl_params, "marl": _marl}
+def _tuned(env: Any, path: str | None = None, **kw: Any) -> TeamPolicy:
+    from alliance_marl.policies.registry import make_policy
+    from alliance_marl.train.static_tuning import tuned_alliance_kwargs
+
+    return make_policy("alliance", env,
+                       **{**tuned_alliance_kwargs(path or default_checkpoint("tuned", env)),
+                          **kw})
+
+
+FACTORIES: dict[str, Callable[..., TeamPolicy]] = {"rl-params": _rl_params, "marl": _marl,
+                                                   "tuned": _tuned}
 """``factory(env, path=None, **kw)`` by registry name."""
 
 
 def register(register_policy: Callable[..., None] | None = None) -> list[str]:
-    """Register ``rl-params`` and ``marl`` (idempotent). Each factory takes
+    """Register ``rl-params``, ``marl`` and ``tuned`` (idempotent). Each factory takes
     ``factory(env, path=None, **kw)``; the registry passes ``path`` for names
-    written ``rl-params:PATH`` / ``marl:PATH``."""
+    written ``rl-params:PATH`` / ``marl:PATH`` / ``tuned:PATH``."""
     if register_policy is None:
         from alliance_marl.policies.registry import register_policy
     for name, fn in FACTORIES.items():

@@ -149,7 +149,7 @@ def test_cli_experiment_writes_results(tmp_path):
 
 
 def test_cli_help_on_every_command():
-    for cmd in ([], ["run"], ["experiment"]):
+    for cmd in ([], ["run"], ["experiment"], ["compare"]):
         p = _cli(*cmd, "--help")
         assert p.returncode == 0 and "usage" in p.stdout.lower()
     p = _cli("bench", "--help")

@@ -1,0 +1,69 @@
+"""The main comparison: ``alliance-marl compare`` and its experiment definition."""
+
+from __future__ import annotations
+
+import csv
+import os
+
+import pytest
+
+from alliance_marl.cli import main as cli_main
+from alliance_marl.eval.experiments import EXPERIMENTS, HELD_OUT_SEED0
+from alliance_marl.train.tuning_env import TRAIN_SEED_LIMIT
+
+
+def test_compare_covers_every_policy_and_condition():
+    e = EXPERIMENTS["compare"]
+    assert set(e.policies) == {"alliance", "l-alliance", "tuned", "rl-params", "marl", "greedy",
+                               "hungarian-oracle", "auction-centralised", "random"}
+    assert [c.name for c in e.conditions] == ["no-faults", "loss-30", "one-fails"]
+    assert e.seeds >= 10 and e.env_id == "orchard_v0" and e.preset == "default"
+    jobs = list(e.jobs())
+    assert len(jobs) == len(e.policies) * len(e.conditions) * e.seeds
+    # held out: never a training or tuning seed
+    assert HELD_OUT_SEED0 == TRAIN_SEED_LIMIT
+    assert min(j["seed"] for j in jobs) == HELD_OUT_SEED0
+
+
+def test_compare_cli_writes_results(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "cmp"
+    rc = cli_main(["compare", "--seeds", "1", "--preset", "small", "--conditions",
+                   "no-faults", "loss-30", "--policies", "alliance", "tuned", "rl-params",
+                   "greedy", "--out", str(out), "--workers", "1"])
+    assert rc == 0
+    with open(out / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {(r["condition"], r["policy"]) for r in rows} == {
+        (c, p) for c in ("no-faults", "loss-30") for p in ("alliance", "tuned", "rl-params",
+                                                           "greedy")}
+    assert {r["experiment"] for r in rows} == {"compare"}
+    assert {int(r["seed"]) for r in rows} == {HELD_OUT_SEED0}
+    assert all(float(r["F_ratio"]) == 100.0 for r in rows)
+    loss = [r for r in rows if r["condition"] == "loss-30"]
+    assert all(int(r["messages_lost"]) > 0 for r in loss)
+    table = (out / "tables.md").read_text()
+    assert "| loss-30 | rl-params | 1 |" in table
+    assert "| loss-30 | rl-params | 1 |" in capsys.readouterr().out
+    for m in ("T_mission", "T_task_mean"):
+        png = out / f"compare_{m}.png"
+        assert os.path.getsize(png) > 1000
+
+
+def test_compare_cli_bad_condition():
+    with pytest.raises(SystemExit, match="unknown.*'no-such'.*no-faults"):
+        cli_main(["compare", "--conditions", "no-such", "--seeds", "1"])
+
+
+def test_tuned_policy_uses_the_shipped_constants():
+    from alliance_marl.envs import orchard_v0
+    from alliance_marl.policies.registry import make_policy
+    from alliance_marl.train.policies import default_checkpoint
+    from alliance_marl.train.static_tuning import load_tuned
+
+    env = orchard_v0.parallel_env()
+    data = load_tuned(default_checkpoint("tuned", env))
+    rec = make_policy("tuned", env).record()
+    for k, v in data["params"].items():
+        assert rec["params"]["robot_0"][k] == pytest.approx(v)
+    assert rec["options"]["rate_jitter"] == data["alliance_kwargs"]["rate_jitter"]
