@@ -62,7 +62,7 @@ Version history
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -90,6 +90,17 @@ def make_config(preset: str = "default", config: OrchardConfig | None = None,
     if not isinstance(base, OrchardConfig):
         raise ConfigError(f"config = {base!r}: expected an OrchardConfig")
     return with_overrides(base, **overrides)
+
+
+class _SlotCache(NamedTuple):
+    key: tuple
+    slots: np.ndarray  # (R, n_slots) task ids, -1 empty
+    has: np.ndarray  # slots >= 0
+    rows: np.ndarray  # nonzero(has)
+    cols: np.ndarray
+    tasks: np.ndarray  # (R, n_slots, N_TASK) with the constant columns filled
+    pickup: np.ndarray  # (M, 2) pickup points of the filled slots
+    first_heard: np.ndarray  # (M,) when each robot first heard each slot's task
 
 
 class OrchardEnv(ParallelEnv):
@@ -127,6 +138,7 @@ class OrchardEnv(ParallelEnv):
         self._self_template = tmpl
         self._mask_template = np.zeros((n, self.n_targets), dtype=np.int8)
         self._mask_template[:, 0] = 1
+        self._slots_cached: _SlotCache | None = None
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -142,6 +154,7 @@ class OrchardEnv(ParallelEnv):
         else:  # a fresh, reproducible stream per unseeded reset
             self._rng = np.random.default_rng(self._rng.integers(2**63))
         self.world.reset(self._rng)
+        self._slots_cached = None
         self.agents = list(self.possible_agents)
         self._truncated = False
         obs = self._observe()
@@ -171,7 +184,7 @@ class OrchardEnv(ParallelEnv):
         valid = self._mask[rows, a_idx].astype(bool)
         kind = np.where(a_idx == 0, L.TARGET_NONE,
                         np.where(a_idx <= self.n_slots, L.TARGET_TASK, L.TARGET_BASE))
-        slot = np.clip(a_idx - 1, 0, self.n_slots - 1)
+        slot = np.minimum(np.maximum(a_idx - 1, 0), self.n_slots - 1)
         tid = np.where(kind == L.TARGET_TASK, self._slots[rows, slot],
                        a_idx - 1 - self.n_slots)
         valid &= (kind != L.TARGET_TASK) | (tid >= 0)
@@ -222,22 +235,17 @@ class OrchardEnv(ParallelEnv):
         s[:, L.S_ODOMETRY] = wd.odometry
         s[:, L.S_SPEED_LIMIT] = wd.v_max0 * wd.faults.speed_factor
         s[:, L.S_WORK_OVER] = wd.work_over
-        # known-task slots, oldest first
-        slots = known_slots(wd.known, wd.tasks.n, self.n_slots)
-        self._slots = slots
-        has = slots >= 0
-        tasks = np.zeros((n, self.n_slots, L.N_TASK), dtype=np.float32)
-        rows, cols = np.nonzero(has)
+        # known-task slots, oldest first (recomputed only when what is known changes)
+        sc = self._slot_cache(wd)
+        self._slots = sc.slots
+        tasks = sc.tasks.copy()
+        rows, cols = sc.rows, sc.cols
         if len(rows):
-            j = slots[rows, cols]
-            d = wd.tasks.pickup[j] - pose[rows, :2]
+            d = sc.pickup - pose[rows, :2]
             vals = tasks[rows, cols]
-            vals[:, L.T_VALID] = 1.0
-            vals[:, L.T_ID] = j
             vals[:, L.T_DX:L.T_DY + 1] = d
             vals[:, L.T_DIST] = np.hypot(d[:, 0], d[:, 1])
-            vals[:, L.T_AMOUNT] = wd.tasks.amount[j]
-            vals[:, L.T_AGE] = t - wd.first_heard[rows, j]
+            vals[:, L.T_AGE] = t - sc.first_heard
             tasks[rows, cols] = vals
         bd = wd.layout.base_xy[None, :, :] - pose[:, None, :2]
         bases = np.empty((n, cfg.n_bases, L.N_BASE), dtype=np.float32)
@@ -250,7 +258,7 @@ class OrchardEnv(ParallelEnv):
             wd.phase != L.PHASE_UNLOADING)
         mask = self._mask_template.copy()
         if len(rows):
-            fits = (tasks[..., L.T_AMOUNT] <= (wd.capacity - wd.load)[:, None]) & has
+            fits = (tasks[..., L.T_AMOUNT] <= (wd.capacity - wd.load)[:, None]) & sc.has
             mask[:, 1:1 + self.n_slots] = fits & free[:, None]
         can_ret = free & ((wd.load >= wd.threshold) | (wd.work_over & (wd.load > 0)))
         mask[:, 1 + self.n_slots:] = can_ret[:, None]
@@ -261,6 +269,27 @@ class OrchardEnv(ParallelEnv):
                     "bases": bases[i], "inbox": inbox[i], "time": tarr,
                     "action_mask": mask[i]}
                 for i, a in enumerate(self.possible_agents)}
+
+    def _slot_cache(self, wd) -> _SlotCache:
+        """Slot ids and the per-step-constant parts of the task slots; rebuilt when the
+        robots' known-task sets change (announcements, completions, expiry)."""
+        n_pub = wd.tasks.n
+        key = (n_pub, wd.known[:, :n_pub].tobytes())
+        sc = self._slots_cached
+        if sc is not None and sc.key == key:
+            return sc
+        slots = known_slots(wd.known, n_pub, self.n_slots)
+        has = slots >= 0
+        rows, cols = np.nonzero(has)
+        tasks = np.zeros((wd.n, self.n_slots, L.N_TASK), dtype=np.float32)
+        j = slots[rows, cols]
+        tasks[rows, cols, L.T_VALID] = 1.0
+        tasks[rows, cols, L.T_ID] = j
+        tasks[rows, cols, L.T_AMOUNT] = wd.tasks.amount[j]
+        sc = _SlotCache(key, slots, has, rows, cols, tasks, wd.tasks.pickup[j],
+                        wd.first_heard[rows, j])
+        self._slots_cached = sc
+        return sc
 
     # ------------------------------------------------------------------ extras
     def metrics(self) -> dict[str, float]:

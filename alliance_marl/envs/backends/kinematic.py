@@ -56,6 +56,8 @@ class KinematicBackend:
         d_rows = int(np.floor(reach / layout.row_spacing + 0.5))
         d_cols = int(np.floor(reach / layout.tree_spacing + 0.5))
         self._window = layout.tree_xy[layout.trees_near(cell_xy, d_rows, d_cols)]
+        self._n_win = self._window.shape[1]
+        self._n_pk = -1
         self._size = np.array([layout.width, layout.height])
         self._zeros = np.zeros(n)
         self._false = np.zeros(n, dtype=bool)
@@ -67,13 +69,17 @@ class KinematicBackend:
 
     def move_pickers(self, picker_xy: np.ndarray) -> None:
         self.picker_xy = np.array(picker_xy, dtype=np.float64).reshape(-1, 2)
-        n_pk, n_win = len(self.picker_xy), self._window.shape[1]
-        self._dyn_shape = (n_pk + self.n, 2)
-        self._rad2 = np.concatenate([
-            np.full((self.n, n_win), self.lay.tree_radius ** 2),
-            np.full((self.n, n_pk), self.cfg.picker_radius ** 2),
-            np.full((self.n, self.n), self.r ** 2)], axis=1)
-        self._robot_cols = slice(n_win + n_pk, n_win + n_pk + self.n)
+        n_pk, n_win = len(self.picker_xy), self._n_win
+        if n_pk != self._n_pk:
+            self._n_pk = n_pk
+            self._rad2 = np.concatenate([
+                np.full((self.n, n_win), self.lay.tree_radius ** 2),
+                np.full((self.n, n_pk), self.cfg.picker_radius ** 2),
+                np.full((self.n, self.n), self.r ** 2)], axis=1)
+            self._rad2_key = None
+            self._robot_cols = slice(n_win + n_pk, n_win + n_pk + self.n)
+            self._cen = np.zeros((self.n, n_win + n_pk + self.n, 2))
+        self._cen[:, n_win:n_win + n_pk] = self.picker_xy
 
     def place(self, robot: int, pose: np.ndarray) -> None:
         self.pose[robot] = pose
@@ -99,7 +105,10 @@ class KinematicBackend:
             return MotionResult(z, np.where(present, w, 0.0), z, self._false, self._false,
                                 self._false)
         xy = p[:, :2]
-        cand = xy + step[:, None] * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        heading = np.empty((self.n, 2))
+        np.cos(theta, out=heading[:, 0])
+        np.sin(theta, out=heading[:, 1])
+        cand = xy + step[:, None] * heading
         blocked = ((cand < self._lo) | (cand > self._hi)).any(axis=1)
         # nearest lattice tree
         tree = self.lay.tree_xy[self._cell(cand)]
@@ -127,7 +136,8 @@ class KinematicBackend:
         go = moving & ~blocked
         new[go, :2] = cand[go]
         self.pose = new
-        hits = np.stack([hit_tree, hit_robot, hit_picker])
+        hits = np.empty((3, self.n), dtype=bool)
+        hits[0], hits[1], hits[2] = hit_tree, hit_robot, hit_picker
         rising = hits & ~self._prev_hit
         self._prev_hit = hits
         return MotionResult(v=np.where(go, v, 0.0), w=np.where(present, w, 0.0),
@@ -167,30 +177,35 @@ class KinematicBackend:
         dirs = np.empty(ang.shape + (2,))
         np.cos(ang, out=dirs[..., 0])
         np.sin(ang, out=dirs[..., 1])
-        # obstacles: the static tree window of the robot's cell, pickers, robots
-        cen = np.concatenate([self._window[self._cell(xy)],
-                              np.broadcast_to(self._dyn_xy(xy), (self.n,) + self._dyn_shape)],
-                             axis=1)
-        rel = cen - xy[:, None, :]  # (R, O, 2)
-        rad2 = self._rad2.copy()
-        if self.n > 1:
-            rad2[:, self._robot_cols] = np.where(self._eye | ~present[None, :], -1.0,
-                                                 self.r * self.r)
+        # obstacles (R, O, 2): the static tree window of the robot's cell, then the
+        # pickers (written by move_pickers), then the robots
+        cen = self._cen
+        cen[:, :self._n_win] = self._window[self._cell(xy)]
+        cen[:, self._robot_cols] = xy
+        rel = cen - xy[:, None, :]
+        rad2 = self._ray_rad2(present)
         b = dirs @ rel.transpose(0, 2, 1)  # (R, K, O)
-        c2 = (rel * rel).sum(axis=2) - rad2  # (R, O)
+        c2 = (rel * rel).sum(axis=2) - rad2  # (R, O); huge where the body is not sensed
         disc = b * b - c2[:, None, :]
-        ok = (disc >= 0) & (b > 0) & (rad2 > 0)[:, None, :]
-        hit = np.where(ok, b - np.sqrt(np.abs(disc)), np.inf).min(axis=2)
-        # field edges
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lim = np.where(dirs > 0, (self._size - xy[:, None, :]) / dirs,
-                           -xy[:, None, :] / dirs)
-        lim[dirs == 0] = np.inf
+        hit = np.where((disc >= 0) & (b > 0), b - np.sqrt(np.abs(disc)), np.inf).min(axis=2)
+        # field edges; an axis-parallel ray never meets the edges across it
+        ds = np.where(dirs == 0, 1e-300, dirs)
+        lim = np.where(ds > 0, self._size - xy[:, None, :], -xy[:, None, :]) / ds
         hit = np.minimum(hit, lim.min(axis=2))
         return np.minimum(np.maximum(hit - self.r, 0.0), self.ray_range)
 
-    def _dyn_xy(self, xy: np.ndarray) -> np.ndarray:
-        return np.concatenate([self.picker_xy, xy]) if len(self.picker_xy) else xy
+    def _ray_rad2(self, present: np.ndarray) -> np.ndarray:
+        """(R, O) squared radii of the obstacles each robot's rays can hit; a robot never
+        senses itself or robots not in the field (their radius is made hugely negative).
+        Cached until ``present`` changes."""
+        key = present.tobytes()
+        if key != self._rad2_key:
+            rad2 = self._rad2.copy()
+            if self.n > 1:
+                rad2[:, self._robot_cols] = np.where(self._eye | ~present[None, :], -1e300,
+                                                     self.r * self.r)
+            self._rad2_key, self._rad2_cur = key, rad2
+        return self._rad2_cur
 
     def close(self) -> None:
         pass

@@ -61,20 +61,29 @@ class Faults:
             self.next_random[deployed] = rng.exponential(cfg.mttf, int(deployed.sum()))
         self.log: list[FaultRecord] = []
         self.any_fault = bool(cfg.events) or math.isfinite(cfg.mttf)
+        # with no faults the status never changes: the queries return constant arrays
+        self._all = np.ones(n_robots, dtype=bool)
+        self._none = np.zeros(n_robots, dtype=bool)
+        self._all.setflags(write=False)
+        self._none.setflags(write=False)
 
     # ------------------------------------------------------------------ queries
     @property
     def active(self) -> np.ndarray:
         """(R,) bool: deployed and neither failed nor stalled (can act)."""
+        if not self.any_fault:
+            return self._all
         return self.status == STATUS_ACTIVE
 
     @property
     def can_move(self) -> np.ndarray:
-        return self.status == STATUS_ACTIVE
+        return self.active
 
     @property
     def can_radio(self) -> np.ndarray:
         """(R,) bool: can send and receive (deployed, not failed, radio working)."""
+        if not self.any_fault:
+            return self._all
         return self.radio_ok & ((self.status == STATUS_ACTIVE) | (self.status == STATUS_STALLED))
 
     # ------------------------------------------------------------------ stepping
@@ -144,4 +153,6 @@ class Faults:
 
     @property
     def failed(self) -> np.ndarray:
+        if not self.any_fault:
+            return self._none
         return self.status == STATUS_FAILED

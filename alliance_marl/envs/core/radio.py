@@ -70,6 +70,7 @@ class Radio:
         self._unlimited = math.isinf(cfg.comm_range)
         self._lossless = not self._ge and cfg.loss_prob == 0.0
         self._in_range_cache: dict[int, np.ndarray] = {}
+        self._pairs_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _all_in_range(self, m: int) -> np.ndarray:
         out = self._in_range_cache.get(m)
@@ -112,6 +113,37 @@ class Radio:
         self.counts["announcements_sent"] += n_ann
         self.counts["messages_sent"] += m - n_ann
 
+        if self._unlimited and self._lossless:  # everyone hears everything
+            mi, ri = self._all_pairs(m)
+        else:
+            mi, ri = self._links(step, sender, sender_xy, rx_xy, is_ann)
+        if len(mi) == 0:
+            return
+        if self.cfg.jitter > 0:
+            delay = self.cfg.latency + self.rng.uniform(0.0, self.cfg.jitter, len(mi))
+            steps = np.maximum(1, np.ceil(delay / self.dt - 1e-9)).astype(np.int64)
+            for k in np.unique(steps):
+                sel = steps == k
+                self.pending.setdefault(step + int(k), []).append((ri[sel], msgs[mi[sel]]))
+        else:
+            self.pending.setdefault(step + self._fixed_steps, []).append((ri, msgs[mi]))
+
+    def _all_pairs(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """(message, receiver) index pairs of every message to every robot, row-major."""
+        out = self._pairs_cache.get(m)
+        if out is None:
+            mi = np.repeat(np.arange(m), self.n_robots)
+            ri = np.tile(self._rx, m)
+            mi.setflags(write=False)
+            ri.setflags(write=False)
+            out = self._pairs_cache[m] = (mi, ri)
+        return out
+
+    def _links(self, step: int, sender: np.ndarray, sender_xy: np.ndarray,
+               rx_xy: np.ndarray, is_ann: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(message, receiver) pairs that get through range and loss, row-major;
+        updates the out-of-range and lost counters."""
+        m = len(sender)
         own = sender[:, None] == self._rx[None, :]  # (M, R)
         ok = own.copy()
         if self._unlimited:
@@ -128,17 +160,7 @@ class Radio:
             self._count(is_ann, ~in_range, "out_of_range")
         if not self._lossless:
             self._count(is_ann, lost, "lost")
-        mi, ri = np.nonzero(ok)
-        if len(mi) == 0:
-            return
-        if self.cfg.jitter > 0:
-            delay = self.cfg.latency + self.rng.uniform(0.0, self.cfg.jitter, len(mi))
-            steps = np.maximum(1, np.ceil(delay / self.dt - 1e-9)).astype(np.int64)
-            for k in np.unique(steps):
-                sel = steps == k
-                self.pending.setdefault(step + int(k), []).append((ri[sel], msgs[mi[sel]]))
-        else:
-            self.pending.setdefault(step + self._fixed_steps, []).append((ri, msgs[mi]))
+        return np.nonzero(ok)
 
     def _count(self, is_ann: np.ndarray, mask: np.ndarray, what: str) -> None:
         per_msg = mask.sum(axis=1)
@@ -175,11 +197,11 @@ class Radio:
         return u < p
 
     # ------------------------------------------------------------------ receiving
-    def collect(self, step: int, rx_ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def collect(self, step: int, rx_ok: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """Deliveries due at ``step``: ``(receiver (D,), msgs (D, N_FIELDS))``.
 
         Deliveries to robots whose radio does not work (``rx_ok`` False) are dropped
-        and counted as lost.
+        and counted as lost; ``rx_ok`` None: every radio works.
         """
         batches = self.pending.pop(step, None)
         if not batches:
@@ -189,8 +211,8 @@ class Radio:
         else:
             rcv = np.concatenate([b[0] for b in batches])
             msgs = np.concatenate([b[1] for b in batches])
-        alive = rx_ok[rcv]
-        if not alive.all():
+        alive = rx_ok[rcv] if rx_ok is not None else None
+        if alive is not None and not alive.all():
             dead = ~alive
             is_ann = msgs[dead, F_SENDER] >= self.n_robots
             self.counts["announcements_lost"] += int(is_ann.sum())

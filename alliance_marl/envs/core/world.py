@@ -71,6 +71,7 @@ class OrchardWorld:
         self.stop_base = np.full(n, 0.5 * cfg.base_radius)
         self.nav = Navigator(self.layout, n, self.ray_offsets, cfg.dt)
         self._all = np.ones(n, dtype=bool)
+        self._phase_initial = np.full(n, PHASE_INITIAL, dtype=np.int64)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -212,7 +213,7 @@ class OrchardWorld:
         res = self.backend.step(v, w, self.present, dt)
         self.v_ach, self.w_ach = res.v, res.w
         self.odometry += res.distance
-        if res.hit_tree.any() or res.hit_robot.any() or res.hit_picker.any():
+        if (res.hit_tree | res.hit_robot | res.hit_picker).any():
             hits = np.stack([res.hit_tree, res.hit_robot, res.hit_picker])
             self.collisions += hits
             per_robot_ev[2] += hits.sum(0)
@@ -254,19 +255,19 @@ class OrchardWorld:
         if tk.any():
             d = xy - self.tasks.pickup[np.where(tk, self.target_id, 0)]
             tk &= (d * d).sum(axis=1) <= cfg.pickup_radius ** 2
-        for r in np.flatnonzero(tk):
-            j = self.target_id[r]
-            if self.tasks.state[j] != WAITING:  # sensor: the basket is gone
-                self.known[r, j] = False
-                self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
-                continue
-            if self.capacity[r] - self.load[r] < self.tasks.amount[j]:
-                continue  # does not fit: the robot waits (its mask forbids this target)
-            self.tasks.start_loading(j, r, t)
-            self.taken.setdefault(int(j), t)
-            self.phase[r] = PHASE_LOADING
-            self.busy_left[r] = self.load_time[r]
-            self.busy_task[r] = j
+            for r in np.flatnonzero(tk):
+                j = self.target_id[r]
+                if self.tasks.state[j] != WAITING:  # sensor: the basket is gone
+                    self.known[r, j] = False
+                    self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
+                    continue
+                if self.capacity[r] - self.load[r] < self.tasks.amount[j]:
+                    continue  # does not fit: the robot waits (its mask forbids this target)
+                self.tasks.start_loading(j, r, t)
+                self.taken.setdefault(int(j), t)
+                self.phase[r] = PHASE_LOADING
+                self.busy_left[r] = self.load_time[r]
+                self.busy_task[r] = j
         bk = free & (self.target_kind == TARGET_BASE) & (self.load > 0)
         if bk.any():
             d = xy - self.layout.base_xy[np.where(bk, self.target_id, 0)]
@@ -316,7 +317,7 @@ class OrchardWorld:
         upd = free & ~fixed
         if not upd.any():
             return
-        new = np.full(self.n, PHASE_INITIAL)
+        new = self._phase_initial.copy()
         new[self.target_kind == TARGET_TASK] = PHASE_COLLECTING
         bk = self.target_kind == TARGET_BASE
         if bk.any():
@@ -359,9 +360,8 @@ class OrchardWorld:
     @property
     def work_done(self) -> bool:
         """Every basket has been published and collected."""
-        sched_done = self.sched_i >= len(self.schedule)
-        return (self.pickers.finished and sched_done
-                and self.tasks.n_completed >= self.tasks.n and self.tasks.n == self.n_tasks_total)
+        return (self.tasks.n_completed >= self.tasks.n and self.tasks.n == self.n_tasks_total
+                and self.sched_i >= len(self.schedule) and self.pickers.finished)
 
     # ------------------------------------------------------------------ radio
     def _send_one(self, t: float, r: int, task: int, ttype: int, kind: int) -> None:
@@ -381,7 +381,8 @@ class OrchardWorld:
                         ttype, rd.ACTIVATED, self.backend.pose[:, :2])
 
     def _deliver(self, t: float) -> None:
-        rcv, msgs = self.radio.collect(self.k, self.faults.can_radio)
+        rcv, msgs = self.radio.collect(
+            self.k, self.faults.can_radio if self.faults.any_fault else None)
         self.inbox_rcv, self.inbox_msgs = rcv, msgs
         if len(rcv) == 0:
             return
