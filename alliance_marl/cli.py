@@ -54,10 +54,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_experiment(args: argparse.Namespace) -> int:
+def _run_and_report(names: list[Any], args: argparse.Namespace) -> int:
     from alliance_marl.eval.report import run_experiments
 
-    res = run_experiments(args.names, seeds=args.seeds, out=args.out, workers=args.workers,
+    res = run_experiments(names, seeds=args.seeds, out=args.out, workers=args.workers,
                           backend=args.backend, address=args.address,
                           policies=args.policies, make_plots=not args.no_plots,
                           latex=args.latex)
@@ -66,11 +66,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    return _run_and_report(args.names, args)
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     import dataclasses
 
     from alliance_marl.eval.experiments import EXPERIMENTS
-    from alliance_marl.eval.report import run_experiments
 
     exp = EXPERIMENTS["compare"]
     changes: dict[str, Any] = {}
@@ -84,13 +87,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         changes["preset"] = args.preset
     if changes:
         exp = dataclasses.replace(exp, **changes)
-    res = run_experiments([exp], seeds=args.seeds, out=args.out, workers=args.workers,
-                          backend=args.backend, address=args.address,
-                          policies=args.policies, make_plots=not args.no_plots,
-                          latex=args.latex)
-    print(f"wrote {args.out}/results.csv and {args.out}/tables.md "
-          f"({len(res['rows'])} episodes, {res['wall_time']:.1f} s)")
-    return 0
+    return _run_and_report([exp], args)
 
 
 def add_sweep_args(p: argparse.ArgumentParser) -> None:

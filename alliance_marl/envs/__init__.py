@@ -15,23 +15,11 @@ from alliance_marl.envs.presets import ORCHARD_PRESETS
 
 
 def _register() -> None:
-    import warnings
+    from alliance_marl.envs.registration import register_presets
+    from alliance_marl.envs.timed_tasks_v0 import register_presets as register_timed
 
-    from pettingzoo.env_registry.registration import aec_registry, parallel_registry, register
-
-    for name in ORCHARD_PRESETS:
-        rid = f"alliance_marl/orchard-{name}-v0"
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            if rid not in parallel_registry:
-                register("parallel", rid, "alliance_marl.envs.orchard_v0:parallel_env",
-                         kwargs={"preset": name})
-            if rid not in aec_registry:
-                register("aec", rid, "alliance_marl.envs.orchard_v0:raw_env",
-                         kwargs={"preset": name})
-    from alliance_marl.envs.timed_tasks_v0 import register_presets
-
-    register_presets()
+    register_presets("orchard", "alliance_marl.envs.orchard_v0", ORCHARD_PRESETS)
+    register_timed()
 
 
 _register()

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -561,6 +561,16 @@ def _section_fields(cfg: Any) -> dict[str, str]:
                     out[g.name] = f.name
                 seen.add(g.name)
     return out
+
+
+def resolve_config(cls: type, preset_fn: Callable[[str], Any], preset: str,
+                   config: Any = None, **overrides: Any) -> Any:
+    """``config`` (an instance of ``cls``) or ``preset_fn(preset)``, with ``overrides``
+    applied by field name: what every env module's ``make_config`` does."""
+    base = config if config is not None else preset_fn(preset)
+    if not isinstance(base, cls):
+        raise ConfigError(f"config = {base!r}: expected a {cls.__name__}")
+    return with_overrides(base, **overrides)
 
 
 def with_overrides(cfg: Any, **overrides: Any) -> Any:

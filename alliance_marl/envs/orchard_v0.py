@@ -70,7 +70,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from alliance_marl.envs import obs_layout as L
-from alliance_marl.envs.config import ConfigError, OrchardConfig, with_overrides
+from alliance_marl.envs.config import OrchardConfig, resolve_config
 from alliance_marl.envs.core.observe import fill_inbox, known_slots
 from alliance_marl.envs.core.world import OrchardWorld
 from alliance_marl.envs.presets import orchard_preset
@@ -86,10 +86,8 @@ __all__ = ["OrchardEnv", "parallel_env", "env", "raw_env"]
 
 def make_config(preset: str = "default", config: OrchardConfig | None = None,
                 **overrides: Any) -> OrchardConfig:
-    base = config if config is not None else orchard_preset(preset)
-    if not isinstance(base, OrchardConfig):
-        raise ConfigError(f"config = {base!r}: expected an OrchardConfig")
-    return with_overrides(base, **overrides)
+    """A preset (or ``config``) with ``overrides`` applied by field name."""
+    return resolve_config(OrchardConfig, orchard_preset, preset, config, **overrides)
 
 
 class _SlotCache(NamedTuple):

@@ -100,7 +100,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from alliance_marl.envs import obs_layout as L
-from alliance_marl.envs.config import ConfigError, with_overrides
+from alliance_marl.envs.config import resolve_config
 from alliance_marl.envs.core.observe import fill_inbox, known_slots
 from alliance_marl.envs.core.timed import TimedWorld
 from alliance_marl.envs.spaces import check_discrete_action, observation_space
@@ -113,10 +113,7 @@ __all__ = ["TimedTasksEnv", "parallel_env", "raw_env", "env", "make_config",
 def make_config(preset: str = "thesis-1", config: TimedTasksConfig | None = None,
                 **overrides: Any) -> TimedTasksConfig:
     """A preset (or ``config``) with ``overrides`` applied by field name."""
-    base = config if config is not None else timed_preset(preset)
-    if not isinstance(base, TimedTasksConfig):
-        raise ConfigError(f"config = {base!r}: expected a TimedTasksConfig")
-    return with_overrides(base, **overrides)
+    return resolve_config(TimedTasksConfig, timed_preset, preset, config, **overrides)
 
 
 class TimedTasksEnv(ParallelEnv):
@@ -444,19 +441,8 @@ def raw_env(preset: str = "thesis-1", config: TimedTasksConfig | None = None,
 env = raw_env
 
 
-def register_presets() -> None:
+def register_presets() -> list[str]:
     """Register every preset as ``alliance_marl/timed-<name>-v0`` (parallel and AEC)."""
-    import warnings
+    from alliance_marl.envs.registration import register_presets as register
 
-    from pettingzoo.env_registry.registration import aec_registry, parallel_registry, register
-
-    for name in TIMED_PRESETS:
-        rid = f"alliance_marl/timed-{name}-v0"
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            if rid not in parallel_registry:
-                register("parallel", rid, "alliance_marl.envs.timed_tasks_v0:parallel_env",
-                         kwargs={"preset": name})
-            if rid not in aec_registry:
-                register("aec", rid, "alliance_marl.envs.timed_tasks_v0:raw_env",
-                         kwargs={"preset": name})
+    return register("timed", "alliance_marl.envs.timed_tasks_v0", TIMED_PRESETS)

@@ -47,7 +47,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from alliance_marl.envs import obs_layout as L
-from alliance_marl.train.tuning_env import TRAIN_SEED_LIMIT
+from alliance_marl.train.tuning_env import EpisodeSeeds
 
 __all__ = ["MarlEncoder", "MarlEnv", "TargetHold", "encoder_layout"]
 
@@ -247,7 +247,7 @@ class MarlEnv(ParallelEnv):
         self._act_space = spaces.Discrete(lay["n_targets"])
         self.render_mode = None
         self.total_env_steps = 0
-        self._rng: np.random.Generator | None = None
+        self._seeds = EpisodeSeeds()
         self._raw: dict | None = None
 
     def observation_space(self, agent: str) -> spaces.Space:
@@ -262,13 +262,7 @@ class MarlEnv(ParallelEnv):
                 for a in self.possible_agents}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-            ep_seed = int(seed)
-        else:
-            if self._rng is None:
-                self._rng = np.random.default_rng()
-            ep_seed = int(self._rng.integers(TRAIN_SEED_LIMIT))
+        ep_seed = self._seeds.next(seed)
         obs, _ = self.env.reset(seed=ep_seed)
         for e in self.encoders.values():
             e.reset()

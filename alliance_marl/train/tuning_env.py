@@ -81,6 +81,23 @@ TRAIN_SEED_LIMIT = 10_000
 """Training episodes use seeds below this; evaluation seeds start here."""
 
 
+class EpisodeSeeds:
+    """Episode seeds of a multi-agent training env: ``reset(seed=s)`` runs episode ``s``
+    and restarts the stream from ``s``; ``reset()`` draws the next episode seed (below
+    :data:`TRAIN_SEED_LIMIT`) from the stream, unseeded if never seeded."""
+
+    def __init__(self) -> None:
+        self._rng: np.random.Generator | None = None
+
+    def next(self, seed: int | None) -> int:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            return int(seed)
+        if self._rng is None:
+            self._rng = np.random.default_rng()
+        return int(self._rng.integers(TRAIN_SEED_LIMIT))
+
+
 def alliance_options(extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Options of the hand-set ``alliance`` policy of the registry (its
     ``ALLIANCE_PRESET``: rate jitter), updated with ``extra``."""
@@ -358,7 +375,7 @@ class RobotParamTuningEnv(ParallelEnv):
         self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
         self.feature_names = ROBOT_FEATURES + tuple(f"prev_{n}" for n in self.core.spec.names)
         self.render_mode = None
-        self._rng: np.random.Generator | None = None
+        self._seeds = EpisodeSeeds()
 
     @property
     def total_env_steps(self) -> int:
@@ -376,13 +393,7 @@ class RobotParamTuningEnv(ParallelEnv):
                 for i, a in enumerate(self.possible_agents)}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-            ep_seed = int(seed)
-        else:
-            if self._rng is None:
-                self._rng = np.random.default_rng()
-            ep_seed = int(self._rng.integers(TRAIN_SEED_LIMIT))
+        ep_seed = self._seeds.next(seed)
         feats = self.core.reset(ep_seed)
         self.agents = list(self.possible_agents)
         return self._obs(feats), {a: {"episode_seed": ep_seed} for a in self.agents}
