@@ -20,6 +20,7 @@ import numpy as np
 from alliance_marl.envs.backends.base import MotionResult, ray_offsets
 
 _TWO_PI = 2 * np.pi
+_SCALAR_CELLS = 8  # up to this many points, cells are computed with Python scalars
 
 
 class KinematicBackend:
@@ -40,6 +41,9 @@ class KinematicBackend:
         self._origin = np.array([layout.x0, layout.y0])
         self._pitch = np.array([layout.tree_spacing, layout.row_spacing])
         self._cells_max = np.array([layout.n_cols - 1, layout.n_rows - 1])
+        self._cell_consts = (float(layout.x0), float(layout.y0), float(layout.tree_spacing),
+                             float(layout.row_spacing), layout.n_cols - 1, layout.n_rows - 1,
+                             layout.n_cols)
         self._lo = np.full(2, self.r)
         self._hi = np.array([layout.width - self.r, layout.height - self.r])
         self._lim_tree2 = (self.r + layout.tree_radius) ** 2
@@ -84,7 +88,16 @@ class KinematicBackend:
     def place(self, robot: int, pose: np.ndarray) -> None:
         self.pose[robot] = pose
 
-    def _cell(self, xy: np.ndarray) -> np.ndarray:
+    def _cell(self, xy: np.ndarray) -> np.ndarray | list[int]:
+        """Lattice cell (nearest tree) of each point, round half to even (``np.rint``)."""
+        if len(xy) <= _SCALAR_CELLS:  # a few points: scalar arithmetic is cheaper
+            x0, y0, sx, sy, cmax, rmax, nc = self._cell_consts
+            out = []
+            for x, y in xy.tolist():
+                c = min(max(round((x - x0) / sx), 0), cmax)
+                r = min(max(round((y - y0) / sy), 0), rmax)
+                out.append(r * nc + c)
+            return out
         ij = np.rint((xy - self._origin) / self._pitch)
         ij = np.minimum(np.maximum(ij, 0), self._cells_max).astype(np.intp)
         return ij[:, 1] * self.lay.n_cols + ij[:, 0]
@@ -188,10 +201,14 @@ class KinematicBackend:
         c2 = (rel * rel).sum(axis=2) - rad2  # (R, O); huge where the body is not sensed
         disc = b * b - c2[:, None, :]
         hit = np.where((disc >= 0) & (b > 0), b - np.sqrt(np.abs(disc)), np.inf).min(axis=2)
-        # field edges; an axis-parallel ray never meets the edges across it
-        ds = np.where(dirs == 0, 1e-300, dirs)
-        lim = np.where(ds > 0, self._size - xy[:, None, :], -xy[:, None, :]) / ds
-        hit = np.minimum(hit, lim.min(axis=2))
+        # field edges, unless every robot is beyond ray reach of all four (then they
+        # cannot change a clamped reading); an axis-parallel ray never meets the edges
+        # across it
+        reach = self.ray_range + self.r
+        if xy.min() < reach or (self._size - xy).min() < reach:
+            ds = np.where(dirs == 0, 1e-300, dirs)
+            lim = np.where(ds > 0, self._size - xy[:, None, :], -xy[:, None, :]) / ds
+            hit = np.minimum(hit, lim.min(axis=2))
         return np.minimum(np.maximum(hit - self.r, 0.0), self.ray_range)
 
     def _ray_rad2(self, present: np.ndarray) -> np.ndarray:
