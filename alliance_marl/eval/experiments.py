@@ -20,6 +20,8 @@ orchard-loss              orchard, Bernoulli loss p ∈ {0, 0.1, 0.3, 0.5, 0.7}
 orchard-failures          orchard, k of 5 robots failing mid-mission
 orchard-latency           orchard, radio latency sweep
 heterogeneous             orchard hetero-* presets: ALLIANCE vs L-ALLIANCE after learning
+heterogeneous-ablation    the same with L-ALLIANCE variants: no task categories, equal
+                          activation delays (1 s), teammate-based φ
 baselines                 orchard: ALLIANCE and the classical baselines with no faults,
                           30 % loss and one robot failing at t = 300 s
 compare                   the main comparison (``alliance-marl compare``): alliance,
@@ -67,20 +69,32 @@ class Experiment:
              seed0: int | None = None) -> Iterator[dict[str, Any]]:
         """Every episode of the experiment as a plain dict (picklable)."""
         seed0 = self.seed0 if seed0 is None else seed0
+        own = {policy_label(p)[0]: p for p in self.policies}  # a label picks its entry
         names = [g[0] for g in self.grid]
         for cond in self.conditions:
             for combo in itertools.product(*[g[1] for g in self.grid]):
                 swept = dict(zip(names, combo, strict=True))
                 for pol in policies or self.policies:
+                    label, name = policy_label(own.get(pol, pol))
                     for s in range(seeds if seeds is not None else self.seeds):
                         yield {
-                            "experiment": self.name, "condition": cond.name, "policy": pol,
-                            "seed": seed0 + s, "env_id": self.env_id,
+                            "experiment": self.name, "condition": cond.name, "policy": label,
+                            "policy_name": name, "seed": seed0 + s, "env_id": self.env_id,
                             "preset": cond.preset or self.preset,
                             "overrides": {**dict(cond.overrides), **swept},
                             "columns": {**dict(cond.columns), **swept},
-                            "policy_kwargs": dict(self.policy_kwargs.get(pol, {})),
+                            "policy_kwargs": dict(self.policy_kwargs.get(label, {})),
                         }
+
+
+def policy_label(entry: str) -> tuple[str, str]:
+    """``"LABEL=NAME"`` → (label, registry name); a plain name is its own label. Labels
+    let one registry policy appear with several settings (``policy_kwargs`` are keyed
+    by label)."""
+    label, sep, name = entry.partition("=")
+    if sep and not (label and name):
+        raise ValueError(f"policy entry {entry!r}: expected NAME or LABEL=NAME")
+    return (label, name) if sep else (entry, entry)
 
 
 WORK_MODELS = ("plain", "thesis")
@@ -136,6 +150,13 @@ HELD_OUT_SEED0 = 10_000
 
 L_ALLIANCE_LEARNING = {"learn_missions": 3, "learn_seed": 1000}
 """L-ALLIANCE's learning phase in the experiments: 3 missions on seeds 1000-1002."""
+
+
+HETERO_CONDITIONS = (
+    Condition("speed-capacity", preset="hetero-speed-capacity"),
+    Condition("degrading", preset="hetero-degrading"),
+    Condition("sensor", preset="hetero-sensor"),
+)
 
 
 def _failures(k: int, n: int = 5, at: float = 300.0) -> Condition:
@@ -201,10 +222,20 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
         "Heterogeneous teams: ALLIANCE with hand-set constants vs L-ALLIANCE after learning "
         "over 3 missions (seeds 1000-1002, disjoint from the evaluation seeds).",
         policies=("alliance", "l-alliance"),
-        conditions=(Condition("speed-capacity", preset="hetero-speed-capacity"),
-                    Condition("degrading", preset="hetero-degrading"),
-                    Condition("sensor", preset="hetero-sensor")),
+        conditions=HETERO_CONDITIONS,
         policy_kwargs={"l-alliance": L_ALLIANCE_LEARNING}),
+    Experiment(
+        "heterogeneous-ablation", "orchard_v0", "hetero-speed-capacity",
+        "Why L-ALLIANCE loses on the heterogeneous presets: variants without task "
+        "categories, with equal activation delays and with teammate-based phi.",
+        policies=("alliance", "l-alliance", "l-no-categories=l-alliance",
+                  "l-delay-1s=l-alliance", "l-teammate-phi=l-alliance"),
+        conditions=HETERO_CONDITIONS,
+        policy_kwargs={"l-alliance": L_ALLIANCE_LEARNING,
+                       "l-no-categories": {**L_ALLIANCE_LEARNING, "categories": False},
+                       "l-delay-1s": {**L_ALLIANCE_LEARNING, "min_delay": 1.0,
+                                      "max_delay": 1.0},
+                       "l-teammate-phi": {**L_ALLIANCE_LEARNING, "phi_source": "teammate"}}),
     Experiment(
         "orchard-latency", "orchard_v0", "default", "Radio latency sweep [s].",
         grid=(("latency", (0.0, 0.5, 1.0, 2.0, 5.0)),), x="latency"),

@@ -124,13 +124,14 @@ def _write_run_yaml(out: str, exps: Sequence[Experiment], jobs: list[dict[str, A
                         "config": to_dict(env.unwrapped.config)})
         env.close()
     policy_records = {}
-    ran = {(j["experiment"], j["policy"]) for j in jobs}
     for e in exps:
-        for p in dict.fromkeys(j["policy"] for j in jobs if j["experiment"] == e.name):
-            if p not in policy_records and (e.name, p) in ran:
+        ran = {j["policy"]: j.get("policy_name", j["policy"]) for j in jobs
+               if j["experiment"] == e.name}
+        for label, name in ran.items():
+            if label not in policy_records:
                 env = make_env(e.env_id, e.preset)
-                pol = make_team_policy(p, env, policy_kwargs=e.policy_kwargs.get(p))
-                policy_records[p] = _plain(pol.record())
+                pol = make_team_policy(name, env, policy_kwargs=e.policy_kwargs.get(label))
+                policy_records[label] = _plain(pol.record())
     doc = {
         "package": "alliance_marl", "version": __version__, "wall_time_s": round(wall, 3),
         "seeds": sorted({j["seed"] for j in jobs}),

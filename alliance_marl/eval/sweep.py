@@ -19,8 +19,8 @@ from alliance_marl.eval.runner import run_episode
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode of a job dict → its result row (job columns, then metrics)."""
-    metrics = run_episode(job["policy"], env_id=job["env_id"], preset=job["preset"],
-                          seed=job["seed"], overrides=job["overrides"],
+    metrics = run_episode(job.get("policy_name", job["policy"]), env_id=job["env_id"],
+                          preset=job["preset"], seed=job["seed"], overrides=job["overrides"],
                           policy_kwargs=job.get("policy_kwargs"))
     row = {"experiment": job["experiment"], "condition": job["condition"],
            "policy": job["policy"], "seed": job["seed"], **job["columns"]}

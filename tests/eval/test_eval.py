@@ -159,3 +159,27 @@ def test_cli_help_on_every_command():
 def test_cli_bad_input_is_a_clear_error():
     p = _cli("run", "--policy", "alliance", "--set", "n_robotz=3")
     assert p.returncode != 0 and "n_robotz" in p.stderr
+
+
+def test_policy_labels_run_one_registry_policy_with_several_settings():
+    from alliance_marl.eval.experiments import policy_label
+
+    assert policy_label("greedy") == ("greedy", "greedy")
+    assert policy_label("fast=alliance") == ("fast", "alliance")
+    with pytest.raises(ValueError, match="LABEL=NAME"):
+        policy_label("=alliance")
+    e = Experiment("labels", "timed_tasks_v0", "thesis-1", "labels",
+                   policies=("alliance", "slow=alliance"), seeds=1,
+                   policy_kwargs={"slow": {"delta_fast": 2.0}})
+    jobs = list(e.jobs())
+    assert [(j["policy"], j["policy_name"]) for j in jobs] == [("alliance", "alliance"),
+                                                               ("slow", "alliance")]
+    # a label alone selects its entry
+    assert [j["policy_name"] for j in e.jobs(policies=("slow",))] == ["alliance"]
+    rows = run_jobs(jobs, workers=1)
+    by = {r["policy"]: r for r in rows}
+    assert set(by) == {"alliance", "slow"}
+    # δ_fast = 2 /s: a free task activates after θ/δ_fast = 50 s (±30 % rate jitter)
+    # instead of 1 s
+    assert by["slow"]["first_work_delay"] > 30 > 5 > by["alliance"]["first_work_delay"]
+    assert "heterogeneous-ablation" in EXPERIMENTS
