@@ -1,7 +1,8 @@
 """Metric tables: aggregate result rows over seeds (mean ± 95 % CI) and write Markdown,
 CSV and LaTeX. Columns come in a fixed order: F_ratio, T_mission, μ(T_task),
 σ(T_task), p95, then the orchard metrics. For the thesis experiments each row also
-carries the thesis's published figure and the ratio ours / thesis."""
+carries the thesis's published figure and the ratio ours / thesis. :func:`paired` gives
+per-seed differences against a reference policy (``alliance``) on the same seeds."""
 
 from __future__ import annotations
 
@@ -69,6 +70,62 @@ def aggregate(rows: Sequence[dict[str, Any]], metrics: Iterable[str] | None = No
         rec["reference"] = thesis_reference(key[0], key[1], cols)
         out.append(rec)
     return out
+
+
+PAIRED_METRICS = ("T_task_mean", "T_mission", "picker_wait_total")
+
+
+def paired(rows: Sequence[dict[str, Any]], reference: str = "alliance",
+           metrics: Sequence[str] = PAIRED_METRICS) -> list[dict[str, Any]]:
+    """Per (condition, swept values, policy ≠ ``reference``): the mean ± 95 % CI of the
+    per-seed difference ``policy − reference`` on the same seeds, per metric, and
+    ``wins``, the seeds where the policy is lower on the first metric. Empty when the
+    reference policy did not run."""
+    swept = swept_columns(rows)
+    metrics = [m for m in metrics if rows and m in rows[0]]
+    ref: dict[tuple, dict[str, Any]] = {}
+    for r in rows:
+        if r["policy"] == reference:
+            ref[(r["condition"], *[r.get(c) for c in swept], r["seed"])] = r
+    groups: dict[tuple, list[tuple[dict, dict]]] = {}
+    for r in rows:
+        base = ref.get((r["condition"], *[r.get(c) for c in swept], r["seed"]))
+        if r["policy"] == reference or base is None:
+            continue
+        key = (r["condition"], r["policy"], *[r.get(c) for c in swept])
+        groups.setdefault(key, []).append((r, base))
+    out = []
+    for key, pairs in groups.items():
+        rec = {"condition": key[0], "policy": key[1],
+               **dict(zip(swept, key[2:], strict=True)), "seeds": len(pairs)}
+        for m in metrics:
+            rec[m] = mean_ci([float(a[m]) - float(b[m]) for a, b in pairs])
+        rec["wins"] = sum(float(a[metrics[0]]) < float(b[metrics[0]]) for a, b in pairs)
+        out.append(rec)
+    return out
+
+
+def markdown_paired(records: Sequence[dict[str, Any]], reference: str = "alliance",
+                    title: str | None = None) -> str:
+    """A Markdown table of :func:`paired` records (negative = lower than the reference)."""
+    if not records:
+        return ""
+    swept = [k for k in records[0] if k not in ("condition", "policy", "seeds", "wins")
+             and not isinstance(records[0][k], tuple)]
+    metrics = [k for k in records[0] if isinstance(records[0][k], tuple)]
+    head = (["condition", "policy", *swept, "seeds"]
+            + [f"Δ {HEADERS.get(m, m)}" for m in metrics]
+            + [f"seeds lower on {HEADERS.get(metrics[0], metrics[0])}"])
+    lines = [f"### {title}", ""] if title else []
+    lines += [f"Paired per-seed differences against `{reference}` (mean ± 95 % CI; "
+              "negative = lower).", ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in records:
+        cells = [str(r["condition"]), str(r["policy"])] + [str(r[c]) for c in swept]
+        cells += [str(r["seeds"])] + [_fmt(r[m][0], r[m][1]) for m in metrics]
+        cells.append(f"{r['wins']}/{r['seeds']}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _fmt(mean: float, ci: float, digits: int = 2) -> str:

@@ -183,3 +183,23 @@ def test_policy_labels_run_one_registry_policy_with_several_settings():
     # instead of 1 s
     assert by["slow"]["first_work_delay"] > 30 > 5 > by["alliance"]["first_work_delay"]
     assert "heterogeneous-ablation" in EXPERIMENTS
+
+
+def test_paired_differences_against_alliance():
+    rows = []
+    for s, (a, g) in enumerate([(10.0, 8.0), (12.0, 13.0), (14.0, 11.0)]):
+        for pol, v in (("alliance", a), ("greedy", g)):
+            rows.append({"experiment": "x", "condition": "c", "policy": pol, "seed": s,
+                         "F_ratio": 100.0, "T_task_mean": v, "T_mission": 2 * v})
+    rows.append({"experiment": "x", "condition": "c", "policy": "greedy", "seed": 9,
+                 "F_ratio": 100.0, "T_task_mean": 1.0, "T_mission": 2.0})  # no partner
+    (rec,) = tables.paired(rows)
+    d = [-2.0, 1.0, -3.0]
+    m, ci, n = mean_ci(d)
+    assert rec["policy"] == "greedy" and rec["seeds"] == 3 and rec["wins"] == 2
+    assert rec["T_task_mean"][0] == pytest.approx(m) and rec["T_task_mean"][1] == pytest.approx(ci)
+    assert rec["T_mission"][0] == pytest.approx(2 * m)
+    assert "picker_wait_total" not in rec  # metrics absent from the rows are skipped
+    md = tables.markdown_paired([rec])
+    assert f"| c | greedy | 3 | {m:.2f} ± {ci:.2f} |" in md and "| 2/3 |" in md
+    assert tables.paired([r for r in rows if r["policy"] == "greedy"]) == []
