@@ -118,7 +118,7 @@ def test_wrong_env_and_kind_are_clear_errors(tmp_path):
 def test_register_names():
     names = {}
     register(lambda name, fn, overwrite=False: names.__setitem__(name, fn))
-    assert set(names) == {"rl-params", "marl"}
+    assert set(names) == {"rl-params", "marl", "tuned"}
 
 
 @pytest.mark.parametrize("kind", ["rl-params", "marl"])
