@@ -72,6 +72,20 @@ from alliance_marl.policies.baselines import register_baselines  # noqa: E402
 
 register_baselines(register_policy)
 
-from alliance_marl.train.policies import register as _register_learned  # noqa: E402
+LEARNED_POLICIES = ("rl-params", "marl", "tuned")
+"""Registered lazily: :mod:`alliance_marl.train.policies` (which builds on this
+package) is imported when one of them is first made."""
 
-_register_learned(register_policy)
+
+def _learned(kind: str) -> Callable[..., TeamPolicy]:
+    def factory(env: Any, **kw: Any) -> TeamPolicy:
+        from alliance_marl.train.policies import FACTORIES
+
+        return FACTORIES[kind](env, **kw)
+
+    factory.__name__ = f"make_{kind.replace('-', '_')}"
+    return factory
+
+
+for _kind in LEARNED_POLICIES:
+    register_policy(_kind, _learned(_kind))

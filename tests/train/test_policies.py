@@ -4,6 +4,8 @@ shipped checkpoints, and register under the expected names."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -116,9 +118,19 @@ def test_wrong_env_and_kind_are_clear_errors(tmp_path):
 
 
 def test_register_names():
+    from alliance_marl.policies.registry import LEARNED_POLICIES
+
     names = {}
     register(lambda name, fn, overwrite=False: names.__setitem__(name, fn))
-    assert set(names) == {"rl-params", "marl", "tuned"}
+    assert set(names) == {"rl-params", "marl", "tuned"} == set(LEARNED_POLICIES)
+
+
+@pytest.mark.parametrize("module", ["alliance_marl.train.policies", "alliance_marl.policies",
+                                    "alliance_marl.train", "alliance_marl.eval.report"])
+def test_modules_import_first_in_a_fresh_interpreter(module):
+    p = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
 
 
 @pytest.mark.parametrize("kind", ["rl-params", "marl"])
