@@ -115,7 +115,7 @@ def markdown_paired(records: Sequence[dict[str, Any]], reference: str = "allianc
     metrics = [k for k in records[0] if isinstance(records[0][k], tuple)]
     head = (["condition", "policy", *swept, "seeds"]
             + [f"Δ {HEADERS.get(m, m)}" for m in metrics]
-            + [f"seeds lower on {HEADERS.get(metrics[0], metrics[0])}"])
+            + [f"seeds lower on {HEADERS.get(metrics[0], metrics[0]).removesuffix(' s')}"])
     lines = [f"### {title}", ""] if title else []
     lines += [f"Paired per-seed differences against `{reference}` (mean ± 95 % CI; "
               "negative = lower).", ""]
