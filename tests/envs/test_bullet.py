@@ -35,6 +35,7 @@ pytest.importorskip("pybullet")
 
 from pettingzoo.test import api_test, parallel_api_test, seed_test  # noqa: E402
 
+from alliance_marl.bench_bullet import greedy_policy  # noqa: E402
 from alliance_marl.envs import obs_layout as L  # noqa: E402
 from alliance_marl.envs import orchard_v0  # noqa: E402
 from tests.conftest import masked_random_actions  # noqa: E402
@@ -362,36 +363,6 @@ def test_bullet_params_are_validated():
 
 
 # --------------------------------------------------------------------------- mission
-
-
-def greedy_policy(env):
-    """Nearest feasible task; back to the nearest base at the threshold (or once the
-    work is over). Claims heard from lower-index robots in the last second are left
-    alone, which breaks the tie when two robots pick the same basket."""
-    n_slots = env.unwrapped.config.n_task_slots
-    heard = {a: {} for a in env.possible_agents}
-
-    def act(obs):
-        out = {}
-        for a, o in obs.items():
-            me = env.possible_agents.index(a)
-            s, tasks, mask, t = o["self"], o["tasks"], o["action_mask"], float(o["time"][0])
-            inbox = o["inbox"][o["inbox"][:, L.I_VALID] > 0]
-            for row in inbox:
-                if (row[L.I_TYPE] == L.TYPE_COLLECTION and row[L.I_KIND] == L.ACTIVATED
-                        and row[L.I_SENDER] < me):
-                    heard[a][int(row[L.I_TASK])] = t
-            bases = np.flatnonzero(mask[1 + n_slots:])
-            if len(bases) and (s[L.S_LOAD] >= s[L.S_THRESHOLD] or s[L.S_WORK_OVER]):
-                b = int(bases[np.argmin(o["bases"][bases, L.B_DIST])])
-                out[a] = L.base_action(n_slots, b)
-                continue
-            free = [int(k) for k in np.flatnonzero(mask[1:1 + n_slots])
-                    if t - heard[a].get(int(tasks[k, L.T_ID]), -math.inf) > 1.0]
-            out[a] = L.slot_action(min(free, key=lambda k: tasks[k, L.T_DIST])) if free else 0
-        return out
-
-    return act
 
 
 @pytest.mark.slow
