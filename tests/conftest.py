@@ -22,3 +22,16 @@ def masked_random_actions(env, obs, rng):
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+def rollout(env, policy, steps, seed=0):
+    """Observations of up to ``steps`` steps of ``policy(obs) -> actions`` after
+    ``reset(seed)``, the reset's first; stops when the episode ends."""
+    obs, _ = env.reset(seed=seed)
+    hist = [obs]
+    for _ in range(steps):
+        if not env.agents:
+            break
+        obs, *_ = env.step(policy(obs))
+        hist.append(obs)
+    return hist

@@ -38,7 +38,7 @@ from pettingzoo.test import api_test, parallel_api_test, seed_test  # noqa: E402
 from alliance_marl.bench_bullet import greedy_policy  # noqa: E402
 from alliance_marl.envs import obs_layout as L  # noqa: E402
 from alliance_marl.envs import orchard_v0  # noqa: E402
-from tests.conftest import masked_random_actions  # noqa: E402
+from tests.conftest import masked_random_actions, rollout  # noqa: E402
 
 # 'small' layout: trees at x = 6, 9, ..., 21 on rows y = 6, 10, 14; alley centres at
 # y = 4, 8, 12, 16; one base at (1.5, 10). Field 27 x 20.
@@ -49,17 +49,6 @@ def make(physics="bullet", **kw):
     base = dict(max_time=300.0, broadcast_period=0.3)
     base.update(kw)
     return orchard_v0.parallel_env("small", physics=physics, **base)
-
-
-def rollout(env, policy, steps, seed=0):
-    obs, _ = env.reset(seed=seed)
-    hist = [obs]
-    for _ in range(steps):
-        if not env.agents:
-            break
-        obs, *_ = env.step(policy(obs))
-        hist.append(obs)
-    return hist
 
 
 def poses(hist, agent="robot_0"):

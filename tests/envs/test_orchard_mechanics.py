@@ -7,6 +7,7 @@ import pytest
 
 from alliance_marl.envs import obs_layout as L
 from alliance_marl.envs import orchard_v0
+from tests.conftest import rollout
 
 # 'small' layout: trees at x = 6, 9, ..., 21 on rows y = 6, 10, 14; alley centres at
 # y = 4, 8, 12, 16; one base at (1.5, 10).
@@ -19,14 +20,9 @@ def make(**kw):
 
 
 def run(env, policy, steps, seed=0):
-    obs, _ = env.reset(seed=seed)
-    history = [obs]
-    for _ in range(steps):
-        if not env.agents:
-            break
-        obs, *_ = env.step(policy(obs))
-        history.append(obs)
-    return obs, history
+    """(last observations, every observation) of :func:`tests.conftest.rollout`."""
+    history = rollout(env, policy, steps, seed)
+    return history[-1], history
 
 
 def slot_of(o, task_id):

@@ -11,6 +11,7 @@ from alliance_marl.envs import obs_layout as L
 from alliance_marl.envs import orchard_v0
 from alliance_marl.envs.config import RadioConfig
 from alliance_marl.envs.core import radio as rd
+from tests.conftest import rollout
 
 
 def _blast(cfg, steps=2000, n=4, dt=0.1, xy=None, seed=0):
@@ -132,22 +133,11 @@ def _idle(env):
     return lambda o: dict.fromkeys(env.agents, 0)
 
 
-def _run(env, policy, steps, seed=0):
-    obs, _ = env.reset(seed=seed)
-    hist = [obs]
-    for _ in range(steps):
-        if not env.agents:
-            break
-        obs, *_ = env.step(policy(obs))
-        hist.append(obs)
-    return hist
-
-
 def test_late_joiner_learns_old_tasks_through_beacons():
     env = orchard_v0.parallel_env("small", n_robots=2, beacon_period=2.0, max_time=100.0,
                                   schedule=((0.0, 12.0, 8.0, 10), (1.0, 15.0, 12.0, 10)),
                                   faults=[{"kind": "join", "robot": 1, "at": 20.0}])
-    hist = _run(env, _idle(env), 300)
+    hist = rollout(env, _idle(env), 300)
     status = [int(h["robot_1"]["self"][L.S_STATUS]) for h in hist]
     assert status[0] == L.STATUS_NOT_DEPLOYED and status[-1] == L.STATUS_ACTIVE
     known_at_join = [int(h["robot_1"]["tasks"][:, L.T_VALID].sum()) for h in hist[195:201]]
@@ -204,7 +194,7 @@ def test_radio_fault_silences_a_working_robot():
     def policy(o):
         return {"robot_0": 1 if o["robot_0"]["tasks"][0, L.T_VALID] else 0, "robot_1": 0}
 
-    hist = _run(env, policy, 400)
+    hist = rollout(env, policy, 400)
     heard = [int((h["robot_1"]["inbox"][:, L.I_VALID] > 0).sum()) for h in hist]
     assert sum(heard[10:45]) > 0
     assert sum(heard[55:148]) == 0, "radio down: robot 1 hears nothing from robot 0"
@@ -220,7 +210,7 @@ def test_stall_and_slowdown():
                                           {"kind": "slow", "robot": 0, "at": 4.0,
                                            "factor": 0.5}])
     go = {"target": 0, "twist": np.array([1.0, 0.0], dtype=np.float32)}
-    hist = _run(env, lambda o: {"robot_0": go}, 60)
+    hist = rollout(env, lambda o: {"robot_0": go}, 60)
     x = np.array([h["robot_0"]["self"][L.S_X] for h in hist])
     v = np.diff(x) / 0.1
     assert v[2:9].max() == pytest.approx(1.0, abs=1e-4)
@@ -233,6 +223,6 @@ def test_random_faults_from_mttf_are_reproducible():
     logs = []
     for _ in range(2):
         env = orchard_v0.parallel_env("small", **kw)
-        _run(env, _idle(env), 3000, seed=5)
+        rollout(env, _idle(env), 3000, seed=5)
         logs.append(env.unwrapped.metrics()["faults"])
     assert logs[0] == logs[1] and logs[0] >= 1
