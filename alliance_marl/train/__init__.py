@@ -18,7 +18,7 @@ module                         what it holds
                                alliance_marl.train.measure``)
 ``checkpoint``                 weights (npz arrays) + JSON metadata, safe loading
 ``nets``                       numpy inference of the stored actors
-``policies``                   registered ``rl-params[:PATH]`` and ``marl[:PATH]``
+``policies``                   registered ``rl-params[:PATH]``, ``marl[:PATH]``, ``tuned[:PATH]``
 ``static_tuning``              Optuna over constant parameters ("tuned constants")
 ``cli``                        ``alliance-marl train params|marl|tune|info``
 =============================  ===========================================================

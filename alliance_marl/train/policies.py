@@ -35,7 +35,7 @@ import numpy as np
 from alliance_marl.policies.base import TeamPolicy
 from alliance_marl.train.checkpoint import Checkpoint, load_checkpoint
 
-__all__ = ["RLParamsPolicy", "MarlPolicy", "register", "default_checkpoint",
+__all__ = ["RLParamsPolicy", "MarlPolicy", "FACTORIES", "default_checkpoint",
            "CHECKPOINT_DIR", "SHIPPED"]
 
 CHECKPOINT_DIR = os.path.join(os.path.dirname(__file__), "checkpoints")
@@ -240,15 +240,6 @@ def _tuned(env: Any, path: str | None = None, **kw: Any) -> TeamPolicy:
 
 FACTORIES: dict[str, Callable[..., TeamPolicy]] = {"rl-params": _rl_params, "marl": _marl,
                                                    "tuned": _tuned}
-"""``factory(env, path=None, **kw)`` by registry name."""
-
-
-def register(register_policy: Callable[..., None] | None = None) -> list[str]:
-    """Register ``rl-params``, ``marl`` and ``tuned`` (idempotent). Each factory takes
-    ``factory(env, path=None, **kw)``; the registry passes ``path`` for names
-    written ``rl-params:PATH`` / ``marl:PATH`` / ``tuned:PATH``."""
-    if register_policy is None:
-        from alliance_marl.policies.registry import register_policy
-    for name, fn in FACTORIES.items():
-        register_policy(name, fn, overwrite=True)
-    return list(FACTORIES)
+"""``factory(env, path=None, **kw)`` by registry name; the registry
+(:data:`alliance_marl.policies.registry.LEARNED_POLICIES`) calls them lazily and passes
+``path`` for names written ``rl-params:PATH`` / ``marl:PATH`` / ``tuned:PATH``."""

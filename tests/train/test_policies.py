@@ -14,10 +14,10 @@ from alliance_marl.eval.runner import make_env, run_episode
 from alliance_marl.train.checkpoint import load_checkpoint
 from alliance_marl.train.policies import (
     CHECKPOINT_DIR,
+    FACTORIES,
     SHIPPED,
     MarlPolicy,
     RLParamsPolicy,
-    register,
 )
 from tests.train.helpers import TINY_TIMED, tuning_kwargs
 
@@ -118,11 +118,10 @@ def test_wrong_env_and_kind_are_clear_errors(tmp_path):
 
 
 def test_register_names():
-    from alliance_marl.policies.registry import LEARNED_POLICIES
+    from alliance_marl.policies.registry import LEARNED_POLICIES, list_policies
 
-    names = {}
-    register(lambda name, fn, overwrite=False: names.__setitem__(name, fn))
-    assert set(names) == {"rl-params", "marl", "tuned"} == set(LEARNED_POLICIES)
+    assert set(FACTORIES) == {"rl-params", "marl", "tuned"} == set(LEARNED_POLICIES)
+    assert set(LEARNED_POLICIES) <= set(list_policies())
 
 
 @pytest.mark.parametrize("module", ["alliance_marl.train.policies", "alliance_marl.policies",
@@ -152,8 +151,7 @@ def test_shipped_checkpoints_load_and_act(kind):
 def test_registry_dispatches_name_and_path():
     from alliance_marl.policies.registry import list_policies, make_policy
 
-    if "rl-params" not in list_policies():
-        pytest.skip("the registry does not register the learned policies yet")
+    assert {"rl-params", "marl", "tuned"} <= set(list_policies())
     path = os.path.join(CHECKPOINT_DIR, SHIPPED[("rl-params", "orchard_v0")])
     env = make_env("orchard_v0", "default")
     assert isinstance(make_policy(f"rl-params:{path}", env), RLParamsPolicy)
