@@ -50,7 +50,7 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
         recs = tables.aggregate(rs)
         all_records[e.name] = recs
         md += [tables.markdown(recs, title=f"{e.name}: {e.description}"), ""]
-        pr = tables.paired(rs) if len({r["policy"] for r in rs}) > 1 else []
+        pr = tables.paired(rs)  # empty unless alliance and other policies ran
         if pr:
             md += [tables.markdown_paired(pr, title=f"{e.name}: paired against alliance"), ""]
         md += _notes(e, recs)
