@@ -70,15 +70,9 @@ POLICIES = {"random": random_policy, "greedy": greedy_policy}
 
 def make_env(physics: str, n_robots: int, physics_rate: float | None = None):
     from alliance_marl.envs import orchard_v0
-    from alliance_marl.envs.config import OrchardConfig
 
-    kw = {}
-    if physics_rate is not None and "physics_rate" in OrchardConfig.__dataclass_fields__:
-        kw["physics_rate"] = physics_rate
-    env = orchard_v0.parallel_env("small", physics=physics, n_robots=n_robots, **kw)
-    if physics_rate is not None and not kw:  # config field not there yet
-        env.unwrapped.world.backend.params["physics_rate"] = float(physics_rate)
-    return env
+    kw = {} if physics_rate is None else {"physics_rate": physics_rate}
+    return orchard_v0.parallel_env("small", physics=physics, n_robots=n_robots, **kw)
 
 
 def time_env(env, policy_name: str, steps: int, seed: int = 0) -> dict[str, float]:

@@ -83,6 +83,10 @@ from alliance_marl.envs.spaces import (
 
 __all__ = ["OrchardEnv", "parallel_env", "env", "raw_env"]
 
+# the ``self`` columns written every step, in _observe's order
+_DYNAMIC_SELF = [L.S_V, L.S_W, L.S_LOAD, L.S_PHASE, L.S_STATUS, L.S_BUSY_LEFT, L.S_TARGET_KIND,
+                 L.S_TARGET_ID, L.S_ODOMETRY, L.S_SPEED_LIMIT, L.S_WORK_OVER]
+
 
 def make_config(preset: str = "default", config: OrchardConfig | None = None,
                 **overrides: Any) -> OrchardConfig:
@@ -166,7 +170,7 @@ class OrchardEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended; call reset()")
         wd, n = self.world, self.world.n
-        a_idx = np.zeros(n, dtype=np.int64)
+        a_idx = [0] * n
         twist = np.zeros((n, 2)) if self.config.action_mode == "velocity" else None
         index, space, nt = self._index, self._act_space, self.n_targets
         for agent, act in actions.items():
@@ -178,14 +182,21 @@ class OrchardEnv(ParallelEnv):
                 a_idx[i] = check_discrete_action(agent, act, nt, space)
             else:
                 a_idx[i], twist[i] = check_twist_action(agent, act, nt, space)
-        rows = np.arange(n)
-        valid = self._mask[rows, a_idx].astype(bool)
-        kind = np.where(a_idx == 0, L.TARGET_NONE,
-                        np.where(a_idx <= self.n_slots, L.TARGET_TASK, L.TARGET_BASE))
-        slot = np.minimum(np.maximum(a_idx - 1, 0), self.n_slots - 1)
-        tid = np.where(kind == L.TARGET_TASK, self._slots[rows, slot],
-                       a_idx - 1 - self.n_slots)
-        valid &= (kind != L.TARGET_TASK) | (tid >= 0)
+        # target kind and id per robot; a masked-out choice (or an empty slot) is invalid
+        mask, slots, ns = self._mask, self._slots, self.n_slots
+        kind, tid, valid = [L.TARGET_NONE] * n, [-1] * n, [True] * n
+        for i, a in enumerate(a_idx):
+            ok = mask.item(i, a) != 0
+            if a == 0:
+                pass
+            elif a <= ns:
+                kind[i] = L.TARGET_TASK
+                tid[i] = slots.item(i, a - 1)
+                ok = ok and tid[i] >= 0
+            else:
+                kind[i], tid[i] = L.TARGET_BASE, a - 1 - ns
+            valid[i] = ok
+        kind, tid, valid = np.array(kind), np.array(tid), np.array(valid)
         terms = wd.step(kind, tid, twist, valid, self._pose, self._prox)
         obs = self._observe()
         tv = np.array([terms["task_completed"], terms["apples_delivered"],
@@ -222,17 +233,9 @@ class OrchardEnv(ParallelEnv):
         st = wd.faults.status
         s = self._self_template.copy()
         s[:, L.S_X:L.S_HEADING + 1] = pose
-        s[:, L.S_V] = wd.v_ach
-        s[:, L.S_W] = wd.w_ach
-        s[:, L.S_LOAD] = wd.load
-        s[:, L.S_PHASE] = wd.phase
-        s[:, L.S_STATUS] = st
-        s[:, L.S_BUSY_LEFT] = wd.busy_left
-        s[:, L.S_TARGET_KIND] = wd.target_kind
-        s[:, L.S_TARGET_ID] = wd.target_id
-        s[:, L.S_ODOMETRY] = wd.odometry
-        s[:, L.S_SPEED_LIMIT] = wd.v_max0 * wd.faults.speed_factor
-        s[:, L.S_WORK_OVER] = wd.work_over
+        s[:, _DYNAMIC_SELF] = np.array([
+            wd.v_ach, wd.w_ach, wd.load, wd.phase, st, wd.busy_left, wd.target_kind,
+            wd.target_id, wd.odometry, wd.v_max0 * wd.faults.speed_factor, wd.work_over]).T
         # known-task slots, oldest first (recomputed only when what is known changes)
         sc = self._slot_cache(wd)
         self._slots = sc.slots

@@ -15,7 +15,8 @@ disconnects.
   ``φ̇ = v_wheel / R``. The motor torque is limited so that the robot accelerates at
   about ``bullet_motor_accel`` [m/s²] (default 4).
 - **Time**: an env step of ``dt`` is ``n = max(1, round(dt * physics_rate))`` physics
-  steps of ``dt / n`` (``physics_rate`` default 240 Hz).
+  steps of ``dt / n`` (``physics_rate`` default 240 Hz), taken by one ``stepSimulation``
+  call (pybullet's ``numSubSteps``; the motor torque limit is scaled to match).
 - **Sensors**: the pose is the chassis (x, y, yaw). Proximity rays use the kinematic
   layout (``ray_offsets``), one ``rayTestBatch`` from just outside each robot's edge
   (a ray that starts inside a body may hit it at 0, so the robot's own chassis stays
@@ -129,13 +130,11 @@ class BulletBackend:
         """(Re)create the whole world: same call order every time (determinism)."""
         p, cid, cfg, lay = self._p, self.cid, self.cfg, self.lay
         p.resetSimulation(physicsClientId=cid)
-        n_sub = max(1, int(round(cfg.dt * self.params["physics_rate"])))
-        self.n_sub, self._dt_sub = n_sub, cfg.dt / n_sub
-        p.setPhysicsEngineParameter(fixedTimeStep=self._dt_sub, numSubSteps=0,
-                                    numSolverIterations=SOLVER_ITERATIONS,
+        p.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS,
                                     enableConeFriction=0, deterministicOverlappingPairs=1,
                                     physicsClientId=cid)
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
+        self._set_substeps(cfg.dt)
         self.ground = bb.build_ground(p, cid, lay.width, lay.height)
         self.walls = bb.build_walls(p, cid, lay.width, lay.height)
         self.trees = bb.build_trees(p, cid, lay.tree_xy, lay.tree_radius)
@@ -160,6 +159,8 @@ class BulletBackend:
         for b in self.pickers:
             self._class[b] = 2
         self._parked = np.zeros(self.n, dtype=bool)
+        self._present_key: bytes | None = None  # ``present`` as last synchronised
+        self._present_idx = list(range(self.n))
         self._prev_hit = np.zeros((3, self.n), dtype=bool)
         self._cmd = np.full((self.n, 2), np.nan)
         self._idle = np.zeros(self.n, dtype=np.int64)
@@ -223,6 +224,20 @@ class BulletBackend:
         self._touch[:, i] = True  # unknown until the next step: assume the worst
         self._dirty = True
 
+    def _set_substeps(self, dt: float) -> None:
+        """One ``stepSimulation`` call advances ``dt`` in ``n_sub`` physics steps (one
+        call instead of ``n_sub`` saves pybullet's per-call cost). pybullet limits a
+        velocity motor's impulse per physics step to ``force * fixedTimeStep``, and
+        ``fixedTimeStep`` is now ``dt``: :meth:`_drive` divides the torque by ``n_sub``
+        so that the limit stays ``torque * dt / n_sub``."""
+        self._dt = dt
+        n_sub = max(1, int(round(dt * self.params["physics_rate"])))
+        if getattr(self, "n_sub", n_sub) != n_sub and hasattr(self, "_cmd"):
+            self._cmd[:] = np.nan  # re-send the motor commands with the new scaling
+        self.n_sub = n_sub
+        self._p.setPhysicsEngineParameter(fixedTimeStep=dt, numSubSteps=n_sub,
+                                          physicsClientId=self.cid)
+
     def _set_sleep(self, i: int, asleep: bool) -> None:
         """Put robot ``i`` to sleep (Bullet skips it until something touches it) or keep
         it awake with Bullet's own sleep timer disabled, so that whether a body sleeps
@@ -234,8 +249,14 @@ class BulletBackend:
         self._asleep[i] = asleep
 
     def _sync_present(self, present: np.ndarray) -> None:
-        """Park robots that left the field, bring back those that (re)appeared."""
+        """Park robots that left the field, bring back those that (re)appeared; keeps
+        ``_present_idx``, the indices of the present robots."""
         present = np.asarray(present, dtype=bool)
+        key = present.tobytes()
+        if key == self._present_key:
+            return
+        self._present_key = key
+        self._present_idx = np.flatnonzero(present).tolist()
         change = np.flatnonzero(present == self._parked)
         for i in change.tolist():
             if present[i]:
@@ -256,7 +277,7 @@ class BulletBackend:
         self._p.setJointMotorControlArray(
             self.robots[i], [0, 1], self._p.VELOCITY_CONTROL,
             targetVelocities=[(v - half) / rw, (v + half) / rw],
-            forces=[self._torque, self._torque], physicsClientId=self.cid)
+            forces=[self._torque / self.n_sub] * 2, physicsClientId=self.cid)
 
     def step(self, v: np.ndarray, w: np.ndarray, present: np.ndarray,
              dt: float) -> MotionResult:
@@ -264,21 +285,18 @@ class BulletBackend:
         present = np.asarray(present, dtype=bool)
         self._sync_present(present)
         cmd = present & ((v != 0) | (w != 0))
-        vl, wl = v.tolist(), w.tolist()
-        for i in np.flatnonzero(present).tolist():
+        vl, wl, idx = v.tolist(), w.tolist(), self._present_idx
+        for i in idx:
             self._drive(i, vl[i], wl[i])
             if cmd[i] and self._asleep[i]:
                 self._set_sleep(i, False)
-        n_sub = max(1, int(round(dt * self.params["physics_rate"])))
-        if n_sub != self.n_sub or n_sub * self._dt_sub != dt:  # another dt than cfg.dt
-            self.n_sub, self._dt_sub = n_sub, dt / n_sub
-            p.setPhysicsEngineParameter(fixedTimeStep=self._dt_sub, physicsClientId=cid)
-        for _ in range(n_sub):
-            p.stepSimulation(physicsClientId=cid)
+        if dt != self._dt:  # another dt than cfg.dt
+            self._set_substeps(dt)
+        p.stepSimulation(physicsClientId=cid)  # n_sub physics steps
         self._dirty = False
         old = self.pose
         new = old.copy()
-        for i in np.flatnonzero(present).tolist():
+        for i in idx:
             pos, q = p.getBasePositionAndOrientation(self.robots[i], physicsClientId=cid)
             qx, qy, qz, qw = q
             new[i] = pos[0], pos[1], math.atan2(2 * (qw * qz + qx * qy),
@@ -289,7 +307,7 @@ class BulletBackend:
         mid = old[:, 2] + dth / 2
         along = d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid)
         dist = np.hypot(d[:, 0], d[:, 1])
-        touch = self._contacts(present)
+        touch = self._contacts()
         self._touch = touch
         hits = touch[:3] & (present & (v != 0))
         rising = hits & ~self._prev_hit
@@ -310,12 +328,11 @@ class BulletBackend:
         for i in np.flatnonzero(want | (self._asleep & present)).tolist():
             self._set_sleep(i, bool(want[i]))
 
-    def _contacts(self, who: np.ndarray) -> np.ndarray:
-        """(4, R) bool: robot ``i`` (with ``who[i]``) touches a tree / robot / picker /
-        wall."""
+    def _contacts(self) -> np.ndarray:
+        """(4, R) bool: present robot ``i`` touches a tree / robot / picker / wall."""
         hits = np.zeros((4, self.n), dtype=bool)
         p, cid, cls = self._p, self.cid, self._class
-        for i in np.flatnonzero(who).tolist():
+        for i in self._present_idx:
             for c in p.getContactPoints(bodyA=self.robots[i], linkIndexA=-1,
                                         physicsClientId=cid):
                 if c[8] < CONTACT_TOL:
@@ -345,6 +362,8 @@ class BulletBackend:
                                    numThreads=1, collisionFilterMask=bb.RAY_MASK,
                                    physicsClientId=self.cid)
         d = RAY_EPS + np.array([h[2] for h in hit]).reshape(n, k) * (rng - RAY_EPS)
+        if not self._touch.any():  # nothing below applies
+            return np.clip(d, 0.0, rng)
         # a robot touching a static body may have that body across its ray starts:
         # cast its rays again from its centre against static bodies only
         static = np.flatnonzero(self._touch[[0, 2, 3]].any(axis=0) & present)
@@ -430,7 +449,7 @@ class BulletBackend:
                 "parked": self._parked.copy(), "prev_hit": self._prev_hit.copy(),
                 "cmd": self._cmd.copy(), "picker_xy": self.picker_xy.copy(),
                 "idle": self._idle.copy(), "asleep": self._asleep.copy(),
-                "touch": self._touch.copy(), "n_sub": self.n_sub, "dt_sub": self._dt_sub}
+                "touch": self._touch.copy(), "dt": self._dt}
 
     def _restore(self, snap: dict[str, Any]) -> None:
         pose_now = self.pose
@@ -446,9 +465,9 @@ class BulletBackend:
         self.pose = pose_now
         self.picker_xy = snap["picker_xy"]
         self._parked = snap["parked"]
+        self._present_key = None
         self._prev_hit = snap["prev_hit"]
-        self.n_sub, self._dt_sub = snap["n_sub"], snap["dt_sub"]
-        self._p.setPhysicsEngineParameter(fixedTimeStep=self._dt_sub, physicsClientId=self.cid)
+        self._set_substeps(snap["dt"])
         self._cmd[:] = np.nan
         for i, (v, w) in enumerate(snap["cmd"].tolist()):
             if not math.isnan(v):
