@@ -18,12 +18,12 @@ disconnects.
   steps of ``dt / n`` (``physics_rate`` default 240 Hz), taken by one ``stepSimulation``
   call (pybullet's ``numSubSteps``; the motor torque limit is scaled to match).
 - **Sensors**: the pose is the chassis (x, y, yaw). Proximity rays use the kinematic
-  layout (``ray_offsets``), one ``rayTestBatch`` from just outside each robot's edge
-  (a ray that starts inside a body may hit it at 0, so the robot's own chassis stays
-  behind its rays). A robot that touched a static body on the last step also casts
-  from its centre against static bodies (that body may reach over the ray starts);
-  a robot pressed against another reads that robot's disc analytically. Reading:
-  free distance from the robot's edge, clipped to ``[0, ray_range]``.
+  layout (``ray_offsets``): one ``rayTestBatch`` from the robots' centres against the
+  static bodies (trees, pickers, walls); the other robots' chassis, upright cylinders,
+  are intersected analytically as discs at their Bullet poses (the same reading a ray
+  would give an upright chassis; robot multibodies are kept out of the ray queries
+  because each ray near one costs pybullet ~6 µs). Reading: free distance from the
+  robot's edge, clipped to ``[0, ray_range]``.
 - **Collisions** are physical. After each env step every robot's chassis contacts
   (``getContactPoints`` on the base link; wheels only touch the ground) are sorted
   into tree / robot / picker / wall. As in the kinematic backend an event is counted
@@ -65,7 +65,6 @@ PARK_X, PARK_Y, PARK_GAP = -1000.0, -1000.0, 5.0  # parking lot of absent bodies
 SOLVER_ITERATIONS = 10  # per physics step (pybullet's default 50 buys nothing here)
 CONTACT_TOL = 1e-3  # [m] a contact point closer than this counts as touching
 SLEEP_AFTER = 5  # env steps without a command after which a robot at rest may sleep
-RAY_EPS = 1e-4  # [m] robot rays start this far outside the robot's own chassis
 REST_TOL = 1e-4  # [m], [rad] per env step: "at rest"
 DEFAULTS = {"bullet_mass": 10.0, "bullet_wheel_friction": 1.0, "physics_rate": 240.0,
             "bullet_motor_accel": 4.0}
@@ -161,6 +160,7 @@ class BulletBackend:
         self._parked = np.zeros(self.n, dtype=bool)
         self._present_key: bytes | None = None  # ``present`` as last synchronised
         self._present_idx = list(range(self.n))
+        self._eye = np.eye(self.n, dtype=bool)
         self._prev_hit = np.zeros((3, self.n), dtype=bool)
         self._cmd = np.full((self.n, 2), np.nan)
         self._idle = np.zeros(self.n, dtype=np.int64)
@@ -340,6 +340,7 @@ class BulletBackend:
         return hits
 
     def proximity(self, present: np.ndarray) -> np.ndarray:
+        present = np.asarray(present, dtype=bool)
         self._sync_present(present)
         if self._dirty:  # bodies were teleported: refresh the broadphase for the rays
             self._p.performCollisionDetection(physicsClientId=self.cid)
@@ -354,39 +355,24 @@ class BulletBackend:
         centre = np.empty((n, 1, 3))
         centre[:, 0, :2] = p[:, :2]
         centre[:, 0, 2] = bb.RAY_Z
+        # static bodies: rays from the robot's centre (robots are invisible to rays, so
+        # its own chassis is never hit; a body touching the robot may reach over its
+        # edge and reads 0)
         end = centre + (r + rng) * direc
-        # from just outside the robot's own edge, so that its own chassis is never
-        # hit (Bullet may report a ray that starts inside a body as a hit at 0)
-        start = centre + (r + RAY_EPS) * direc
-        hit = self._p.rayTestBatch(start.reshape(-1, 3).tolist(), end.reshape(-1, 3).tolist(),
-                                   numThreads=1, collisionFilterMask=bb.RAY_MASK,
-                                   physicsClientId=self.cid)
-        d = RAY_EPS + np.array([h[2] for h in hit]).reshape(n, k) * (rng - RAY_EPS)
-        if not self._touch.any():  # nothing below applies
-            return np.clip(d, 0.0, rng)
-        # a robot touching a static body may have that body across its ray starts:
-        # cast its rays again from its centre against static bodies only
-        static = np.flatnonzero(self._touch[[0, 2, 3]].any(axis=0) & present)
-        if len(static):
-            hit = self._p.rayTestBatch(
-                np.repeat(centre[static], k, axis=1).reshape(-1, 3).tolist(),
-                end[static].reshape(-1, 3).tolist(), numThreads=1,
-                collisionFilterMask=bb.GROUP_OBSTACLE, physicsClientId=self.cid)
-            d_c = np.array([h[2] for h in hit]).reshape(len(static), k) * (r + rng) - r
-            d[static] = np.minimum(d[static], d_c)
-        # robots pressed together: the rays start inside the other chassis; the
-        # reading along such a ray is the (analytic) distance to that disc
-        pressed = np.flatnonzero(self._touch[1] & present)
-        for i in pressed.tolist():
-            rel = p[:, :2] - p[i, :2]
-            near = present & (np.hypot(rel[:, 0], rel[:, 1]) < 2 * r + 0.05)
-            near[i] = False
-            for j in np.flatnonzero(near).tolist():
-                bj = direc[i, :, :2] @ rel[j]
-                disc = bj * bj - (rel[j] @ rel[j] - r * r)
-                t = np.where((disc >= 0) & (bj > 0), bj - np.sqrt(np.abs(disc)) - r, np.inf)
-                d[i] = np.minimum(d[i], t)
-        return np.clip(d, 0.0, rng)
+        hit = self._p.rayTestBatch(np.repeat(centre, k, axis=1).reshape(-1, 3).tolist(),
+                                   end.reshape(-1, 3).tolist(), numThreads=1,
+                                   collisionFilterMask=bb.RAY_MASK, physicsClientId=self.cid)
+        d = np.array([h[2] for h in hit]).reshape(n, k) * (r + rng) - r
+        if n > 1:  # the other robots' chassis: upright discs at their Bullet poses
+            rel = p[None, :, :2] - p[:, None, :2]  # (R, R, 2): rel[i, j] = xy_j - xy_i
+            c2 = (rel * rel).sum(axis=2) - r * r
+            c2[self._eye | ~present[None, :]] = np.inf  # never itself or absent robots
+            if c2.min() < (2 * r + rng) ** 2 - r * r:  # a disc within ray reach
+                b = direc[..., :2] @ rel.transpose(0, 2, 1)  # (R, K, R)
+                disc = b * b - c2[:, None, :]
+                t = np.where((disc >= 0) & (b > 0), b - np.sqrt(np.abs(disc)) - r, np.inf)
+                d = np.minimum(d, t.min(axis=2))
+        return np.minimum(np.maximum(d, 0.0), rng)
 
     # ------------------------------------------------------------------ rendering
     def render_rgb(self, width: int = 320, height: int = 240, view: str = "top",

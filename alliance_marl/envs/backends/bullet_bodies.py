@@ -24,8 +24,10 @@ multibody costs a forward-dynamics pass per physics step, a static rigid body no
 
 Collision groups keep contact queries cheap and unambiguous: wheels and casters
 touch only the ground, the chassis touches only obstacles and other chassis. So
-every contact of a robot's base link (link -1) is a real collision, and the
-proximity rays (``RAY_MASK``) see obstacles and chassis, never the ground or wheels.
+every contact of a robot's base link (link -1) is a real collision. The proximity
+rays (``RAY_MASK``) see only the static obstacles: robots are not in the rays' group
+at all (a ray near a robot multibody costs about 6 µs in ``rayTestBatch`` even when
+its mask would reject the robot; the backend reads robots as upright discs instead).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ import numpy as np
 # a ray query has Bullet's default filter group 1, so bit 1 in a body's mask means
 # "visible to the proximity rays"; no body is in group 1
 GROUP_RAYS, GROUP_GROUND, GROUP_WHEEL, GROUP_CHASSIS, GROUP_OBSTACLE = 1, 2, 4, 8, 16
-RAY_MASK = GROUP_CHASSIS | GROUP_OBSTACLE
+RAY_MASK = GROUP_OBSTACLE
 
 CHASSIS_BOTTOM = 0.03  # [m] ground clearance of the chassis
 CHASSIS_HEIGHT = 0.30  # [m]
@@ -199,7 +201,7 @@ def build_robot(p, cid: int, *, radius: float, wheel_radius: float, axle: float,
                          spinningFriction=0.0, contactProcessingThreshold=0.0,
                          physicsClientId=cid)
         _filter(p, cid, body, link, GROUP_WHEEL, GROUP_GROUND)
-    _filter(p, cid, body, -1, GROUP_CHASSIS, GROUP_CHASSIS | GROUP_OBSTACLE | GROUP_RAYS)
+    _filter(p, cid, body, -1, GROUP_CHASSIS, GROUP_CHASSIS | GROUP_OBSTACLE)
     return body
 
 
