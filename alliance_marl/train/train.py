@@ -135,6 +135,14 @@ def make_params_vec_env(scope: str, tuning: Mapping[str, Any], n_envs: int = 1,
     return VecMonitor(vec)
 
 
+def _quiet_logger(model) -> None:
+    """A logger with no outputs. SB3's default one (``verbose=0``, no tensorboard)
+    still creates an empty ``SB3-<date>`` folder in the temp directory per ``learn``."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+
+
 def _ppo_defaults(n_slots: int, total: int) -> dict[str, Any]:
     n_steps = max(16, min(256, 1024 // max(n_slots, 1)))
     while n_steps * n_slots > max(total, 64) and n_steps > 8:
@@ -205,6 +213,7 @@ def train_params(algo: str = "ppo", timesteps: int = 2000, env: str = "orchard_v
         kw.update(algo_kwargs or {})
         model = sb3.SAC("MlpPolicy", vec, policy_kwargs=pk, seed=seed, device="cpu",
                         verbose=0, **kw)
+    _quiet_logger(model)
     label = f"train params {algo} {scope}"
     cb = _Progress(int(timesteps), label, 10.0, progress)
     t0 = time.perf_counter()
@@ -298,6 +307,7 @@ def train_marl(timesteps: int = 20_000, env: str = "orchard_v0", preset: str | N
     pk = {"net_arch": list(net_arch)}
     model = MaskablePPO("MlpPolicy", vec, policy_kwargs=pk, seed=seed, device="cpu",
                         verbose=0, **kw)
+    _quiet_logger(model)
     cb = _Progress(int(timesteps), "train marl maskable_ppo", 10.0, progress)
     t0 = time.perf_counter()
     model.learn(total_timesteps=int(timesteps), callback=cb)
