@@ -205,6 +205,7 @@ def test_proximity_matches_kinematic_geometry():
     r = cfg.robot_radius
     np.testing.assert_allclose(mid, [1.5 - cfg.tree_radius - r, 3.0 - r, 2.0 - 2 * r],
                                atol=1e-3)
+    assert abs(mid[2] - (2.0 - 2 * r)) < 1e-9  # robots are read as exact discs
     # an absent robot is not seen (robot 2 now sees nothing within range)
     present[1] = False
     assert bul.proximity(present)[2, cfg.n_rays // 2] == cfg.ray_range

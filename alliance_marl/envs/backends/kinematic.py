@@ -83,6 +83,7 @@ class KinematicBackend:
             self._rad2_key = None
             self._robot_cols = slice(n_win + n_pk, n_win + n_pk + self.n)
             self._cen = np.zeros((self.n, n_win + n_pk + self.n, 2))
+            self._win_cells: list[int] | None = None  # cells whose trees are in _cen
         self._cen[:, n_win:n_win + n_pk] = self.picker_xy
 
     def place(self, robot: int, pose: np.ndarray) -> None:
@@ -193,7 +194,11 @@ class KinematicBackend:
         # obstacles (R, O, 2): the static tree window of the robot's cell, then the
         # pickers (written by move_pickers), then the robots
         cen = self._cen
-        cen[:, :self._n_win] = self._window[self._cell(xy)]
+        cells = self._cell(xy)
+        cells = cells if isinstance(cells, list) else cells.tolist()
+        if cells != self._win_cells:  # a robot entered another lattice cell
+            cen[:, :self._n_win] = self._window[cells]
+            self._win_cells = cells
         cen[:, self._robot_cols] = xy
         rel = cen - xy[:, None, :]
         rad2 = self._ray_rad2(present)
