@@ -196,7 +196,6 @@ class OrchardEnv(ParallelEnv):
             else:
                 kind[i], tid[i] = L.TARGET_BASE, a - 1 - ns
             valid[i] = ok
-        kind, tid, valid = np.array(kind), np.array(tid), np.array(valid)
         terms = wd.step(kind, tid, twist, valid, self._pose, self._prox)
         obs = self._observe()
         tv = np.array([terms["task_completed"], terms["apples_delivered"],
@@ -254,15 +253,21 @@ class OrchardEnv(ParallelEnv):
         bases[..., L.B_DIST] = np.hypot(bd[..., 0], bd[..., 1])
         inbox, dropped = fill_inbox(wd.inbox_rcv, wd.inbox_msgs, n, cfg.radio.inbox_size)
         wd.dropped_inbox += dropped
-        # action mask = the robot's own sensory feedback
-        free = (st == L.STATUS_ACTIVE) & (wd.phase != L.PHASE_LOADING) & (
-            wd.phase != L.PHASE_UNLOADING)
+        # action mask = the robot's own sensory feedback: a basket that fits while free
+        # (active, not loading or unloading); a base at the threshold or, once the work
+        # is over, with any load
+        load = wd.load.tolist()
+        free = [a == L.STATUS_ACTIVE and p != L.PHASE_LOADING and p != L.PHASE_UNLOADING
+                for a, p in zip(st.tolist(), wd.phase.tolist(), strict=True)]
+        can_ret = [f and (ld >= th or (wo and ld > 0)) for f, ld, th, wo in zip(
+            free, load, wd.threshold.tolist(), wd.work_over.tolist(), strict=True)]
         mask = self._mask_template.copy()
         if len(rows):
-            fits = (tasks[..., L.T_AMOUNT] <= (wd.capacity - wd.load)[:, None]) & sc.has
-            mask[:, 1:1 + self.n_slots] = fits & free[:, None]
-        can_ret = free & ((wd.load >= wd.threshold) | (wd.work_over & (wd.load > 0)))
-        mask[:, 1 + self.n_slots:] = can_ret[:, None]
+            room = np.array([c - ld if f else -np.inf for f, c, ld in zip(
+                free, wd.capacity.tolist(), load, strict=True)])
+            mask[:, 1:1 + self.n_slots] = (tasks[..., L.T_AMOUNT] <= room[:, None]) & sc.has
+        if any(can_ret):
+            mask[:, 1 + self.n_slots:] = np.array(can_ret)[:, None]
         self._mask = mask
         tarr = np.array([t], dtype=np.float32)
         prox32 = prox.astype(np.float32)

@@ -85,19 +85,21 @@ class Navigator:
                 return (xr if here == xl else xl), lay.alley_centre(ra), False
         return gx, gy, True
 
-    def command(self, xy: np.ndarray, heading: np.ndarray, goal: np.ndarray,
+    def command(self, xy: np.ndarray, heading: np.ndarray, goal: np.ndarray | list,
                 prox: np.ndarray, v_max: np.ndarray, w_max: np.ndarray,
-                stop_radius: np.ndarray, moving: np.ndarray,
+                stop_radius: np.ndarray | list, moving: np.ndarray,
                 speed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Commands ``(v, ω)`` of shape ``(R,)``; robots with ``moving`` False get 0.
-        ``speed (R,)``: the linear speed the odometry measured on the last step."""
+        ``goal (R, 2)`` and ``stop_radius (R,)`` as arrays or nested lists; ``speed
+        (R,)``: the linear speed the odometry measured on the last step."""
         n = len(xy)
         speed_l = speed.tolist() if speed is not None else [1.0] * n
         v_out = [0.0] * n
         w_out = [0.0] * n
-        xy_l, hd_l, goal_l = xy.tolist(), heading.tolist(), goal.tolist()
-        prox_l = prox.tolist()
-        vmax_l, wmax_l, stop_l = v_max.tolist(), w_max.tolist(), stop_radius.tolist()
+        xy_l, hd_l, prox_l = xy.tolist(), heading.tolist(), prox.tolist()
+        goal_l = goal.tolist() if isinstance(goal, np.ndarray) else goal
+        stop_l = stop_radius.tolist() if isinstance(stop_radius, np.ndarray) else stop_radius
+        vmax_l, wmax_l = v_max.tolist(), w_max.tolist()
         dt = self.dt
         movers = np.flatnonzero(moving).tolist()
         if len(movers) < n:

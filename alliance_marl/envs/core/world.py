@@ -20,6 +20,7 @@ No gymnasium or pettingzoo here. :meth:`OrchardWorld.step` takes each robot's ta
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -70,8 +71,6 @@ class OrchardWorld:
         self.stop_task = np.full(n, 0.5 * cfg.pickup_radius)
         self.stop_base = np.full(n, 0.5 * cfg.base_radius)
         self.nav = Navigator(self.layout, n, self.ray_offsets, cfg.dt)
-        self._all = np.ones(n, dtype=bool)
-        self._phase_initial = np.full(n, PHASE_INITIAL, dtype=np.int64)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -165,8 +164,8 @@ class OrchardWorld:
         return p
 
     # ------------------------------------------------------------------ step
-    def step(self, kind: np.ndarray, tid: np.ndarray, twist: np.ndarray | None,
-             valid: np.ndarray, pose: np.ndarray, prox: np.ndarray) -> dict[str, float]:
+    def step(self, kind: Sequence[int], tid: Sequence[int], twist: np.ndarray | None,
+             valid: Sequence[bool], pose: np.ndarray, prox: np.ndarray) -> dict[str, float]:
         """Advance ``dt``. ``kind, tid (R,)`` targets; ``valid (R,)`` False where the
         chosen target was masked out (treated as idle); ``twist (R, 2)`` normalised
         (v, ω) in velocity mode; ``pose``/``prox`` what the robots sensed (the last
@@ -184,23 +183,34 @@ class OrchardWorld:
         self._fault_step(t)
         self._publish(t)
 
-        active = self.faults.active
-        busy = (self.phase == PHASE_LOADING) | (self.phase == PHASE_UNLOADING)
-        free = active & ~busy
-        self.invalid_actions += int((free & ~valid).sum())
-        kind = np.where(valid, kind, TARGET_NONE)
-        self.target_kind = np.where(free, kind, self.target_kind)
-        self.target_id = np.where(free, np.where(kind == TARGET_NONE, -1, tid), self.target_id)
-        self.target_kind[~active & ~busy] = TARGET_NONE
-        self.target_id[~active & ~busy] = -1
+        # ---- targets: busy robots keep theirs, robots that cannot act have none, free
+        # robots take the chosen one (none if it was masked out)
+        active, phase = self.faults.active.tolist(), self.phase.tolist()
+        tk, ti = self.target_kind.tolist(), self.target_id.tolist()
+        free_l = [False] * self.n
+        for r, ph in enumerate(phase):
+            if ph == PHASE_LOADING or ph == PHASE_UNLOADING:
+                continue
+            if not active[r]:
+                tk[r], ti[r] = TARGET_NONE, -1
+                continue
+            free_l[r] = True
+            if not valid[r]:
+                self.invalid_actions += 1
+                tk[r], ti[r] = TARGET_NONE, -1
+            else:
+                k = int(kind[r])
+                tk[r], ti[r] = k, (-1 if k == TARGET_NONE else int(tid[r]))
+        self.target_kind, self.target_id = np.array(tk), np.array(ti)
+        free = np.array(free_l)
 
         # ---- motion
-        vmax = self.v_max0 * self.faults.speed_factor
-        wmax = self.w_max0 * self.faults.speed_factor
-        moving = free & (self.target_kind != TARGET_NONE) if twist is None else free
-        v = np.zeros(self.n)
-        w = np.zeros(self.n)
-        if moving.any():
+        moving_l = [f and k != TARGET_NONE for f, k in zip(free_l, tk, strict=True)] \
+            if twist is None else free_l
+        if any(moving_l):
+            moving = np.array(moving_l)
+            vmax = self.v_max0 * self.faults.speed_factor
+            wmax = self.w_max0 * self.faults.speed_factor
             if twist is None:
                 goal, stop = self._goals()
                 vv, ww = self.nav.command(pose[:, :2], pose[:, 2], goal, prox, vmax, wmax,
@@ -210,6 +220,8 @@ class OrchardWorld:
                 ww = np.clip(twist[:, 1], -1, 1) * wmax
             v = np.where(moving, vv, 0.0)
             w = np.where(moving, ww, 0.0)
+        else:
+            v, w = np.zeros(self.n), np.zeros(self.n)
         res = self.backend.step(v, w, self.present, dt)
         self.v_ach, self.w_ach = res.v, res.w
         self.odometry += res.distance
@@ -220,71 +232,91 @@ class OrchardWorld:
             ev["collision"] += float(hits.sum())
 
         # ---- arrivals, loading and unloading
-        phase_before = self.phase.copy()
+        phase_before = self.phase.tolist()
         self._arrivals(t, free)
         self._busy_timers(t, dt)
-        self._phase_update(free, self.phase != phase_before)
+        self._phase_update(free, phase_before)
 
         # ---- bookkeeping
-        dep = self.present & ~self.faults.failed if self.faults.any_fault else self._all
-        self.deployed_time += dep * dt
-        self.idle_time += (dep & (self.target_kind == TARGET_NONE)) * dt
+        dep = (self.present & ~self.faults.failed).tolist() if self.faults.any_fault else None
+        dep_t, idle_t = self.deployed_time, self.idle_time
+        for r, kd in enumerate(self.target_kind.tolist()):
+            if dep is None or dep[r]:
+                dep_t[r] += dt
+                if kd == TARGET_NONE:
+                    idle_t[r] += dt
         ev["picker_wait"] = (self.tasks.n - self.tasks.n_completed) * dt  # baskets waiting
 
         self._broadcast(t)
         self._deliver(t)
         return ev
 
-    def _goals(self) -> tuple[np.ndarray, np.ndarray]:
-        goal = self.backend.pose[:, :2].copy()
-        stop = np.zeros(self.n)
-        tk = self.target_kind == TARGET_TASK
-        if tk.any():
-            goal[tk] = self.tasks.pickup[self.target_id[tk]]
-            stop[tk] = self.stop_task[tk]
-        bk = self.target_kind == TARGET_BASE
-        if bk.any():
-            goal[bk] = self.layout.base_xy[self.target_id[bk]]
-            stop[bk] = self.stop_base[bk]
+    def _goals(self) -> tuple[list, list]:
+        """Each robot's goal point and stop radius (its own position and 0 if idle)."""
+        goal = self.backend.pose[:, :2].tolist()
+        stop = [0.0] * self.n
+        pickup, bases = self.tasks.pickup, self.layout.base_xy
+        for r, (kd, j) in enumerate(zip(self.target_kind.tolist(), self.target_id.tolist(),
+                                        strict=True)):
+            if kd == TARGET_TASK:
+                goal[r] = [pickup.item(j, 0), pickup.item(j, 1)]
+                stop[r] = self.stop_task.item(r)
+            elif kd == TARGET_BASE:
+                goal[r] = [bases.item(j, 0), bases.item(j, 1)]
+                stop[r] = self.stop_base.item(r)
         return goal, stop
 
     def _arrivals(self, t: float, free: np.ndarray) -> None:
-        cfg = self.cfg
-        xy = self.backend.pose[:, :2]
-        tk = free & (self.target_kind == TARGET_TASK)
-        if tk.any():
-            d = xy - self.tasks.pickup[np.where(tk, self.target_id, 0)]
-            tk &= (d * d).sum(axis=1) <= cfg.pickup_radius ** 2
-            for r in np.flatnonzero(tk):
-                j = self.target_id[r]
-                if self.tasks.state[j] != WAITING:  # sensor: the basket is gone
+        """Free robots at their target start loading (a waiting basket that fits) or
+        unloading (a base, with a load); a robot finding its basket gone forgets it."""
+        kinds = self.target_kind.tolist()
+        if TARGET_TASK not in kinds and TARGET_BASE not in kinds:
+            return
+        cfg, tasks = self.cfg, self.tasks
+        pickup, bases = tasks.pickup, self.layout.base_xy
+        xy = self.backend.pose[:, :2].tolist()
+        free_l, ids, load = free.tolist(), self.target_id.tolist(), self.load.tolist()
+        r2_task, r2_base = cfg.pickup_radius ** 2, cfg.base_radius ** 2
+        for r, kd in enumerate(kinds):
+            if kd == TARGET_NONE or not free_l[r]:
+                continue
+            j = ids[r]
+            x, y = xy[r]
+            if kd == TARGET_TASK:
+                dx, dy = x - pickup.item(j, 0), y - pickup.item(j, 1)
+                if dx * dx + dy * dy > r2_task:
+                    continue
+                if tasks.state[j] != WAITING:  # sensor: the basket is gone
                     self.known[r, j] = False
                     self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
                     continue
-                if self.capacity[r] - self.load[r] < self.tasks.amount[j]:
+                if self.capacity[r] - load[r] < tasks.amount[j]:
                     continue  # does not fit: the robot waits (its mask forbids this target)
-                self.tasks.start_loading(j, r, t)
+                tasks.start_loading(j, r, t)
                 self.taken.setdefault(int(j), t)
                 self.phase[r] = PHASE_LOADING
                 self.busy_left[r] = self.load_time[r]
                 self.busy_task[r] = j
-        bk = free & (self.target_kind == TARGET_BASE) & (self.load > 0)
-        if bk.any():
-            d = xy - self.layout.base_xy[np.where(bk, self.target_id, 0)]
-            bk &= (d * d).sum(axis=1) <= cfg.base_radius ** 2
-            for r in np.flatnonzero(bk):
-                self.phase[r] = PHASE_UNLOADING
-                self.busy_left[r] = self.unload_time[r]
-                self.busy_task[r] = self.target_id[r]
+            elif load[r] > 0:
+                dx, dy = x - bases.item(j, 0), y - bases.item(j, 1)
+                if dx * dx + dy * dy <= r2_base:
+                    self.phase[r] = PHASE_UNLOADING
+                    self.busy_left[r] = self.unload_time[r]
+                    self.busy_task[r] = j
 
     def _busy_timers(self, t: float, dt: float) -> None:
-        working = self.faults.active & ((self.phase == PHASE_LOADING)
-                                        | (self.phase == PHASE_UNLOADING))
-        if not working.any():
+        phase = self.phase.tolist()
+        if PHASE_LOADING not in phase and PHASE_UNLOADING not in phase:
             return
-        self.busy_left[working] -= dt
-        done = working & (self.busy_left <= 1e-9)
-        for r in np.flatnonzero(done):
+        active, left = self.faults.active.tolist(), self.busy_left
+        done = []
+        for r, ph in enumerate(phase):
+            if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and active[r]:
+                b = left.item(r) - dt
+                left[r] = b
+                if b <= 1e-9:
+                    done.append(r)
+        for r in done:
             j = int(self.busy_task[r])
             if self.phase[r] == PHASE_LOADING:
                 self.load[r] += self.tasks.amount[j]
@@ -311,20 +343,26 @@ class OrchardWorld:
             self.busy_task[r] = -1
             self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
 
-    def _phase_update(self, free: np.ndarray, fixed: np.ndarray) -> None:
+    def _phase_update(self, free: np.ndarray, before: list[int]) -> None:
         """Derive the SPEC §1.1 state-machine phase of robots that were free this step
-        and whose phase was not set by an arrival or a completion (``fixed``)."""
-        upd = free & ~fixed
-        if not upd.any():
-            return
-        new = self._phase_initial.copy()
-        new[self.target_kind == TARGET_TASK] = PHASE_COLLECTING
-        bk = self.target_kind == TARGET_BASE
-        if bk.any():
-            b = np.where(bk, self.target_id, 0)
-            d = np.hypot(*(self.backend.pose[:, :2] - self.layout.base_xy[b]).T)
-            new[bk] = np.where(d[bk] <= self.cfg.base_radius, PHASE_AT_BASE, PHASE_RETURNING)
-        self.phase[upd] = new[upd]
+        and whose phase was not set by an arrival or a completion (it still equals
+        ``before``)."""
+        phase = self.phase
+        now = phase.tolist()
+        kinds, ids = self.target_kind.tolist(), self.target_id.tolist()
+        xy, bases, rad = self.backend.pose, self.layout.base_xy, self.cfg.base_radius
+        for r, f in enumerate(free.tolist()):
+            if not f or now[r] != before[r]:
+                continue
+            kd = kinds[r]
+            if kd == TARGET_TASK:
+                phase[r] = PHASE_COLLECTING
+            elif kd == TARGET_BASE:
+                j = ids[r]
+                d = math.hypot(xy.item(r, 0) - bases.item(j, 0), xy.item(r, 1) - bases.item(j, 1))
+                phase[r] = PHASE_AT_BASE if d <= rad else PHASE_RETURNING
+            else:
+                phase[r] = PHASE_INITIAL
 
     # ------------------------------------------------------------------ tasks
     def _publish(self, t: float) -> None:
@@ -370,11 +408,13 @@ class OrchardWorld:
                             np.array([task]), ttype, kind, self.backend.pose[:, :2])
 
     def _broadcast(self, t: float) -> None:
-        has = (self.target_kind != TARGET_NONE) & self.faults.can_radio
-        due = has & (self.next_tx <= t + 1e-9)
-        if not due.any():
+        lim, ntx = t + 1e-9, self.next_tx.tolist()
+        radio = self.faults.can_radio.tolist()
+        who = [r for r, kd in enumerate(self.target_kind.tolist())
+               if kd != TARGET_NONE and ntx[r] <= lim and radio[r]]
+        if not who:
             return
-        who = np.flatnonzero(due)
+        who = np.array(who)
         self.next_tx[who] = t + self.period[who]
         ttype = np.where(self.target_kind[who] == TARGET_BASE, rd.RETURN, rd.COLLECTION)
         self.radio.send(self.k, t, who, self.backend.pose[who, :2], self.target_id[who],
