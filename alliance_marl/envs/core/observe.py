@@ -41,16 +41,19 @@ def fill_inbox(rcv: np.ndarray, msgs: np.ndarray, n_robots: int,
     box = np.zeros((n_robots, size, L.N_INBOX), dtype=np.float32)
     if len(rcv) == 0:
         return box, 0
-    order = np.argsort(rcv, kind="stable")
-    rs = rcv[order]
-    first = np.searchsorted(rs, rs)
-    rank = np.arange(len(rs)) - first
-    keep = rank < size
-    sel = order[keep]
-    rr, kk = rs[keep], rank[keep]
-    box[rr, kk, L.I_VALID] = 1.0
-    box[rr, kk, L.I_SEQ:] = msgs[sel]
-    return box, int((~keep).sum())
+    # each robot keeps its first ``size`` deliveries, in delivery order
+    count = [0] * n_robots
+    rows, ranks, sel = [], [], []
+    for i, r in enumerate(rcv.tolist()):
+        k = count[r]
+        count[r] = k + 1
+        if k < size:
+            rows.append(r)
+            ranks.append(k)
+            sel.append(i)
+    box[rows, ranks, L.I_VALID] = 1.0
+    box[rows, ranks, L.I_SEQ:] = msgs[sel]
+    return box, len(rcv) - len(sel)
 
 
 # the inbox columns after I_VALID are the radio's message fields, in order

@@ -94,29 +94,26 @@ class Radio:
             return
         r = self.n_robots
         msgs = np.empty((m, N_FIELDS), dtype=np.float64)
-        seq = self.seq[sender]
-        np.add.at(self.seq, sender, 1)
-        if m > 1:  # several messages from one node in one step get consecutive seqs
-            order = np.argsort(sender, kind="stable")
-            s_sorted = sender[order]
-            first = np.searchsorted(s_sorted, s_sorted)
-            seq = seq.copy()
-            seq[order] += np.arange(m) - first
+        # per-node sequence numbers; several messages from one node in one step get
+        # consecutive ones, in message order
+        counter, seq, n_ann = self.seq, [0] * m, 0
+        for i, s in enumerate(sender.tolist()):
+            seq[i] = counter.item(s)
+            counter[s] = seq[i] + 1
+            n_ann += s >= r
         msgs[:, F_SEQ] = seq
         msgs[:, F_TIME] = t
         msgs[:, F_SENDER] = sender
         msgs[:, F_TASK] = task_id
         msgs[:, F_TYPE] = task_type
         msgs[:, F_KIND] = kind
-        is_ann = sender >= r
-        n_ann = int(is_ann.sum())
         self.counts["announcements_sent"] += n_ann
         self.counts["messages_sent"] += m - n_ann
 
         if self._unlimited and self._lossless:  # everyone hears everything
             mi, ri = self._all_pairs(m)
         else:
-            mi, ri = self._links(step, sender, sender_xy, rx_xy, is_ann)
+            mi, ri = self._links(step, sender, sender_xy, rx_xy, sender >= r)
         if len(mi) == 0:
             return
         if self.cfg.jitter > 0:

@@ -15,6 +15,11 @@ No gymnasium or pettingzoo here. :meth:`OrchardWorld.step` takes each robot's ta
 6. loading / unloading timers run; completions broadcast FINISHED;
 7. robots with an activity broadcast ACTIVATED at their period ρ_i;
 8. the radio delivers what is due; announcements update each robot's known tasks.
+
+State lives in numpy arrays over robots ``(R,)`` and (robot, task) pairs. Rays,
+motion checks and the radio are vectorised; the per-robot updates (targets,
+arrivals, timers, phases, broadcasts) use scalar element access, which costs less
+than numpy's per-call overhead for teams of up to tens of robots.
 """
 
 from __future__ import annotations

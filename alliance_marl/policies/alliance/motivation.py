@@ -45,6 +45,7 @@ the other sets are updated on the same step without suppression.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -58,7 +59,6 @@ __all__ = ["AllianceOptions", "Motivation", "EPS_T"]  # AllianceOptions re-expor
 EPS_T = 1e-6
 """Tolerance of time comparisons [s]."""
 _REL_TOL = 1e-9
-_NUMPY_MIN = 64  # below this many sets, plain Python lists are faster than numpy
 _EMPTY: dict = {}
 _PENDING_OUTCOMES = ("gone", "infeasible")
 
@@ -104,6 +104,7 @@ class Motivation:
         self._resets: list[TaskKey] = []
         self._own_fin: list[tuple[TaskKey, float]] = []
         self._pending: dict[TaskKey, tuple[float, str]] = {}
+        self._pending_t0 = math.inf  # a lower bound of the pending attempts' end times
         self._tm: dict[tuple[int, TaskKey], tuple[float, float]] = {}
         self._tm_next = 0.0
         j = self.options.rate_jitter
@@ -207,7 +208,7 @@ class Motivation:
             skip = self._own_finished(t)
             if skip != -1:
                 event = "finished"
-        if self._pending:
+        if self._pending and t - self._pending_t0 >= max(p.tau, 2 * self.dt) - EPS_T:
             self._resolve_pending(t)
         if self._tm and t >= self._tm_next:
             self._prune_teammates(t)
@@ -265,8 +266,9 @@ class Motivation:
         fast = p.const_delta_fast
         if fast is not None:
             inc: Any = fast * self.jitter * dt
-            new = ([(v + inc) * s for v, s in zip(m, sf, strict=True)] if n < _NUMPY_MIN
-                   else ((np.asarray(m) + inc) * np.asarray(sf)).tolist())
+            # a list comprehension beats numpy here even for hundreds of sets (the
+            # conversions from and to lists cost more than the arithmetic)
+            new = [(v + inc) * s for v, s in zip(m, sf, strict=True)]
         else:
             jd = self.jitter * dt
             inc = [p.delta_fast(k, t) * jd for k in self.keys]
@@ -364,6 +366,7 @@ class Motivation:
         assert key is not None
         if outcome in _PENDING_OUTCOMES:  # may still turn out finished (own FINISHED)
             self._pending[key] = (t, outcome)
+            self._pending_t0 = min(self._pending_t0, t)
         else:
             self.params.attempts.close(self.index, key, t if t_end is None else t_end, outcome)
             self.counts[outcome] += 1
@@ -392,6 +395,7 @@ class Motivation:
             te, oc = self._pending.pop(key)
             self.params.attempts.close(self.index, key, te, oc)
             self.counts[oc] += 1
+        self._pending_t0 = min((te for te, _ in self._pending.values()), default=math.inf)
 
     def _prune_teammates(self, t: float) -> None:
         tau = self.params.tau
