@@ -189,3 +189,12 @@ def test_orchard_smoke_if_available():
         obs, *_ = env.step(pol.act(obs))
     m = env.unwrapped.metrics()
     assert m["F_ratio"] == 100.0 and m["invalid_actions"] == 0
+    counts = pol.event_counts()
+    assert set(counts) == set(env.possible_agents)
+    total = {k: sum(c[k] for c in counts.values()) for k in counts["robot_0"]}
+    ended = sum(v for k, v in total.items() if k not in ("activations", "resets"))
+    # every collection (and every unload) ends its robot's set as finished; every
+    # deactivation had an activation
+    assert total["finished"] >= m["tasks_completed"] > 0 and ended <= total["activations"]
+    pol.reset(seed=0)
+    assert all(v == 0 for c in pol.event_counts().values() for v in c.values())

@@ -121,6 +121,16 @@ class AlliancePolicy(TeamPolicy):
         for c in targets:
             c.params.set(**values)
 
+    def event_counts(self) -> dict[str, dict[str, int]]:
+        """Per agent, the motivation events since :meth:`reset` (copies):
+        ``activations``; ``resets`` (impatience resets, SPEC §2, applied to a known set);
+        deactivations by outcome: ``finished`` (its own FINISHED: a collection or an
+        unload), ``acquiesced`` (ψ), ``gave_up`` (λ),
+        ``reset`` (a teammate's first message while active, with
+        ``reset_while_active``), ``infeasible`` (sensory feedback 0), ``gone`` (the
+        task left the observation)."""
+        return {a: dict(c.motivation.counts) for a, c in self.controllers.items()}
+
     def record(self) -> dict[str, Any]:
         first = next(iter(self.controllers.values()))
         return {"policy": "alliance", "seed_entropy": _entropy(self._seed_seq),
