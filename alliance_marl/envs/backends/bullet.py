@@ -45,8 +45,9 @@ Agreement with the kinematic backend (default config, 240 Hz; pinned in
 ``tests/envs/test_bullet.py``): straight line at v_max within 0.15 m (the
 acceleration lag v_max²/(2a) ≈ 0.125 m), turn in place at w_max within 0.2 rad, a
 task-mode go-to-goal completes within 2 s of the kinematic time, square-on proximity
-readings within 1 mm (grazing rays on cylinders within ~1 cm), and a robot driven
-into a tree stops within 0.02 m of the contact distance.
+readings of trees and walls within 1 mm (grazing rays on tree cylinders within ~1 cm;
+other robots read exactly as in the kinematic backend), and a robot driven into a
+tree stops within 0.02 m of the contact distance.
 """
 
 from __future__ import annotations
