@@ -119,6 +119,11 @@ class TimedTasksConfig:
     """Thesis model: iteration index on the step a robot first activates a task. The
     thesis does not say; 0 (literal: nobody in control and feedback 0 for the next
     ``thesis_b1_start`` steps) or ``thesis_b1_start`` (DefaultBehavior1 at once)."""
+    thesis_feedback_gaps: bool = True
+    """Thesis model: the task's sensory feedback (its ``action_mask`` entry) is 0 on the
+    steps nobody is in control (cycle index below ``thesis_b1_start``), which resets
+    the robot's motivation, as the thesis observed. False is an ablation: the feedback
+    stays 1, the robot may hold the task through those steps (no work accrues)."""
     # ---- simulation
     dt: float = 0.1
     """Env step = arbitration period [s] (thesis ``REFRESH_RATE``)."""
@@ -185,6 +190,8 @@ class TimedTasksConfig:
         if self.thesis_first_iteration >= self.thesis_period:
             _fail(s, "thesis_first_iteration", self.thesis_first_iteration,
                   f"< thesis_period={self.thesis_period}")
+        if not isinstance(self.thesis_feedback_gaps, bool):
+            _fail(s, "thesis_feedback_gaps", self.thesis_feedback_gaps, "true or false")
         _check_real(s, "dt", self.dt, lo=0.0, lo_open=True)
         _check_real(s, "max_time", self.max_time, lo=self.dt)
         if self.n_task_slots is not None:

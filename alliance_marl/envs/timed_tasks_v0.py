@@ -50,7 +50,8 @@ Observation (``Dict``; layout in :mod:`alliance_marl.envs.obs_layout`)
     robot messages delivered this step. ``time`` ``(1,)`` [s]. ``action_mask``
     ``(1 + n_task_slots,)`` int8, the robot's sensory feedback: idle always; a slot
     when it holds a task and the robot is active, except (``work_model="thesis"``)
-    on steps whose iteration index for that task has ``c % 50 < 10``. No
+    on steps whose iteration index for that task has ``c % 50 < 10`` (unless
+    ``thesis_feedback_gaps=False``, an ablation). No
     ``proximity`` or ``bases`` keys.
 
 Action

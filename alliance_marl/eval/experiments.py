@@ -64,6 +64,7 @@ class Experiment:
     x: str | None = None  # the swept variable plotted on the x axis
     policy_kwargs: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     seed0: int = 0  # first seed; seeds are seed0, seed0 + 1, ...
+    notes: tuple[str, ...] = ()  # printed under the experiment's tables
 
     def jobs(self, seeds: int | None = None, policies: tuple[str, ...] | None = None,
              seed0: int | None = None) -> Iterator[dict[str, Any]]:
@@ -125,12 +126,11 @@ THESIS: dict[str, dict[Any, tuple[float, float, float]]] = {
 def thesis_reference(experiment: str, condition: str, columns: Mapping[str, Any]
                      ) -> tuple[float, float, float] | None:
     """The thesis's published figures for a result cell, if it has one."""
-    table = THESIS.get(experiment, THESIS["thesis-1"] if experiment == "thesis-1-window"
-                       else None)
+    if experiment.startswith("thesis-1"):  # thesis-1 and its -window / -dynamics studies
+        return THESIS["thesis-1"].get(columns.get("n_robots"))
+    table = THESIS.get(experiment)
     if table is None:
         return None
-    if experiment in ("thesis-1", "thesis-1-window"):
-        return THESIS["thesis-1"].get(columns.get("n_robots"))
     if experiment == "thesis-2":
         return table.get(columns.get("n_tasks")) if condition == "groups" else None
     return table.get(condition)
@@ -164,12 +164,24 @@ def _failures(k: int, n: int = 5, at: float = 300.0) -> Condition:
     return Condition(f"fail-{k}", {"n_robots": n, "faults": faults}, columns={"k_failed": k})
 
 
+_PLAIN_NOTE = (
+    "Plain model: a task needs work_time of active work and nothing else, so T_mission "
+    "falls roughly as ceil(20 / N) x work_time plus the publication gaps.")
+_THESIS_MODEL_NOTE = (
+    "Thesis model: a task's sensory feedback is 0 for the first thesis_b1_start of every "
+    "thesis_period iterations (1 s in every 5 s); the robot then drops the task and its "
+    "motivation restarts from 0 (the resets the thesis observed). With the literal first "
+    "iteration 0 this happens right after every first activation. Robots hop between "
+    "tasks (activations and work_switches far above the number of tasks) and repeat work "
+    "a teammate finishes (work_wasted). thesis-1-dynamics removes one cause at a time; "
+    "thesis-1-window compares the two readings of the first iteration.")
+
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
     Experiment(
         "thesis-1", "timed_tasks_v0", "thesis-1",
         "Horizontal scaling: 20 tasks at the start (gaps up to 1 s), robots 1..10.",
         grid=(("work_model", WORK_MODELS), ("n_robots", tuple(range(1, 11)))),
-        x="n_robots"),
+        x="n_robots", notes=(_PLAIN_NOTE, _THESIS_MODEL_NOTE)),
     Experiment(
         "thesis-2", "timed_tasks_v0", "thesis-2",
         "Load: 3 robots, 10..100 tasks; the thesis's groups of 9 with 80 s pauses, "
@@ -177,7 +189,13 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
         conditions=(Condition("groups", {"schedule": "groups"}),
                     Condition("start", {"schedule": "start_gaps"})),
         grid=(("work_model", WORK_MODELS), ("n_tasks", tuple(range(10, 101, 10)))),
-        x="n_tasks"),
+        x="n_tasks", notes=(
+            "With the thesis's groups of 9 and 80 s pauses, T_mission is mostly the "
+            "schedule (the last group comes after 11 pauses at 100 tasks), in both work "
+            "models. μ(T_task) shows the difference: flat in the plain model; in the thesis "
+            "model it grows with the number of tasks, as tasks left from one group wait "
+            "with the next (the hopping of thesis-1's note). Condition start (every task "
+            "at the start) has no published counterpart.",)),
     Experiment(
         "thesis-3", "timed_tasks_v0", "thesis-3-base",
         "Robustness, 20 tasks: 3 robots; one killed after 10 tasks; 2 robots plus a "
@@ -185,7 +203,12 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
         conditions=(Condition("base", preset="thesis-3-base"),
                     Condition("fail", preset="thesis-3-fail"),
                     Condition("join", preset="thesis-3-join")),
-        grid=(("work_model", WORK_MODELS),)),
+        grid=(("work_model", WORK_MODELS),), notes=(
+            "base is thesis-1 with 3 robots. fail: robot 2 stops silently after 10 "
+            "completed tasks; the others take its task over once its claims have been "
+            "silent for tau. join: robot 2 joins after 10 tasks and learns the earlier "
+            "tasks from the task board's beacons (the thesis's added robot could not see "
+            "them, which made its mission slower).", _THESIS_MODEL_NOTE)),
     Experiment(
         "thesis-1-window", "timed_tasks_v0", "thesis-1",
         "Thesis work model: does the first activation start in the closed [0, 10) "
@@ -196,6 +219,22 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
                                            "thesis_first_iteration": 10},
                               columns={"thesis_first_iteration": 10})),
         grid=(("n_robots", tuple(range(1, 11))),), x="n_robots"),
+    Experiment(
+        "thesis-1-dynamics", "timed_tasks_v0", "thesis-1",
+        "Thesis work model, experiment 1: what flattens T_mission as robots are added? "
+        "Conditions remove one cause each: the first activation's closed window "
+        "(first-10), the closed windows' motivation resets (no-gaps: feedback stays 1); "
+        "alliance-identical drops the per-robot rate jitter (identical delta rates).",
+        policies=("alliance", "alliance-identical=alliance"),
+        conditions=(Condition("literal", {"work_model": "thesis"}),
+                    Condition("first-10", {"work_model": "thesis",
+                                           "thesis_first_iteration": 10},
+                              columns={"thesis_first_iteration": 10}),
+                    Condition("no-gaps", {"work_model": "thesis",
+                                          "thesis_feedback_gaps": False},
+                              columns={"thesis_feedback_gaps": False})),
+        grid=(("n_robots", tuple(range(1, 11))),), x="n_robots",
+        policy_kwargs={"alliance-identical": {"rate_jitter": 0.0}}),
     Experiment(
         "orchard-team-size", "orchard_v0", "default", "Team size vs picker count.",
         grid=(("n_pickers", (3, 6, 12)), ("n_robots", (1, 2, 3, 5))), x="n_robots"),

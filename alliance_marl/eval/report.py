@@ -86,8 +86,24 @@ def _notes(e: Experiment, recs: list[dict[str, Any]]) -> list[str]:
     if ratios:
         lines.append(f"*Ratio ours / thesis on T_mission over the {len(ratios)} cells with a "
                      f"published figure: {min(ratios):.2f} … {max(ratios):.2f}.*")
+    # the ratios per work model (or per condition and policy)
+    one_policy = len({r["policy"] for r in recs}) == 1
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in recs:
+        if r["reference"]:
+            name = r.get("work_model") or (
+                r["condition"] if one_policy else f"{r['condition']} / {r['policy']}")
+            groups.setdefault(str(name), []).append(r)
+    if len(groups) > 1 or any("work_model" in r for r in recs):
+        for name, rs in groups.items():
+            tm = [r["T_mission"][0] / r["reference"][0] for r in rs]
+            mu = [r["T_task_mean"][0] / r["reference"][1] for r in rs]
+            lines.append(f"*{name}: ratio ours / thesis T_mission {min(tm):.2f} … "
+                         f"{max(tm):.2f}, μ(T_task) {min(mu):.2f} … {max(mu):.2f} "
+                         f"({len(rs)} cells).*")
     worst = min(r["F_ratio"][0] for r in recs)
     lines.append(f"*Lowest mean F_ratio in this experiment: {worst:.1f} %.*")
+    lines += [f"*Note: {n}*" for n in e.notes]
     return lines + [""]
 
 

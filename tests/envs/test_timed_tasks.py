@@ -197,6 +197,26 @@ def test_thesis_windows_and_completion_step_exact():
     assert rew["robot_0"] == pytest.approx(1.0 - 0.01 * DT)
 
 
+def test_thesis_feedback_gaps_off_keeps_the_task_feasible():
+    """Ablation thesis_feedback_gaps=False: the feedback stays 1 through the steps
+    nobody is in control; the work windows are unchanged, so a robot that always
+    targets the task finishes on the same step (81), with no masked action."""
+    env = one_task_env(work_model="thesis", thesis_feedback_gaps=False)
+    env.reset(seed=0)
+    env.step({"robot_0": 0})
+    k = 1
+    while env.agents:
+        obs, _, term, *_ = env.step({"robot_0": 1})
+        k += 1
+        if term["robot_0"]:
+            break
+        assert obs["robot_0"]["action_mask"][1] == 1, k
+    assert k == 81
+    assert env.metrics()["invalid_actions"] == 0
+    with pytest.raises(ConfigError, match="thesis_feedback_gaps"):
+        one_task_env(work_model="thesis", thesis_feedback_gaps="no")
+
+
 def test_thesis_first_iteration_option():
     """thesis_first_iteration=10: c = 10 on the first activation (step 2), B1 works
     at once: c = 10..39 (steps 2..31) and c = 60..79: completion on step 2 + 69 = 71."""

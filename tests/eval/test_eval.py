@@ -185,6 +185,41 @@ def test_policy_labels_run_one_registry_policy_with_several_settings():
     assert "heterogeneous-ablation" in EXPERIMENTS
 
 
+def test_thesis_notes_give_ratios_per_work_model_and_the_experiment_notes():
+    from alliance_marl.eval.report import _notes
+
+    e = Experiment("thesis-x", "timed_tasks_v0", "thesis-1", "d", notes=("why.",))
+    ref = (100.0, 50.0, 10.0)
+    recs = [{"condition": "base", "policy": "alliance", "work_model": wm, "reference": ref,
+             "T_mission": (tm, 0.0, 2), "T_task_mean": (mu, 0.0, 2), "F_ratio": (100.0, 0, 2)}
+            for wm, tm, mu in (("plain", 20.0, 10.0), ("plain", 40.0, 30.0),
+                               ("thesis", 150.0, 100.0))]
+    lines = _notes(e, recs)
+    assert "*Ratio ours / thesis on T_mission over the 3 cells with a published figure: " \
+        "0.20 … 1.50.*" in lines
+    assert "*plain: ratio ours / thesis T_mission 0.20 … 0.40, μ(T_task) 0.20 … 0.60 " \
+        "(2 cells).*" in lines
+    assert any(x.startswith("*thesis: ratio ours / thesis T_mission 1.50 … 1.50") for x in lines)
+    assert "*Note: why.*" in lines
+    assert EXPERIMENTS["thesis-1"].notes and EXPERIMENTS["thesis-2"].notes
+
+
+def test_thesis_dynamics_ablation_jobs():
+    """Each condition removes one cause; the identical-rates label runs alliance
+    without rate jitter."""
+    jobs = list(EXPERIMENTS["thesis-1-dynamics"].jobs(seeds=1))
+    assert len(jobs) == 3 * 10 * 2
+    by = {(j["condition"], j["policy"], j["columns"]["n_robots"]): j for j in jobs}
+    j = by[("no-gaps", "alliance-identical", 2)]
+    assert j["overrides"] == {"work_model": "thesis", "thesis_feedback_gaps": False,
+                              "n_robots": 2}
+    assert j["policy_name"] == "alliance" and j["policy_kwargs"] == {"rate_jitter": 0.0}
+    assert by[("first-10", "alliance", 3)]["overrides"]["thesis_first_iteration"] == 10
+    assert by[("literal", "alliance", 1)]["policy_kwargs"] == {}
+    (row,) = run_jobs([j], workers=1)
+    assert row["F_ratio"] == 100.0 and row["thesis_feedback_gaps"] is False
+
+
 def test_paired_differences_against_alliance():
     rows = []
     for s, (a, g) in enumerate([(10.0, 8.0), (12.0, 13.0), (14.0, 11.0)]):

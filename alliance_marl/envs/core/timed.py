@@ -407,10 +407,12 @@ class TimedWorld:
     # ------------------------------------------------------------------ queries
     def window_closed(self, k_next: int, k0: np.ndarray) -> np.ndarray:
         """Thesis model: True where the feedback of a task first activated at step
-        ``k0`` (-1 = never, array of any shape) is 0 at step ``k_next``."""
+        ``k0`` (-1 = never, array of any shape) is 0 at step ``k_next`` (never with
+        ``thesis_feedback_gaps=False``)."""
         cfg = self.cfg
         p = (k_next + cfg.thesis_first_iteration - k0) % cfg.thesis_period
-        return (k0 >= 0) & (p < cfg.thesis_b1_start)
+        closed = (k0 >= 0) & (p < cfg.thesis_b1_start)
+        return closed if cfg.thesis_feedback_gaps else np.zeros_like(closed)
 
     def behaviour(self) -> np.ndarray:
         """Thesis model: behaviour in control of each robot's target on the last step,
