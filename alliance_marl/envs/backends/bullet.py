@@ -285,14 +285,14 @@ class BulletBackend:
         p, cid = self._p, self.cid
         present = np.asarray(present, dtype=bool)
         self._sync_present(present)
+        if dt != self._dt:  # another dt than cfg.dt (before the motors: torque scaling)
+            self._set_substeps(dt)
         cmd = present & ((v != 0) | (w != 0))
         vl, wl, idx = v.tolist(), w.tolist(), self._present_idx
         for i in idx:
             self._drive(i, vl[i], wl[i])
             if cmd[i] and self._asleep[i]:
                 self._set_sleep(i, False)
-        if dt != self._dt:  # another dt than cfg.dt
-            self._set_substeps(dt)
         p.stepSimulation(physicsClientId=cid)  # n_sub physics steps
         self._dirty = False
         old = self.pose
