@@ -30,6 +30,17 @@ def one_task_env(**kw):
     return T.parallel_env(**base)
 
 
+def target_until_done(env):
+    """robot_0 targets slot 1 on every step until the episode ends; yields ``(k, obs,
+    rewards, done)`` per step, ``k`` counting the steps since reset (the caller has
+    taken step 1)."""
+    k = 1
+    while env.agents:
+        obs, rew, term, *_ = env.step({"robot_0": 1})
+        k += 1
+        yield k, obs, rew, term["robot_0"]
+
+
 def masked_random(obs, rng):
     out = {}
     for a, o in obs.items():
@@ -174,11 +185,8 @@ def test_thesis_windows_and_completion_step_exact():
     assert obs["robot_0"]["action_mask"][1] == 0  # not heard yet
     obs, *_ = env.step({"robot_0": 0})
     assert obs["robot_0"]["action_mask"][1] == 1  # known, never activated
-    k = 1
-    while env.agents:
-        obs, rew, term, *_ = env.step({"robot_0": 1})
-        k += 1
-        if term["robot_0"]:
+    for k, obs, rew, done in target_until_done(env):  # noqa: B007 (rew: checked below)
+        if done:
             break
         c_next = k + 1 - 2
         assert obs["robot_0"]["action_mask"][1] == (0 if c_next % 50 < 10 else 1), k
@@ -204,11 +212,8 @@ def test_thesis_feedback_gaps_off_keeps_the_task_feasible():
     env = one_task_env(work_model="thesis", thesis_feedback_gaps=False)
     env.reset(seed=0)
     env.step({"robot_0": 0})
-    k = 1
-    while env.agents:
-        obs, _, term, *_ = env.step({"robot_0": 1})
-        k += 1
-        if term["robot_0"]:
+    for k, obs, _, done in target_until_done(env):
+        if done:
             break
         assert obs["robot_0"]["action_mask"][1] == 1, k
     assert k == 81
@@ -223,11 +228,8 @@ def test_thesis_first_iteration_option():
     env = one_task_env(work_model="thesis", thesis_first_iteration=10)
     env.reset(seed=0)
     env.step({"robot_0": 0})
-    k = 1
-    while env.agents:
-        k += 1
-        obs, _, term, *_ = env.step({"robot_0": 1})
-        if term["robot_0"]:
+    for k, obs, _, done in target_until_done(env):
+        if done:
             break
         c_next = k + 1 - 2 + 10
         assert env.work_state()["iterations"][0, 0] == c_next
