@@ -5,6 +5,6 @@
 # numbers beside ours into results/thesis. Extra arguments go to both commands.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup_venv.sh "eval"
+bash scripts/setup_venv.sh "eval,fast"
 .venv/bin/alliance-marl compare --out results/compare "$@"
 exec .venv/bin/alliance-marl experiment thesis --out results/thesis "$@"

@@ -72,6 +72,12 @@ def _check_int(section: str, name: str, value: Any, *, lo: int | None = None) ->
         _fail(section, name, value, f"an integer >= {lo}")
 
 
+def _numba_available() -> bool:
+    from alliance_marl.envs.core.kernels import AVAILABLE
+
+    return AVAILABLE
+
+
 def _check_choice(section: str, name: str, value: Any, choices: Sequence[str]) -> None:
     if value not in choices:
         _fail(section, name, value, f"one of {list(choices)}")
@@ -365,6 +371,11 @@ class OrchardConfig:
     """Truncation time [s]."""
     physics: str = "kinematic"
     """Physics backend: ``"kinematic"`` (numpy) or ``"bullet"``."""
+    kernels: str = "auto"
+    """Implementation of the kinematic backend, the task-mode navigator and the
+    observation arrays: ``"numba"`` (compiled loops, needs the ``fast`` extra),
+    ``"numpy"``, or ``"auto"`` (numba when installed). Both give bit-identical
+    trajectories; see :mod:`alliance_marl.envs.core.kernels`."""
     physics_rate: float = 240.0
     """Bullet: physics steps per simulated second [Hz]; an env step is
     ``round(dt * physics_rate)`` physics steps of equal length (at least one)."""
@@ -412,6 +423,11 @@ class OrchardConfig:
         _check_choice(s, "fill_time_dist", self.fill_time_dist, ("gamma", "normal"))
         _check_choice(s, "action_mode", self.action_mode, ("task", "velocity"))
         _check_choice(s, "physics", self.physics, ("kinematic", "bullet"))
+        _check_choice(s, "kernels", self.kernels,
+                      ("auto", "numba", "numpy"))
+        if self.kernels == "numba" and not _numba_available():
+            _fail(s, "kernels", self.kernels,
+                  "'auto' or 'numpy': numba is not installed (pip install 'alliance_marl[fast]')")
         _check_choice(s, "render_mode", self.render_mode, (None, "rgb_array", "human"))
         for name in ("physics_rate", "bullet_mass", "bullet_wheel_friction",
                      "bullet_motor_accel"):

@@ -71,6 +71,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from alliance_marl.envs import obs_layout as L
 from alliance_marl.envs.config import OrchardConfig, resolve_config
+from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core.observe import fill_inbox, known_slots
 from alliance_marl.envs.core.world import OrchardWorld
 from alliance_marl.envs.presets import orchard_preset
@@ -141,6 +142,7 @@ class OrchardEnv(ParallelEnv):
         self._mask_template = np.zeros((n, self.n_targets), dtype=np.int8)
         self._mask_template[:, 0] = 1
         self._slots_cached: _SlotCache | None = None
+        self._compiled = kernels.use_compiled(cfg)
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -230,6 +232,8 @@ class OrchardEnv(ParallelEnv):
         self._pose, self._prox = pose, prox
         t = wd.t
         st = wd.faults.status
+        if self._compiled:
+            return self._observe_compiled(wd, pose, prox, t, st)
         s = self._self_template.copy()
         s[:, L.S_X:L.S_HEADING + 1] = pose
         s[:, _DYNAMIC_SELF] = np.array([
@@ -269,6 +273,25 @@ class OrchardEnv(ParallelEnv):
         if any(can_ret):
             mask[:, 1 + self.n_slots:] = np.array(can_ret)[:, None]
         self._mask = mask
+        tarr = np.array([t], dtype=np.float32)
+        prox32 = prox.astype(np.float32)
+        return {a: {"self": s[i], "proximity": prox32[i], "tasks": tasks[i],
+                    "bases": bases[i], "inbox": inbox[i], "time": tarr,
+                    "action_mask": mask[i]}
+                for i, a in enumerate(self.possible_agents)}
+
+    def _observe_compiled(self, wd, pose, prox, t, st) -> dict[str, dict[str, np.ndarray]]:
+        """:meth:`_observe` with the compiled kernel (bit-identical arrays)."""
+        n_pub = wd.tasks.n
+        s, tasks, bases, mask, self._slots = kernels.kernel("observe")(
+            pose, self._self_template, wd.v_ach, wd.w_ach, wd.load, wd.phase, st, wd.busy_left,
+            wd.target_kind, wd.target_id, wd.odometry, wd.v_max0 * wd.faults.speed_factor,
+            wd.work_over, wd.capacity, wd.threshold, wd.known, n_pub, wd.tasks.amount,
+            wd.tasks.pickup, wd.first_heard, t, wd.layout.base_xy, self.n_slots,
+            self.n_targets)
+        self._mask = mask
+        inbox, dropped = fill_inbox(wd.inbox_rcv, wd.inbox_msgs, wd.n, self.config.radio.inbox_size)
+        wd.dropped_inbox += dropped
         tarr = np.array([t], dtype=np.float32)
         prox32 = prox.astype(np.float32)
         return {a: {"self": s[i], "proximity": prox32[i], "tasks": tasks[i],

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from alliance_marl.envs.backends.base import MotionResult, ray_offsets
+from alliance_marl.envs.core import kernels as kk
 
 _TWO_PI = 2 * np.pi
 _SCALAR_CELLS = 8  # up to this many points, cells are computed with Python scalars
@@ -65,6 +66,10 @@ class KinematicBackend:
         self._size = np.array([layout.width, layout.height])
         self._zeros = np.zeros(n)
         self._false = np.zeros(n, dtype=bool)
+        self.compiled = kk.use_compiled(cfg)
+        """Whether the numba kernels run (:mod:`.kernels`); same results."""
+        x0, y0, sx, sy, cmax, rmax, nc = self._cell_consts
+        self._kargs_cell = (x0, y0, sx, sy, float(cmax), float(rmax), nc)
 
     def reset(self, pose: np.ndarray, picker_xy: np.ndarray) -> None:
         self.pose = np.array(pose, dtype=np.float64)
@@ -106,6 +111,13 @@ class KinematicBackend:
     # ------------------------------------------------------------------ motion
     def step(self, v: np.ndarray, w: np.ndarray, present: np.ndarray,
              dt: float) -> MotionResult:
+        if self.compiled:
+            new, vo, wo, dist, rising = kk.kernel("motion_step")(
+                self.pose, v, w, present, float(dt), self.r, float(self._hi[0]),
+                float(self._hi[1]), self.lay.tree_xy, *self._kargs_cell, self._lim_tree2,
+                self.picker_xy, self._lim_pick2, self._lim_rob2, self._prev_hit)
+            self.pose = new
+            return MotionResult(vo, wo, dist, rising[0], rising[1], rising[2])
         p = self.pose
         theta = (p[:, 2] + w * dt + np.pi) % _TWO_PI - np.pi
         step = v * dt
@@ -186,6 +198,12 @@ class KinematicBackend:
     # ------------------------------------------------------------------ sensing
     def proximity(self, present: np.ndarray) -> np.ndarray:
         p = self.pose
+        if self.compiled:
+            return kk.kernel("proximity")(
+                p, self.ray_offsets, self._window, *self._kargs_cell,
+                self.lay.tree_radius ** 2, self.picker_xy, self.cfg.picker_radius ** 2,
+                self.r * self.r, present, self.r, self.ray_range, float(self._size[0]),
+                float(self._size[1]))
         xy = p[:, :2]
         ang = p[:, 2:3] + self.ray_offsets  # (R, K)
         dirs = np.empty(ang.shape + (2,))
@@ -202,7 +220,9 @@ class KinematicBackend:
         cen[:, self._robot_cols] = xy
         rel = cen - xy[:, None, :]
         rad2 = self._ray_rad2(present)
-        b = dirs @ rel.transpose(0, 2, 1)  # (R, K, O)
+        # (R, K, O) ray·centre products as two products and a sum (not matmul, whose
+        # BLAS kernel may fuse them depending on the CPU)
+        b = dirs[..., 0, None] * rel[:, None, :, 0] + dirs[..., 1, None] * rel[:, None, :, 1]
         c2 = (rel * rel).sum(axis=2) - rad2  # (R, O); huge where the body is not sensed
         disc = b * b - c2[:, None, :]
         hit = np.where((disc >= 0) & (b > 0), b - np.sqrt(np.abs(disc)), np.inf).min(axis=2)

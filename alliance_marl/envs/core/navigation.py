@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from alliance_marl.envs.obs_layout import TARGET_BASE, TARGET_TASK
+
 ARC_THRESHOLD = 0.6  # [rad] heading error above which the robot arcs slowly
 TURN_GAIN = 2.5  # [1/s] ω per rad of heading error
 APPROACH_GAIN = 0.8  # [1/s] v per metre of remaining distance
@@ -46,24 +48,74 @@ class Navigator:
     robots); nothing in it is pairwise.
     """
 
-    def __init__(self, layout, n: int, ray_offsets: np.ndarray, dt: float) -> None:
+    def __init__(self, layout, n: int, ray_offsets: np.ndarray, dt: float,
+                 compiled: bool = False) -> None:
         self.lay = layout
         self.dt = dt
         offs = np.asarray(ray_offsets, dtype=float)
-        half = np.abs(offs).max() / 2 + 1e-9 if len(offs) else 0.0
-        self.front = np.flatnonzero(np.abs(offs) <= half).tolist()
+        half = np.abs(offs).max() / 2 + 1e-9
+        # the front rays: within half the spread of the heading (with two rays, both)
+        front = np.flatnonzero(np.abs(offs) <= half)
+        if len(front) == 0:
+            front = np.flatnonzero(np.abs(offs) <= np.abs(offs).min() + 1e-9)
+        self.front = front.tolist()
         self.left = np.flatnonzero(offs > 0).tolist()
         self.right = np.flatnonzero(offs < 0).tolist()
         self.n = n
+        self.compiled = compiled
+        """Run :meth:`command_targets` with the compiled kernel (same results)."""
+        if compiled:
+            self._idx = tuple(np.asarray(v, dtype=np.int64) for v in
+                              (self.front, self.left, self.right))
+            lo, hi = layout.rows_x_band
+            xl, xr = layout.headland_x
+            self._lay_args = (float(lo), float(hi), float(xl), float(xr), float(layout.y0),
+                              float(layout.row_spacing), int(layout.n_rows), float(dt))
+            self._consts = np.array([ARC_THRESHOLD, TURN_GAIN, APPROACH_GAIN, AVOID_DIST,
+                                     AVOID_SPEED, WAIT_BEFORE_AVOID, AVOID_HOLD, LANE_OFFSET,
+                                     LOOKAHEAD, OVERTAKE_TIME])
         self.reset()
 
     def reset(self) -> None:
         n = self.n
+        if self.compiled:  # state arrays, updated in place by the kernel
+            self.wait, self.avoid_left, self.overtake_left, self.cmd_v = (
+                np.zeros(n) for _ in range(4))
+            self.turn = np.ones(n)
+            return
         self.wait = [0.0] * n
         self.avoid_left = [0.0] * n
         self.overtake_left = [0.0] * n
         self.turn = [1.0] * n
         self.cmd_v = [0.0] * n
+
+    def command_targets(self, xy: np.ndarray, heading: np.ndarray, target_kind: np.ndarray,
+                        target_id: np.ndarray, pickup: np.ndarray, base_xy: np.ndarray,
+                        stop_task: np.ndarray, stop_base: np.ndarray, prox: np.ndarray,
+                        v_max: np.ndarray, w_max: np.ndarray, moving: np.ndarray,
+                        speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`command` towards each robot's target: the pickup point ``pickup[id]``
+        of a task target (stop radius ``stop_task``), the base ``base_xy[id]`` of a base
+        target (``stop_base``)."""
+        if self.compiled:
+            from alliance_marl.envs.core import kernels
+
+            return kernels.kernel("navigate")(
+                xy, heading, target_kind, target_id, pickup, base_xy, stop_task, stop_base,
+                prox, v_max, w_max, moving, speed, self.wait, self.avoid_left,
+                self.overtake_left, self.turn, self.cmd_v, *self._idx, *self._lay_args,
+                self._consts)
+        goal = xy.tolist()
+        stop = [0.0] * len(goal)
+        for r, (kd, j) in enumerate(zip(target_kind.tolist(), target_id.tolist(),
+                                        strict=True)):
+            if kd == TARGET_TASK:
+                goal[r] = [pickup.item(j, 0), pickup.item(j, 1)]
+                stop[r] = stop_task.item(r)
+            elif kd == TARGET_BASE:
+                goal[r] = [base_xy.item(j, 0), base_xy.item(j, 1)]
+                stop[r] = stop_base.item(r)
+        return self.command(xy, heading, goal, prox, v_max, w_max, stop, moving, speed)
 
     def waypoint(self, x: float, y: float, gx: float, gy: float) -> tuple[float, float, bool]:
         """Next lane point to aim at, and whether it is the goal itself."""

@@ -31,6 +31,7 @@ import numpy as np
 
 from alliance_marl.envs.backends.base import make_backend
 from alliance_marl.envs.config import OrchardConfig, per_robot
+from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core import radio as rd
 from alliance_marl.envs.core.faults import Faults
 from alliance_marl.envs.core.layout import Layout
@@ -75,7 +76,8 @@ class OrchardWorld:
             else np.zeros(cfg.n_rays)
         self.stop_task = np.full(n, 0.5 * cfg.pickup_radius)
         self.stop_base = np.full(n, 0.5 * cfg.base_radius)
-        self.nav = Navigator(self.layout, n, self.ray_offsets, cfg.dt)
+        self.nav = Navigator(self.layout, n, self.ray_offsets, cfg.dt,
+                             compiled=kernels.use_compiled(cfg))
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -217,9 +219,10 @@ class OrchardWorld:
             vmax = self.v_max0 * self.faults.speed_factor
             wmax = self.w_max0 * self.faults.speed_factor
             if twist is None:
-                goal, stop = self._goals()
-                vv, ww = self.nav.command(pose[:, :2], pose[:, 2], goal, prox, vmax, wmax,
-                                          stop, moving, self.v_ach)
+                vv, ww = self.nav.command_targets(
+                    pose[:, :2], pose[:, 2], self.target_kind, self.target_id,
+                    self.tasks.pickup, self.layout.base_xy, self.stop_task, self.stop_base,
+                    prox, vmax, wmax, moving, self.v_ach)
             else:
                 vv = np.clip(twist[:, 0], -1, 1) * vmax
                 ww = np.clip(twist[:, 1], -1, 1) * wmax
@@ -255,21 +258,6 @@ class OrchardWorld:
         self._broadcast(t)
         self._deliver(t)
         return ev
-
-    def _goals(self) -> tuple[list, list]:
-        """Each robot's goal point and stop radius (its own position and 0 if idle)."""
-        goal = self.backend.pose[:, :2].tolist()
-        stop = [0.0] * self.n
-        pickup, bases = self.tasks.pickup, self.layout.base_xy
-        for r, (kd, j) in enumerate(zip(self.target_kind.tolist(), self.target_id.tolist(),
-                                        strict=True)):
-            if kd == TARGET_TASK:
-                goal[r] = [pickup.item(j, 0), pickup.item(j, 1)]
-                stop[r] = self.stop_task.item(r)
-            elif kd == TARGET_BASE:
-                goal[r] = [bases.item(j, 0), bases.item(j, 1)]
-                stop[r] = self.stop_base.item(r)
-        return goal, stop
 
     def _arrivals(self, t: float, free: np.ndarray) -> None:
         """Free robots at their target start loading (a waiting basket that fits) or

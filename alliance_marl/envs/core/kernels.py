@@ -1,0 +1,358 @@
+"""Compiled kernels of the orchard step (optional, needs ``numba``).
+
+Four pieces of the orchard's step have two implementations: numpy array code (or
+plain Python loops) and the loops below compiled by numba (``pip install
+'alliance_marl[fast]'``):
+
+- the kinematic backend's motion step and proximity rays
+  (:class:`~alliance_marl.envs.backends.kinematic.KinematicBackend`);
+- the task-mode Bug0 navigator (:class:`~alliance_marl.envs.core.navigation.Navigator`);
+- the batch observation arrays (``OrchardEnv._observe``).
+
+Both implementations apply the same IEEE operations in the same order (products and
+sums written out, not ``matmul``, whose BLAS kernel may fuse them; numba's
+``fastmath`` off), and call the same C-library ``sin``, ``cos``, ``atan2`` and
+``hypot``, so they give bit-identical trajectories; ``tests/envs/test_kernels.py``
+checks this on full rollouts and on fuzzed inputs. A platform whose numpy
+vectorises float64 ``sin``/``cos`` differently from its C library would make them
+differ by rounding, and that test would fail there.
+
+``OrchardConfig.kernels`` picks one: ``"auto"`` (numba when it is installed, the
+default), ``"numba"`` or ``"numpy"``. The kernels are compiled on first use and cached
+on disk (numba's ``cache=True``), so later processes load them in milliseconds. The
+``*_py`` functions are the kernels' source and also run uncompiled (slowly).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+
+import numpy as np
+
+AVAILABLE = importlib.util.find_spec("numba") is not None
+"""Whether numba can be imported (the kernels are compiled lazily on first use)."""
+
+TWO_PI = 2 * np.pi
+PI = float(np.pi)
+
+_compiled: dict[str, object] = {}
+
+
+def motion_step_py(pose, v, w, present, dt, lo, hi_x, hi_y, tree_xy, x0, y0, sx, sy,
+                   cmax, rmax, nc, lim_tree2, picker_xy, lim_pick2, lim_rob2, prev_hit):
+    """One motion step (the compiled kernel's source; see ``KinematicBackend.step``).
+
+    Returns ``(new_pose (R, 3), v (R,), w (R,), distance (R,), rising (3, R))`` and
+    updates ``prev_hit (3, R)`` in place with this step's blocked classes.
+    """
+    n = pose.shape[0]
+    new = pose.copy()
+    v_out = np.zeros(n)
+    w_out = np.zeros(n)
+    dist = np.zeros(n)
+    rising = np.zeros((3, n), dtype=np.bool_)
+    cand = np.empty((n, 2))
+    moving = np.zeros(n, dtype=np.bool_)
+    blocked = np.zeros(n, dtype=np.bool_)
+    hit = np.zeros((3, n), dtype=np.bool_)
+    n_pk = picker_xy.shape[0]
+    for i in range(n):
+        if present[i]:
+            w_out[i] = w[i]
+            th = (pose[i, 2] + w[i] * dt + PI) % TWO_PI - PI
+            new[i, 2] = th
+            st = v[i] * dt
+            if st != 0:
+                moving[i] = True
+                x, y = pose[i, 0], pose[i, 1]
+                cx = x + st * math.cos(th)
+                cy = y + st * math.sin(th)
+                cand[i, 0], cand[i, 1] = cx, cy
+                edge = cx < lo or cy < lo or cx > hi_x or cy > hi_y
+                col = min(max(np.rint((cx - x0) / sx), 0.0), cmax)
+                row = min(max(np.rint((cy - y0) / sy), 0.0), rmax)
+                cell = int(row) * nc + int(col)
+                tx, ty = tree_xy[cell, 0], tree_xy[cell, 1]
+                dx, dy = cx - tx, cy - ty
+                dn2 = dx * dx + dy * dy
+                if dn2 < lim_tree2:
+                    ox, oy = x - tx, y - ty
+                    if dn2 < ox * ox + oy * oy:
+                        hit[0, i] = True
+                for p in range(n_pk):
+                    px, py = picker_xy[p, 0], picker_xy[p, 1]
+                    dx, dy = cx - px, cy - py
+                    dn2 = dx * dx + dy * dy
+                    if dn2 < lim_pick2:
+                        ox, oy = x - px, y - py
+                        if dn2 < ox * ox + oy * oy:
+                            hit[2, i] = True
+                            break
+                blocked[i] = edge or hit[0, i] or hit[2, i]
+    # robots: fixpoint over simultaneous moves (blocking one changes its final position)
+    if n > 1:
+        fin = np.empty((n, 2))
+        clash = np.zeros(n, dtype=np.bool_)
+        for _ in range(n):
+            for j in range(n):
+                if moving[j] and not blocked[j] and not hit[1, j]:
+                    fin[j, 0], fin[j, 1] = cand[j, 0], cand[j, 1]
+                else:
+                    fin[j, 0], fin[j, 1] = pose[j, 0], pose[j, 1]
+            any_clash = False
+            for i in range(n):
+                clash[i] = False
+                if not moving[i] or blocked[i] or hit[1, i]:
+                    continue
+                cx, cy = cand[i, 0], cand[i, 1]
+                x, y = pose[i, 0], pose[i, 1]
+                for j in range(n):
+                    if j == i or not present[j]:
+                        continue
+                    dx, dy = cx - fin[j, 0], cy - fin[j, 1]
+                    dn2 = dx * dx + dy * dy
+                    if dn2 < lim_rob2:
+                        ox, oy = x - fin[j, 0], y - fin[j, 1]
+                        if dn2 < ox * ox + oy * oy:
+                            clash[i] = True
+                            any_clash = True
+                            break
+            if not any_clash:
+                break
+            for i in range(n):
+                if clash[i]:
+                    hit[1, i] = True
+    for i in range(n):
+        if moving[i] and not blocked[i] and not hit[1, i]:
+            new[i, 0], new[i, 1] = cand[i, 0], cand[i, 1]
+            v_out[i] = v[i]
+            dist[i] = abs(v[i] * dt)
+        for h in range(3):
+            rising[h, i] = hit[h, i] and not prev_hit[h, i]
+            prev_hit[h, i] = hit[h, i]
+    return new, v_out, w_out, dist, rising
+
+
+def proximity_py(pose, offsets, window, x0, y0, sx, sy, cmax, rmax, nc, tree_r2, picker_xy,
+                 picker_r2, robot_r2, present, r, ray_range, width, height):
+    """Proximity readings ``(R, K)`` (the compiled kernel's source; see
+    ``KinematicBackend.proximity``)."""
+    n, k = pose.shape[0], offsets.shape[0]
+    n_win, n_pk = window.shape[1], picker_xy.shape[0]
+    out = np.empty((n, k))
+    reach = ray_range + r
+    edges = False
+    for i in range(n):
+        x, y = pose[i, 0], pose[i, 1]
+        if x < reach or y < reach or width - x < reach or height - y < reach:
+            edges = True
+    for i in range(n):
+        x, y, th = pose[i, 0], pose[i, 1], pose[i, 2]
+        col = min(max(np.rint((x - x0) / sx), 0.0), cmax)
+        row = min(max(np.rint((y - y0) / sy), 0.0), rmax)
+        cell = int(row) * nc + int(col)
+        for q in range(k):
+            a = th + offsets[q]
+            dx, dy = math.cos(a), math.sin(a)
+            best = math.inf
+            for o in range(n_win + n_pk + n):
+                if o < n_win:
+                    rx, ry, rad2 = window[cell, o, 0] - x, window[cell, o, 1] - y, tree_r2
+                elif o < n_win + n_pk:
+                    p = o - n_win
+                    rx, ry, rad2 = picker_xy[p, 0] - x, picker_xy[p, 1] - y, picker_r2
+                else:
+                    j = o - n_win - n_pk
+                    if j == i or not present[j]:
+                        continue
+                    rx, ry, rad2 = pose[j, 0] - x, pose[j, 1] - y, robot_r2
+                b = dx * rx + dy * ry
+                if b > 0:
+                    disc = b * b - (rx * rx + ry * ry - rad2)
+                    if disc >= 0:
+                        h = b - math.sqrt(abs(disc))
+                        if h < best:
+                            best = h
+            if edges:
+                ex = dx if dx != 0 else 1e-300
+                ey = dy if dy != 0 else 1e-300
+                lx = (width - x) / ex if ex > 0 else -x / ex
+                ly = (height - y) / ey if ey > 0 else -y / ey
+                lim = lx if lx < ly else ly
+                if lim < best:
+                    best = lim
+            out[i, q] = min(max(best - r, 0.0), ray_range)
+    return out
+
+
+def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_kind,
+               target_id, odometry, v_limit, work_over, capacity, threshold, known, n_pub,
+               amount, pickup, first_heard, t, base_xy, n_slots, n_targets):
+    """The orchard's batch observation arrays except the inbox (the compiled kernel's
+    source; see ``OrchardEnv._observe``): ``self (R, N_SELF)``, ``tasks (R, S,
+    N_TASK)``, ``bases (R, B, N_BASE)`` float32, ``action_mask (R, n_targets)`` int8
+    and the slot ids ``(R, S)`` (-1 empty)."""
+    n, nb = pose.shape[0], base_xy.shape[0]
+    s = tmpl.copy()
+    tasks = np.zeros((n, n_slots, 8), dtype=np.float32)
+    bases = np.empty((n, nb, 3), dtype=np.float32)
+    mask = np.zeros((n, n_targets), dtype=np.int8)
+    slots = np.full((n, n_slots), -1, dtype=np.int64)
+    for i in range(n):
+        x, y = pose[i, 0], pose[i, 1]
+        s[i, 0], s[i, 1], s[i, 2] = pose[i, 0], pose[i, 1], pose[i, 2]
+        s[i, 3], s[i, 4], s[i, 5] = v_ach[i], w_ach[i], load[i]
+        s[i, 8], s[i, 9], s[i, 10] = float(phase[i]), float(status[i]), busy_left[i]
+        s[i, 11], s[i, 12] = float(target_kind[i]), float(target_id[i])
+        s[i, 13], s[i, 14], s[i, 15] = odometry[i], v_limit[i], 1.0 if work_over[i] else 0.0
+        # free: active, not loading (3) or unloading (7)
+        free = status[i] == 1 and phase[i] != 3 and phase[i] != 7
+        room = capacity[i] - load[i] if free else -math.inf
+        mask[i, 0] = 1
+        k = 0
+        for j in range(n_pub):
+            if k == n_slots:
+                break
+            if known[i, j]:
+                slots[i, k] = j
+                row = tasks[i, k]
+                row[0] = 1.0
+                row[1] = j
+                row[5] = amount[j]
+                dx, dy = pickup[j, 0] - x, pickup[j, 1] - y
+                row[2], row[3] = dx, dy
+                row[4] = math.hypot(dx, dy)
+                row[6] = t - first_heard[i, j]
+                if np.float64(row[5]) <= room:
+                    mask[i, 1 + k] = 1
+                k += 1
+        for b in range(nb):
+            dx, dy = base_xy[b, 0] - x, base_xy[b, 1] - y
+            bases[i, b, 0], bases[i, b, 1] = dx, dy
+            bases[i, b, 2] = math.hypot(dx, dy)
+        ld = load[i]
+        if free and (ld >= threshold[i] or (work_over[i] and ld > 0)):
+            for b in range(nb):
+                mask[i, 1 + n_slots + b] = 1
+    return s, tasks, bases, mask, slots
+
+
+def navigate_py(xy, heading, tkind, tid, pickup, base_xy, stop_task, stop_base, prox, v_max,
+                w_max, moving, speed, wait, avoid_left, overtake_left, turn, cmd_v, front, left,
+                right, band_lo, band_hi, xl, xr, y0, row_spacing, n_rows, dt, c):
+    """Task-mode commands ``(v, ω)`` of the Bug0 navigator (the compiled kernel's
+    source; see ``Navigator.command``, whose constants arrive in ``c``: ARC_THRESHOLD,
+    TURN_GAIN, APPROACH_GAIN, AVOID_DIST, AVOID_SPEED, WAIT_BEFORE_AVOID, AVOID_HOLD,
+    LANE_OFFSET, LOOKAHEAD, OVERTAKE_TIME). The goal is the pickup point of a task
+    target (``tkind`` 1) or the base of a base target (2). Updates the navigator state
+    arrays in place."""
+    n = xy.shape[0]
+    v_out = np.zeros(n)
+    w_out = np.zeros(n)
+    arc, gain, approach, avoid_d, avoid_v = c[0], c[1], c[2], c[3], c[4]
+    wait_before, hold, lane, look, overtake = c[5], c[6], c[7], c[8], c[9]
+    two_pi = 2 * math.pi
+    for i in range(n):
+        if not moving[i]:
+            cmd_v[i] = 0.0
+            continue
+        x, y = xy[i, 0], xy[i, 1]
+        j = tid[i]
+        if tkind[i] == 1:
+            gx, gy, stop = pickup[j, 0], pickup[j, 1], stop_task[i]
+        elif tkind[i] == 2:
+            gx, gy, stop = base_xy[j, 0], base_xy[j, 1], stop_base[i]
+        else:
+            gx, gy, stop = x, y, 0.0
+        goal_dist = math.hypot(gx - x, gy - y)
+        if goal_dist <= stop:
+            wait[i] = 0.0
+            cmd_v[i] = 0.0
+            continue
+        # waypoint (Navigator.waypoint)
+        ra = min(max(math.floor((y - y0) / row_spacing) + 1, 0), n_rows)
+        ga = min(max(math.floor((gy - y0) / row_spacing) + 1, 0), n_rows)
+        r_in, g_in = band_lo < x < band_hi, band_lo < gx < band_hi
+        final = False
+        if r_in and (ra != ga or not g_in):
+            side = xl if abs(x - xl) + abs(gx - xl) <= abs(x - xr) + abs(gx - xr) else xr
+            wx, wy = side, y0 + (ra - 0.5) * row_spacing
+        else:
+            wx, wy, final = gx, gy, True
+            if not r_in:
+                here = xl if abs(x - xl) <= abs(x - xr) else xr
+                if g_in:
+                    ya = y0 + (ga - 0.5) * row_spacing
+                    if abs(y - ya) >= 0.6:
+                        wx, wy, final = here, ya, False
+                elif abs(here - (xl if gx < (xl + xr) / 2 else xr)) > 1:
+                    wx, wy, final = (xr if here == xl else xl), y0 + (ra - 0.5) * row_spacing, \
+                        False
+        dx, dy = wx - x, wy - y
+        off = -lane if overtake_left[i] > 0 else lane
+        if abs(dx) >= abs(dy):
+            sx = math.copysign(1.0, dx) if dx else 0.0
+            ax, ay = x + sx * min(look, abs(dx)), wy - sx * off
+        else:
+            sy = math.copysign(1.0, dy) if dy else 0.0
+            ax, ay = wx + sy * off, y + sy * min(look, abs(dy))
+        if final and goal_dist < look:
+            ax, ay = gx, gy
+        err = math.atan2(ay - y, ax - x) - heading[i]
+        err = (err + math.pi) % two_pi - math.pi
+        wm, vm = w_max[i], v_max[i]
+        w = max(-wm, min(wm, gain * err))
+        v = vm if abs(err) <= arc else vm * 0.2 * max(math.cos(err), 0.0)
+        v = min(v, approach * goal_dist + 0.05)
+        fr = prox[i, front[0]]
+        for q in front[1:]:
+            fr = min(fr, prox[i, q])
+        stuck = cmd_v[i] > 0.05 and abs(speed[i]) < 1e-3
+        blocked = (fr < avoid_d and fr < goal_dist) or stuck
+        wait[i] = wait[i] + dt if blocked else 0.0
+        late = wait[i] > wait_before and avoid_left[i] <= 0
+        if late and overtake_left[i] <= 0:
+            overtake_left[i] = overtake
+            wait[i] = 0.0
+        elif late:
+            lsum = 0.0
+            for q in left:
+                lsum += prox[i, q]
+            rsum = 0.0
+            for q in right:
+                rsum += prox[i, q]
+            turn[i] = 1.0 if lsum >= rsum else -1.0
+            avoid_left[i] = hold
+            wait[i] = 0.0
+        else:
+            overtake_left[i] = max(overtake_left[i] - dt, 0.0)
+        if avoid_left[i] > 0:
+            avoid_left[i] = max(avoid_left[i] - dt, 0.0)
+            v = avoid_v * vm if fr > 0.1 else 0.0
+            w = turn[i] * wm
+        elif blocked and not stuck:
+            v = w = 0.0
+        v_out[i], w_out[i] = v, w
+        cmd_v[i] = v
+    return v_out, w_out
+
+
+def use_compiled(cfg) -> bool:
+    """Whether ``cfg.kernels`` selects the compiled kernels."""
+    choice = getattr(cfg, "kernels", "numpy")
+    return choice == "numba" or (choice == "auto" and AVAILABLE)
+
+
+def kernel(name: str):
+    """The compiled kernel ``"motion_step"``, ``"proximity"``, ``"observe"`` or
+    ``"navigate"`` (compiled, or loaded from numba's cache, on first call)."""
+    fn = _compiled.get(name)
+    if fn is None:
+        import numba
+
+        src = {"motion_step": motion_step_py, "proximity": proximity_py,
+               "observe": observe_py, "navigate": navigate_py}[name]
+        fn = numba.njit(cache=True, fastmath=False, nogil=True)(src)
+        _compiled[name] = fn
+    return fn

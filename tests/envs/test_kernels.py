@@ -1,0 +1,130 @@
+"""The compiled (numba) kernels give bit-identical results to the numpy code."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+
+import numpy as np
+import pytest
+
+from alliance_marl.envs import orchard_v0
+from alliance_marl.envs.backends.kinematic import KinematicBackend
+from alliance_marl.envs.config import ConfigError, OrchardConfig
+from alliance_marl.envs.core import kernels
+from alliance_marl.envs.core.layout import Layout
+from alliance_marl.envs.core.navigation import Navigator
+from tests.conftest import masked_random_actions
+
+numba = pytest.importorskip("numba")
+
+
+def _pair(n: int, **kw):
+    cfg = OrchardConfig(n_robots=n, **kw)
+    lay = Layout.from_config(cfg)
+    fast = KinematicBackend(dataclasses.replace(cfg, kernels="numba"), lay)
+    slow = KinematicBackend(dataclasses.replace(cfg, kernels="numpy"), lay)
+    assert fast.compiled and not slow.compiled
+    return cfg, lay, fast, slow
+
+
+def _crowded_poses(rng, lay, n):
+    """Robots just off trees and each other, some beside the field edges."""
+    trees = lay.tree_xy[rng.integers(len(lay.tree_xy), size=n)]
+    xy = trees + rng.uniform(-0.9, 0.9, (n, 2))
+    xy[: n // 4] = rng.uniform(0.2, 1.5, (n // 4, 2))  # near the lower-left corner
+    xy[1::3] = xy[::3][: len(xy[1::3])] + rng.uniform(-0.6, 0.6, (len(xy[1::3]), 2))
+    return np.column_stack([xy, rng.uniform(-np.pi, np.pi, n)])
+
+
+@pytest.mark.parametrize("n", [1, 3, 12])
+def test_motion_and_rays_match_numpy_bit_for_bit(n):
+    rng = np.random.default_rng(n)
+    cfg, lay, fast, slow = _pair(n, n_rays=7)
+    seen = np.zeros(3, dtype=int)
+    for _ in range(4):
+        pose = _crowded_poses(rng, lay, n)
+        pickers = pose[rng.integers(n, size=3), :2] + rng.uniform(-0.7, 0.7, (3, 2))
+        for b in (fast, slow):
+            b.reset(pose, pickers)
+        for _ in range(60):
+            v = rng.uniform(-1.5, 1.5, n) * (rng.random(n) < 0.8)
+            w = rng.uniform(-2, 2, n)
+            present = rng.random(n) < 0.9
+            a, b = fast.step(v, w, present, 0.1), slow.step(v, w, present, 0.1)
+            for field in ("v", "w", "distance", "hit_tree", "hit_robot", "hit_picker"):
+                np.testing.assert_array_equal(getattr(a, field), getattr(b, field), field)
+            np.testing.assert_array_equal(fast.pose, slow.pose)
+            np.testing.assert_array_equal(fast._prev_hit, slow._prev_hit)
+            np.testing.assert_array_equal(fast.proximity(present), slow.proximity(present))
+            seen += slow._prev_hit.sum(axis=1)
+    # the fuzz reaches every collision class (trees, robots, pickers) where it can
+    assert seen[0] > 0 and seen[2] > 0
+    if n > 1:
+        assert seen[1] > 0
+
+
+def test_navigator_matches_python_loop():
+    rng = np.random.default_rng(3)
+    cfg = OrchardConfig(n_robots=8, n_rays=5)
+    lay = Layout.from_config(cfg)
+    offs = np.linspace(-cfg.ray_fov / 2, cfg.ray_fov / 2, cfg.n_rays)
+    fast, slow = Navigator(lay, 8, offs, 0.1, compiled=True), Navigator(lay, 8, offs, 0.1)
+    pickup = rng.uniform(0, lay.width, (20, 2))
+    for _ in range(400):
+        xy = rng.uniform([0, 0], [lay.width, lay.height], (8, 2))
+        heading = rng.uniform(-np.pi, np.pi, 8)
+        kind = rng.integers(0, 3, 8)
+        tid = np.where(kind == 1, rng.integers(20, size=8),
+                       np.where(kind == 2, rng.integers(len(lay.base_xy), size=8), -1))
+        prox = rng.uniform(0, 3, (8, 5)) * (rng.random((8, 5)) < 0.7)
+        speed = rng.uniform(0, 1, 8) * (rng.random(8) < 0.7)
+        moving = (kind != 0) & (rng.random(8) < 0.9)
+        stop_t, stop_b = np.full(8, 0.4), np.full(8, 0.75)
+        vmax, wmax = np.full(8, 1.0), np.full(8, 1.5)
+        out = [nav.command_targets(xy, heading, kind, tid, pickup, lay.base_xy, stop_t, stop_b,
+                                   prox, vmax, wmax, moving, speed) for nav in (fast, slow)]
+        np.testing.assert_array_equal(out[0][0], out[1][0])
+        np.testing.assert_array_equal(out[0][1], out[1][1])
+        for name in ("wait", "avoid_left", "overtake_left", "turn", "cmd_v"):
+            np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), name)
+    assert np.any(np.asarray(slow.avoid_left) > 0) or np.any(np.asarray(slow.overtake_left) > 0)
+
+
+def _trajectory_hash(kern: str, steps: int, seed: int, **kw) -> str:
+    env = orchard_v0.parallel_env("small", kernels=kern, **kw)
+    assert env.unwrapped._compiled == (kern == "numba")
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    h = hashlib.sha256()
+    for _ in range(steps):
+        if not env.agents:
+            obs, _ = env.reset()
+        obs, rew, *_ = env.step(masked_random_actions(env, obs, rng))
+        for a in sorted(obs):
+            for key in sorted(obs[a]):
+                h.update(obs[a][key].tobytes())
+        h.update(np.array([rew[a] for a in sorted(rew)]).tobytes())
+    h.update(repr(sorted(env.unwrapped.metrics().items())).encode())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("kw", [
+    dict(n_robots=3),
+    dict(n_robots=4, action_mode="velocity"),
+    dict(n_robots=4, loss_prob=0.3, faults=[{"kind": "fail", "robot": 1, "at": 20.0},
+                                            {"kind": "join", "robot": 3, "at": 30.0}]),
+    dict(n_robots=2, n_rays=2, gps_noise=0.05),
+], ids=["task", "velocity", "faults-loss", "two-rays-noise"])
+def test_orchard_trajectories_identical(kw):
+    assert _trajectory_hash("numba", 700, 5, **kw) == _trajectory_hash("numpy", 700, 5, **kw)
+
+
+def test_kernels_option_is_validated(monkeypatch):
+    with pytest.raises(ConfigError, match="kernels"):
+        OrchardConfig(kernels="cython")
+    monkeypatch.setattr(kernels, "AVAILABLE", False)
+    with pytest.raises(ConfigError, match="kernels = 'numba'.*numba is not installed"):
+        OrchardConfig(kernels="numba")
+    env = orchard_v0.parallel_env("small", kernels="auto")  # falls back to numpy
+    assert not env.unwrapped._compiled and not env.unwrapped.world.backend.compiled
