@@ -5,7 +5,9 @@ and action mode it times ``--steps`` env steps of the default orchard (resetting
 an episode ends) and a trivial dict-only ``ParallelEnv`` with the same agents and
 observation keys, the floor cost of the PettingZoo API. Random actions are drawn
 from the action mask with a seeded numpy generator (not ``space.sample``, whose
-own cost would dominate).
+own cost would dominate). ``env-steps/s`` counts the whole loop (drawing the actions
+included); ``env.step alone`` leaves the action draws out. Each timing starts after
+a short warm-up, so the compiled kernels (``OrchardConfig.kernels``) are loaded.
 """
 
 from __future__ import annotations
@@ -40,14 +42,15 @@ class TrivialParallelEnv:
 
 
 def _random_action_fn(env, rng: np.random.Generator):
+    """Uniform random allowed target per agent (one uniform draw per agent per step)."""
     mode = env.unwrapped.config.action_mode if hasattr(env.unwrapped, "config") else "task"
 
     def act(obs: dict) -> dict:
         out = {}
-        for a, o in obs.items():
-            m = o["action_mask"]
-            choices = np.flatnonzero(m)
-            tgt = int(choices[rng.integers(len(choices))])
+        u = rng.random(len(obs)).tolist()
+        for (a, o), ui in zip(obs.items(), u, strict=True):
+            choices = [i for i, m in enumerate(o["action_mask"].tolist()) if m]
+            tgt = choices[int(ui * len(choices))]
             if mode == "velocity":
                 out[a] = {"target": tgt, "twist": rng.uniform(-1, 1, 2).astype(np.float32)}
             else:
@@ -57,19 +60,31 @@ def _random_action_fn(env, rng: np.random.Generator):
     return act
 
 
-def time_env(env, steps: int, seed: int = 0, policy=None) -> tuple[float, float]:
-    """Run ``steps`` env steps; returns (env-steps/s, simulated seconds per wall second)."""
+WARMUP_STEPS = 50
+"""Steps run before timing (compiled kernels load from numba's cache on first use)."""
+
+
+def time_env(env, steps: int, seed: int = 0, policy=None) -> tuple[float, float, float]:
+    """Run ``steps`` env steps after a short warm-up; returns (env-steps/s, simulated
+    seconds per wall second, env-steps/s counting ``env.step`` alone, not the policy)."""
     rng = np.random.default_rng(seed)
     act = policy or _random_action_fn(env, rng)
     obs, _ = env.reset(seed=seed)
+    for _ in range(WARMUP_STEPS):
+        obs, *_ = env.step(act(obs))
+    obs, _ = env.reset(seed=seed)
     dt = getattr(getattr(env.unwrapped, "config", None), "dt", 0.0)
+    t_act = 0.0
     t0 = time.perf_counter()
     for _ in range(steps):
         if not env.agents:
             obs, _ = env.reset()
-        obs, *_ = env.step(act(obs))
+        t1 = time.perf_counter()
+        a = act(obs)
+        t_act += time.perf_counter() - t1
+        obs, *_ = env.step(a)
     wall = time.perf_counter() - t0
-    return steps / wall, steps * dt / wall
+    return steps / wall, steps * dt / wall, steps / (wall - t_act)
 
 
 def time_trivial(n: int, keys: list[str], steps: int) -> float:
@@ -87,6 +102,10 @@ def time_alliance(env, steps: int, seed: int = 0) -> tuple[float, float]:
     from alliance_marl.policies.registry import make_policy
 
     pol = make_policy("alliance", env)
+    pol.reset(seed=seed)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(WARMUP_STEPS):
+        obs, *_ = env.step(pol.act(obs))
     pol.reset(seed=seed)
     obs, _ = env.reset(seed=seed)
     t_pol = 0.0
@@ -107,7 +126,7 @@ def time_alliance(env, steps: int, seed: int = 0) -> tuple[float, float]:
 def alliance_table(robots: list[int], steps: int, seed: int) -> None:
     from alliance_marl.envs import orchard_v0, timed_tasks_v0
 
-    print(f"ALLIANCE in the loop, {steps} steps")
+    print(f"ALLIANCE in the loop, {steps} steps, orchard kernels: {_kernels_in_use()}")
     print(f"{'env':>28} {'robots':>6} {'real-time x':>12} {'policy us/robot/step':>21}")
     cases = [("timed thesis-2 (100 tasks)", lambda n: timed_tasks_v0.parallel_env(
         "thesis-2", n_robots=n, schedule="start_gaps"))]
@@ -116,6 +135,12 @@ def alliance_table(robots: list[int], steps: int, seed: int) -> None:
         for n in robots:
             rtf, us = time_alliance(make(n), steps, seed)
             print(f"{name:>28} {n:>6} {rtf:>12,.0f} {us:>21,.1f}")
+
+
+def _kernels_in_use() -> str:
+    from alliance_marl.envs.core import kernels
+
+    return "numba" if kernels.AVAILABLE else "numpy (numba not installed)"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -134,17 +159,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.alliance:
         alliance_table(args.robots, args.steps, args.seed)
         return 0
-    print(f"orchard_v0 preset={args.preset}, random masked actions, {args.steps} steps")
+    print(f"orchard_v0 preset={args.preset}, random masked actions, {args.steps} steps, "
+          f"kernels: {_kernels_in_use()}")
     print(f"{'robots':>6} {'mode':>8} {'env-steps/s':>12} {'agent-steps/s':>14} "
-          f"{'real-time x':>12} {'trivial env-steps/s':>20}")
+          f"{'real-time x':>12} {'env.step alone':>15} {'trivial env-steps/s':>20}")
     for n in args.robots:
         for mode in args.modes:
             env = orchard_v0.parallel_env(args.preset, n_robots=n, action_mode=mode)
             keys = list(env.observation_space(env.possible_agents[0]).spaces)
-            sps, rtf = time_env(env, args.steps, args.seed)
+            sps, rtf, env_only = time_env(env, args.steps, args.seed)
             triv = time_trivial(n, keys, args.steps)
             print(f"{n:>6} {mode:>8} {sps:>12,.0f} {sps * n:>14,.0f} {rtf:>12,.0f} "
-                  f"{triv:>20,.0f}")
+                  f"{env_only:>15,.0f} {triv:>20,.0f}")
             env.close()
     return 0
 

@@ -283,14 +283,13 @@ class OrchardEnv(ParallelEnv):
     def _observe_compiled(self, wd, pose, prox, t, st) -> dict[str, dict[str, np.ndarray]]:
         """:meth:`_observe` with the compiled kernel (bit-identical arrays)."""
         n_pub = wd.tasks.n
-        s, tasks, bases, mask, self._slots = kernels.kernel("observe")(
+        s, tasks, bases, inbox, mask, self._slots, dropped = kernels.kernel("observe")(
             pose, self._self_template, wd.v_ach, wd.w_ach, wd.load, wd.phase, st, wd.busy_left,
             wd.target_kind, wd.target_id, wd.odometry, wd.v_max0 * wd.faults.speed_factor,
             wd.work_over, wd.capacity, wd.threshold, wd.known, n_pub, wd.tasks.amount,
             wd.tasks.pickup, wd.first_heard, t, wd.layout.base_xy, self.n_slots,
-            self.n_targets)
+            self.n_targets, wd.inbox_rcv, wd.inbox_msgs, self.config.radio.inbox_size)
         self._mask = mask
-        inbox, dropped = fill_inbox(wd.inbox_rcv, wd.inbox_msgs, wd.n, self.config.radio.inbox_size)
         wd.dropped_inbox += dropped
         tarr = np.array([t], dtype=np.float32)
         prox32 = prox.astype(np.float32)

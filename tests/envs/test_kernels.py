@@ -112,7 +112,7 @@ def _trajectory_hash(kern: str, steps: int, seed: int, **kw) -> str:
 @pytest.mark.parametrize("kw", [
     dict(n_robots=3),
     dict(n_robots=4, action_mode="velocity"),
-    dict(n_robots=4, loss_prob=0.3, faults=[{"kind": "fail", "robot": 1, "at": 20.0},
+    dict(n_robots=4, loss_prob=0.3, inbox_size=1, faults=[{"kind": "fail", "robot": 1, "at": 20.0},
                                             {"kind": "join", "robot": 3, "at": 30.0}]),
     dict(n_robots=2, n_rays=2, gps_noise=0.05),
 ], ids=["task", "velocity", "faults-loss", "two-rays-noise"])

@@ -188,12 +188,27 @@ def proximity_py(pose, offsets, window, x0, y0, sx, sy, cmax, rmax, nc, tree_r2,
 
 def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_kind,
                target_id, odometry, v_limit, work_over, capacity, threshold, known, n_pub,
-               amount, pickup, first_heard, t, base_xy, n_slots, n_targets):
-    """The orchard's batch observation arrays except the inbox (the compiled kernel's
-    source; see ``OrchardEnv._observe``): ``self (R, N_SELF)``, ``tasks (R, S,
-    N_TASK)``, ``bases (R, B, N_BASE)`` float32, ``action_mask (R, n_targets)`` int8
-    and the slot ids ``(R, S)`` (-1 empty)."""
+               amount, pickup, first_heard, t, base_xy, n_slots, n_targets, rcv, msgs,
+               inbox_size):
+    """The orchard's batch observation arrays (the compiled kernel's source; see
+    ``OrchardEnv._observe`` and ``observe.fill_inbox``): ``self (R, N_SELF)``, ``tasks
+    (R, S, N_TASK)``, ``bases (R, B, N_BASE)``, ``inbox (R, inbox_size, N_INBOX)``
+    float32, ``action_mask (R, n_targets)`` int8, the slot ids ``(R, S)`` (-1 empty)
+    and the number of deliveries that did not fit in an inbox."""
     n, nb = pose.shape[0], base_xy.shape[0]
+    inbox = np.zeros((n, inbox_size, 7), dtype=np.float32)
+    count = np.zeros(n, dtype=np.int64)
+    dropped = 0
+    for d in range(rcv.shape[0]):
+        r = rcv[d]
+        k = count[r]
+        count[r] = k + 1
+        if k < inbox_size:
+            inbox[r, k, 0] = 1.0
+            for f in range(msgs.shape[1]):
+                inbox[r, k, 1 + f] = msgs[d, f]
+        else:
+            dropped += 1
     s = tmpl.copy()
     tasks = np.zeros((n, n_slots, 8), dtype=np.float32)
     bases = np.empty((n, nb, 3), dtype=np.float32)
@@ -235,7 +250,7 @@ def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_
         if free and (ld >= threshold[i] or (work_over[i] and ld > 0)):
             for b in range(nb):
                 mask[i, 1 + n_slots + b] = 1
-    return s, tasks, bases, mask, slots
+    return s, tasks, bases, inbox, mask, slots, dropped
 
 
 def navigate_py(xy, heading, tkind, tid, pickup, base_xy, stop_task, stop_base, prox, v_max,
