@@ -72,10 +72,14 @@ def _check_int(section: str, name: str, value: Any, *, lo: int | None = None) ->
         _fail(section, name, value, f"an integer >= {lo}")
 
 
-def _numba_available() -> bool:
+def _check_kernels(section: str, value: Any) -> None:
+    """``kernels``: one of auto / numba / numpy; numba only when it is installed."""
     from alliance_marl.envs.core.kernels import AVAILABLE
 
-    return AVAILABLE
+    _check_choice(section, "kernels", value, ("auto", "numba", "numpy"))
+    if value == "numba" and not AVAILABLE:
+        _fail(section, "kernels", value,
+              "'auto' or 'numpy': numba is not installed (pip install 'alliance_marl[fast]')")
 
 
 def _check_choice(section: str, name: str, value: Any, choices: Sequence[str]) -> None:
@@ -423,11 +427,7 @@ class OrchardConfig:
         _check_choice(s, "fill_time_dist", self.fill_time_dist, ("gamma", "normal"))
         _check_choice(s, "action_mode", self.action_mode, ("task", "velocity"))
         _check_choice(s, "physics", self.physics, ("kinematic", "bullet"))
-        _check_choice(s, "kernels", self.kernels,
-                      ("auto", "numba", "numpy"))
-        if self.kernels == "numba" and not _numba_available():
-            _fail(s, "kernels", self.kernels,
-                  "'auto' or 'numpy': numba is not installed (pip install 'alliance_marl[fast]')")
+        _check_kernels(s, self.kernels)
         _check_choice(s, "render_mode", self.render_mode, (None, "rgb_array", "human"))
         for name in ("physics_rate", "bullet_mass", "bullet_wheel_friction",
                      "bullet_motor_accel"):

@@ -37,6 +37,7 @@ from alliance_marl.envs.config import (
     RadioConfig,
     _check_choice,
     _check_int,
+    _check_kernels,
     _check_per_robot,
     _check_real,
     _fail,
@@ -145,6 +146,10 @@ class TimedTasksConfig:
     robot at the task board."""
     board_position: tuple[float, float] = (0.0, 0.0)
     """Position of the task-board node that announces tasks [m]."""
+    kernels: str = "auto"
+    """Implementation of the observation arrays: ``"numba"`` (compiled, needs the
+    ``fast`` extra), ``"numpy"``, or ``"auto"`` (numba when installed). Both give
+    bit-identical observations; see :mod:`alliance_marl.envs.core.kernels`."""
     render_mode: str | None = None
     """``None`` or ``"rgb_array"`` (a Gantt chart of the mission)."""
     # ---- sections
@@ -194,6 +199,7 @@ class TimedTasksConfig:
             _fail(s, "thesis_feedback_gaps", self.thesis_feedback_gaps, "true or false")
         _check_real(s, "dt", self.dt, lo=0.0, lo_open=True)
         _check_real(s, "max_time", self.max_time, lo=self.dt)
+        _check_kernels(s, self.kernels)
         if self.n_task_slots is not None:
             _check_int(s, "n_task_slots", self.n_task_slots, lo=1)
         _check_real(s, "broadcast_period_min", self.broadcast_period_min, lo=0.0, lo_open=True)

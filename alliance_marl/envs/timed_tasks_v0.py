@@ -102,6 +102,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from alliance_marl.envs import obs_layout as L
 from alliance_marl.envs.config import resolve_config
+from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core.observe import fill_inbox, known_slots
 from alliance_marl.envs.core.timed import TimedWorld
 from alliance_marl.envs.spaces import check_discrete_action, observation_space
@@ -150,6 +151,7 @@ class TimedTasksEnv(ParallelEnv):
         self._mask_lut[:2 * p] = ~self.world.window_closed(np.arange(2 * p) - p, first)
         self._mask_lut[2 * p:3 * p] = 1
         self._rng: np.random.Generator | None = None
+        self._compiled = kernels.use_compiled(config)
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -217,6 +219,8 @@ class TimedTasksEnv(ParallelEnv):
     # ------------------------------------------------------------------ observe
     def _observe(self) -> dict[str, dict[str, np.ndarray]]:
         wd = self.world
+        if self._compiled:
+            return self._observe_compiled(wd)
         if wd.known_version != self._kv:
             self._kv = wd.known_version
             self._known_changed()
@@ -258,6 +262,22 @@ class TimedTasksEnv(ParallelEnv):
         else:
             inbox = np.zeros((n, self.config.radio.inbox_size, L.N_INBOX), dtype=np.float32)
         tarr = np.array([t], dtype=np.float32)
+        return {a: {"self": s[i], "tasks": tasks[i], "inbox": inbox[i], "time": tarr,
+                    "action_mask": mask[i]}
+                for i, a in enumerate(self.possible_agents)}
+
+    def _observe_compiled(self, wd) -> dict[str, dict[str, np.ndarray]]:
+        """:meth:`_observe` with the compiled kernel (bit-identical arrays, no caches)."""
+        cfg = self.config
+        s, tasks, inbox, mask, self._slot_ids, dropped = kernels.kernel("timed_observe")(
+            wd.faults.status, wd.speed, wd.target, wd.active, wd.known, wd.n_published,
+            wd.first_heard, wd.work_units, cfg.dt, wd.t, wd.k + 1, wd.thesis, wd.k0,
+            cfg.thesis_first_iteration, cfg.thesis_period, cfg.thesis_b1_start,
+            cfg.thesis_feedback_gaps, self.n_slots, wd.inbox_rcv, wd.inbox_msgs,
+            cfg.radio.inbox_size)
+        self._mask = mask
+        wd.dropped_inbox += dropped
+        tarr = np.array([wd.t], dtype=np.float32)
         return {a: {"self": s[i], "tasks": tasks[i], "inbox": inbox[i], "time": tarr,
                     "action_mask": mask[i]}
                 for i, a in enumerate(self.possible_agents)}

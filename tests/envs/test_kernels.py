@@ -8,12 +8,14 @@ import hashlib
 import numpy as np
 import pytest
 
-from alliance_marl.envs import orchard_v0
+from alliance_marl.envs import orchard_v0, timed_tasks_v0
 from alliance_marl.envs.backends.kinematic import KinematicBackend
 from alliance_marl.envs.config import ConfigError, OrchardConfig
 from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core.layout import Layout
 from alliance_marl.envs.core.navigation import Navigator
+from alliance_marl.envs.timed_config import TimedTasksConfig
+from alliance_marl.policies import AlliancePolicy
 from tests.conftest import masked_random_actions
 
 numba = pytest.importorskip("numba")
@@ -120,11 +122,44 @@ def test_orchard_trajectories_identical(kw):
     assert _trajectory_hash("numba", 700, 5, **kw) == _trajectory_hash("numpy", 700, 5, **kw)
 
 
+def _timed_hash(kern: str, seed: int, preset: str, **kw) -> str:
+    env = timed_tasks_v0.parallel_env(preset, kernels=kern, **kw)
+    assert env.unwrapped._compiled == (kern == "numba")
+    pol = AlliancePolicy.from_env(env)
+    pol.reset(seed=seed)
+    obs, _ = env.reset(seed=seed)
+    h = hashlib.sha256()
+    while env.agents:
+        obs, rew, *_ = env.step(pol.act(obs))
+        for a in sorted(obs):
+            for key in sorted(obs[a]):
+                h.update(obs[a][key].tobytes())
+        h.update(np.array([rew[a] for a in sorted(rew)]).tobytes())
+    h.update(repr(sorted(env.unwrapped.metrics().items())).encode())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("preset,kw", [
+    ("thesis-3-fail", dict(work_model="thesis")),
+    ("thesis-3-join", {}),
+    ("thesis-1", dict(n_robots=5, work_model="thesis", thesis_first_iteration=10,
+                      loss_prob=0.3, inbox_size=1, n_task_slots=8)),
+    ("thesis-1", dict(n_robots=4, work_model="thesis", thesis_feedback_gaps=False)),
+], ids=["thesis-fail", "plain-join", "loss-few-slots", "no-gaps"])
+def test_timed_trajectories_identical(preset, kw):
+    assert _timed_hash("numba", 2, preset, **kw) == _timed_hash("numpy", 2, preset, **kw)
+
+
 def test_kernels_option_is_validated(monkeypatch):
     with pytest.raises(ConfigError, match="kernels"):
         OrchardConfig(kernels="cython")
+    with pytest.raises(ConfigError, match="timed.kernels"):
+        TimedTasksConfig(kernels="fortran")
     monkeypatch.setattr(kernels, "AVAILABLE", False)
     with pytest.raises(ConfigError, match="kernels = 'numba'.*numba is not installed"):
         OrchardConfig(kernels="numba")
+    with pytest.raises(ConfigError, match="numba is not installed"):
+        TimedTasksConfig(kernels="numba")
     env = orchard_v0.parallel_env("small", kernels="auto")  # falls back to numpy
     assert not env.unwrapped._compiled and not env.unwrapped.world.backend.compiled
+    assert not timed_tasks_v0.parallel_env("thesis-1", kernels="auto").unwrapped._compiled

@@ -353,6 +353,61 @@ def navigate_py(xy, heading, tkind, tid, pickup, base_xy, stop_task, stop_base, 
     return v_out, w_out
 
 
+def timed_observe_py(status, speed, target, active, known, n_pub, first_heard, work_units,
+                     dt, t, k_next, thesis, k0, first, period, b1_start, gaps, n_slots, rcv,
+                     msgs, inbox_size):
+    """The timed-task env's batch observation arrays (the compiled kernel's source; see
+    ``TimedTasksEnv._observe``): ``self``, ``tasks``, ``inbox`` float32,
+    ``action_mask`` int8, the action -> task id table ``(R, 1 + S)`` and the number of
+    deliveries that did not fit in an inbox. ``k_next`` is the step the actions will
+    run on (thesis feedback windows)."""
+    n = status.shape[0]
+    s = np.zeros((n, 16), dtype=np.float32)
+    tasks = np.zeros((n, n_slots, 8), dtype=np.float32)
+    mask = np.zeros((n, 1 + n_slots), dtype=np.int8)
+    ids = np.full((n, 1 + n_slots), -1, dtype=np.int64)
+    t32 = np.float32(t)
+    for i in range(n):
+        s[i, 9] = status[i]
+        s[i, 14] = speed[i]
+        j = target[i]
+        s[i, 12] = j
+        if j >= 0:
+            s[i, 11], s[i, 8] = 1.0, 9.0  # TARGET_TASK, PHASE_WORKING
+        mask[i, 0] = 1
+        q = 0
+        for j in range(n_pub):
+            if q == n_slots:
+                break
+            if known[i, j]:
+                ids[i, 1 + q] = j
+                row = tasks[i, q]
+                row[0], row[1], row[5] = 1.0, j, 1.0
+                row[6] = t32 - np.float32(first_heard[i, j])
+                row[7] = work_units[i, j] * dt
+                if active[i]:
+                    ok = True
+                    if thesis and gaps and k0[i, j] >= 0:
+                        ok = (k_next + first - k0[i, j]) % period >= b1_start
+                    if ok:
+                        mask[i, 1 + q] = 1
+                q += 1
+    inbox = np.zeros((n, inbox_size, 7), dtype=np.float32)
+    count = np.zeros(n, dtype=np.int64)
+    dropped = 0
+    for d in range(rcv.shape[0]):
+        r = rcv[d]
+        q = count[r]
+        count[r] = q + 1
+        if q < inbox_size:
+            inbox[r, q, 0] = 1.0
+            for f in range(msgs.shape[1]):
+                inbox[r, q, 1 + f] = msgs[d, f]
+        else:
+            dropped += 1
+    return s, tasks, inbox, mask, ids, dropped
+
+
 def use_compiled(cfg) -> bool:
     """Whether ``cfg.kernels`` selects the compiled kernels."""
     choice = getattr(cfg, "kernels", "numpy")
@@ -367,7 +422,8 @@ def kernel(name: str):
         import numba
 
         src = {"motion_step": motion_step_py, "proximity": proximity_py,
-               "observe": observe_py, "navigate": navigate_py}[name]
+               "observe": observe_py, "navigate": navigate_py,
+               "timed_observe": timed_observe_py}[name]
         fn = numba.njit(cache=True, fastmath=False, nogil=True)(src)
         _compiled[name] = fn
     return fn

@@ -93,20 +93,20 @@ class Radio:
         if m == 0:
             return
         r = self.n_robots
-        msgs = np.empty((m, N_FIELDS), dtype=np.float64)
         # per-node sequence numbers; several messages from one node in one step get
         # consecutive ones, in message order
-        counter, seq, n_ann = self.seq, [0] * m, 0
-        for i, s in enumerate(sender.tolist()):
-            seq[i] = counter.item(s)
-            counter[s] = seq[i] + 1
+        counter, n_ann = self.seq, 0
+        snd = sender.tolist()
+        tid = task_id.tolist()
+        typ = task_type.tolist() if isinstance(task_type, np.ndarray) else [task_type] * m
+        knd = kind.tolist() if isinstance(kind, np.ndarray) else [kind] * m
+        rows = []
+        for i, s in enumerate(snd):
+            q = counter.item(s)
+            counter[s] = q + 1
             n_ann += s >= r
-        msgs[:, F_SEQ] = seq
-        msgs[:, F_TIME] = t
-        msgs[:, F_SENDER] = sender
-        msgs[:, F_TASK] = task_id
-        msgs[:, F_TYPE] = task_type
-        msgs[:, F_KIND] = kind
+            rows.append((q, t, s, tid[i], typ[i], knd[i]))
+        msgs = np.array(rows, dtype=np.float64)
         self.counts["announcements_sent"] += n_ann
         self.counts["messages_sent"] += m - n_ann
 
