@@ -52,7 +52,8 @@ class Radio:
         self.dt = dt
         self.rng = rng
         self.seq = np.zeros(self.n_nodes, dtype=np.int64)
-        self.pending: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self.pending: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {}
+        """step -> batches of (receivers, messages, announcement deliveries among them)."""
         self.counts = {k: 0 for k in (
             "messages_sent", "messages_delivered", "messages_lost", "messages_out_of_range",
             "announcements_sent", "announcements_delivered", "announcements_lost",
@@ -80,14 +81,16 @@ class Radio:
         return out
 
     # ------------------------------------------------------------------ sending
-    def send(self, step: int, t: float, sender: np.ndarray, sender_xy: np.ndarray,
-             task_id: np.ndarray, task_type: np.ndarray | int, kind: np.ndarray | int,
-             rx_xy: np.ndarray) -> None:
+    def send(self, step: int, t: float, sender, sender_xy: np.ndarray | None, task_id,
+             task_type: np.ndarray | int, kind: np.ndarray | int,
+             rx_xy: np.ndarray | None) -> None:
         """Broadcast ``M`` messages at env step ``step`` (sim time ``t``).
 
-        ``sender (M,)`` node ids, ``sender_xy (M, 2)``, ``task_id (M,)``,
-        ``rx_xy (R, 2)`` receiver positions now. The caller sends only from nodes
-        whose radio works.
+        ``sender (M,)`` node ids, ``task_id (M,)``, ``task_type`` and ``kind`` (arrays
+        or lists; the last two may be one int for all),
+        ``sender_xy (M, 2)`` and ``rx_xy (R, 2)`` the receiver positions now (both
+        only read with a finite ``comm_range``, see :attr:`needs_positions`; pass None
+        otherwise). The caller sends only from nodes whose radio works.
         """
         m = len(sender)
         if m == 0:
@@ -96,10 +99,8 @@ class Radio:
         # per-node sequence numbers; several messages from one node in one step get
         # consecutive ones, in message order
         counter, n_ann = self.seq, 0
-        snd = sender.tolist()
-        tid = task_id.tolist()
-        typ = task_type.tolist() if isinstance(task_type, np.ndarray) else [task_type] * m
-        knd = kind.tolist() if isinstance(kind, np.ndarray) else [kind] * m
+        snd, tid = _as_list(sender, m), _as_list(task_id, m)
+        typ, knd = _as_list(task_type, m), _as_list(kind, m)
         rows = []
         for i, s in enumerate(snd):
             q = counter.item(s)
@@ -112,18 +113,29 @@ class Radio:
 
         if self._unlimited and self._lossless:  # everyone hears everything
             mi, ri = self._all_pairs(m)
+            ann = None  # announcement deliveries: n_ann per receiver
         else:
-            mi, ri = self._links(step, sender, sender_xy, rx_xy, sender >= r)
+            sender = np.asarray(snd, dtype=np.int64)
+            ann = sender >= r
+            mi, ri = self._links(step, sender, sender_xy, rx_xy, ann)
         if len(mi) == 0:
             return
         if self.cfg.jitter > 0:
             delay = self.cfg.latency + self.rng.uniform(0.0, self.cfg.jitter, len(mi))
             steps = np.maximum(1, np.ceil(delay / self.dt - 1e-9)).astype(np.int64)
+            is_ann = np.repeat(np.array(snd) >= r, r) if ann is None else ann[mi]
             for k in np.unique(steps):
                 sel = steps == k
-                self.pending.setdefault(step + int(k), []).append((ri[sel], msgs[mi[sel]]))
+                self.pending.setdefault(step + int(k), []).append(
+                    (ri[sel], msgs[mi[sel]], int(np.count_nonzero(is_ann[sel]))))
         else:
-            self.pending.setdefault(step + self._fixed_steps, []).append((ri, msgs[mi]))
+            n_del = n_ann * r if ann is None else int(np.count_nonzero(ann[mi]))
+            self.pending.setdefault(step + self._fixed_steps, []).append((ri, msgs[mi], n_del))
+
+    @property
+    def needs_positions(self) -> bool:
+        """Whether :meth:`send` reads the sender and receiver positions (finite range)."""
+        return not self._unlimited
 
     def _all_pairs(self, m: int) -> tuple[np.ndarray, np.ndarray]:
         """(message, receiver) index pairs of every message to every robot, row-major."""
@@ -204,22 +216,31 @@ class Radio:
         if not batches:
             return _EMPTY_R, _EMPTY_M
         if len(batches) == 1:
-            rcv, msgs = batches[0]
+            rcv, msgs, n_ann = batches[0]
         else:
             rcv = np.concatenate([b[0] for b in batches])
             msgs = np.concatenate([b[1] for b in batches])
+            n_ann = sum(b[2] for b in batches)
         alive = rx_ok[rcv] if rx_ok is not None else None
         if alive is not None and not alive.all():
             dead = ~alive
-            is_ann = msgs[dead, F_SENDER] >= self.n_robots
-            self.counts["announcements_lost"] += int(is_ann.sum())
-            self.counts["messages_lost"] += int((~is_ann).sum())
+            lost_ann = int(np.count_nonzero(msgs[dead, F_SENDER] >= self.n_robots))
+            self.counts["announcements_lost"] += lost_ann
+            self.counts["messages_lost"] += int(np.count_nonzero(dead)) - lost_ann
+            n_ann -= lost_ann
             rcv, msgs = rcv[alive], msgs[alive]
-        is_ann = msgs[:, F_SENDER] >= self.n_robots
-        n_ann = int(is_ann.sum())
         self.counts["announcements_delivered"] += n_ann
         self.counts["messages_delivered"] += len(rcv) - n_ann
         return rcv, msgs
+
+
+def _as_list(x, m: int) -> list:
+    """``x`` (array, sequence, or one scalar for all ``m``) as a list."""
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (list, tuple)):
+        return list(x)
+    return [x] * m
 
 
 _EMPTY_R = np.zeros(0, dtype=np.int64)

@@ -148,7 +148,7 @@ class TimedWorld:
         self.gained: list[tuple[int, int]] = []  # (robot, task) pairs that worked this step
         self.fault_records_step: list = []
         self.inbox_rcv, self.inbox_msgs = rd._EMPTY_R, rd._EMPTY_M
-        self._out: list[tuple[np.ndarray, np.ndarray, int]] = []
+        self._out: list[tuple[Sequence[int], Sequence[int], int]] = []  # to send
         # versions let the API layer rebuild cached observation parts only on change
         self.known_version = 0  # known tasks changed
         self.status_version = 0  # fault status / work-rate factors changed
@@ -223,8 +223,7 @@ class TimedWorld:
             for r, _ in due:
                 ntx[r] = t + per[r]
             if due:
-                self._out.append((np.array([r for r, _ in due]),
-                                  np.array([j for _, j in due]), rd.ACTIVATED))
+                self._out.append(([r for r, _ in due], [j for _, j in due], rd.ACTIVATED))
             nd = min((ntx[r] for r, _ in self._pairs), default=math.inf)
             self._next_due = nd if nd > t + EPS else t + dt  # overdue: robots without radio
         self._flush()
@@ -300,7 +299,7 @@ class TimedWorld:
         new[r] = -1
         self._set_targets(new)
         if self._radio_l[r]:
-            self._out.append((np.array([r]), np.array([j]), rd.FINISHED))
+            self._out.append(([r], [j], rd.FINISHED))
         if self.completions[j] == 0:
             self.completions[j] = 1
             self.completer[j] = r
@@ -339,18 +338,23 @@ class TimedWorld:
         out = self._out
         if not out:
             return
+        self._out = []
         if len(out) == 1:
             snd, task, kind = out[0]
         else:
-            snd = np.concatenate([o[0] for o in out])
-            task = np.concatenate([o[1] for o in out])
-            kind = np.concatenate([np.full(len(o[0]), o[2]) for o in out])
-        self._out = []
-        self.radio.send(self.k, self.t, snd, self.node_xy[snd], task, rd.TIMED, kind,
-                        self.robot_xy)
+            snd, task, kind = [], [], []
+            for s, j, kd in out:
+                s = s.tolist() if isinstance(s, np.ndarray) else s
+                snd.extend(s)
+                task.extend(j.tolist() if isinstance(j, np.ndarray) else j)
+                kind.extend([kd] * len(s))
+        radio = self.radio
+        xy = self.node_xy[snd] if radio.needs_positions else None
+        radio.send(self.k, self.t, snd, xy, task, rd.TIMED, kind,
+                   self.robot_xy if radio.needs_positions else None)
 
     def _deliver(self, t: float) -> None:
-        rcv, msgs = self.radio.collect(self.k, self.can_radio)
+        rcv, msgs = self.radio.collect(self.k, self.can_radio if self.faults.any_fault else None)
         self.inbox_rcv, self.inbox_msgs = rcv, msgs
         if len(rcv) and np.count_nonzero(msgs[:, rd.F_KIND]):  # not all ACTIVATED (0)
             kind = msgs[:, rd.F_KIND]

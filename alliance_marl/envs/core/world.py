@@ -401,17 +401,22 @@ class OrchardWorld:
                             np.array([task]), ttype, kind, self.backend.pose[:, :2])
 
     def _broadcast(self, t: float) -> None:
-        lim, ntx = t + 1e-9, self.next_tx.tolist()
-        radio = self.faults.can_radio.tolist()
-        who = [r for r, kd in enumerate(self.target_kind.tolist())
-               if kd != TARGET_NONE and ntx[r] <= lim and radio[r]]
+        lim, ntx = t + 1e-9, self.next_tx
+        radio = self.faults.can_radio.tolist() if self.faults.any_fault else None
+        kinds = self.target_kind.tolist()
+        who = [r for r, kd in enumerate(kinds)
+               if kd != TARGET_NONE and ntx.item(r) <= lim and (radio is None or radio[r])]
         if not who:
             return
-        who = np.array(who)
-        self.next_tx[who] = t + self.period[who]
-        ttype = np.where(self.target_kind[who] == TARGET_BASE, rd.RETURN, rd.COLLECTION)
-        self.radio.send(self.k, t, who, self.backend.pose[who, :2], self.target_id[who],
-                        ttype, rd.ACTIVATED, self.backend.pose[:, :2])
+        per, ids = self.period, self.target_id
+        for r in who:
+            ntx[r] = t + per.item(r)
+        ttype = [rd.RETURN if kinds[r] == TARGET_BASE else rd.COLLECTION for r in who]
+        pos = self.radio.needs_positions
+        pose = self.backend.pose
+        self.radio.send(self.k, t, who, pose[who, :2] if pos else None,
+                        [ids.item(r) for r in who], ttype, rd.ACTIVATED,
+                        pose[:, :2] if pos else None)
 
     def _deliver(self, t: float) -> None:
         rcv, msgs = self.radio.collect(
