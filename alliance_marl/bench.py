@@ -7,7 +7,8 @@ observation keys, the floor cost of the PettingZoo API. Random actions are drawn
 from the action mask with a seeded numpy generator (not ``space.sample``, whose
 own cost would dominate). ``env-steps/s`` counts the whole loop (drawing the actions
 included); ``env.step alone`` leaves the action draws out. Each timing starts after
-a short warm-up, so the compiled kernels (``OrchardConfig.kernels``) are loaded.
+a short warm-up, so the compiled kernels (``OrchardConfig.kernels``) are loaded, and
+each row is the fastest of ``--repeat`` runs of the same seeded steps.
 """
 
 from __future__ import annotations
@@ -123,23 +124,29 @@ def time_alliance(env, steps: int, seed: int = 0) -> tuple[float, float]:
     return steps * env.unwrapped.config.dt / wall, t_pol / steps / n * 1e6
 
 
-def alliance_table(robots: list[int], steps: int, seed: int) -> None:
+def alliance_table(robots: list[int], steps: int, seed: int, repeat: int = 3,
+                   kernels: str = "auto") -> None:
     from alliance_marl.envs import orchard_v0, timed_tasks_v0
 
-    print(f"ALLIANCE in the loop, {steps} steps, orchard kernels: {_kernels_in_use()}")
+    print(f"ALLIANCE in the loop, {steps} steps, best of {repeat}, kernels: "
+          f"{_kernels_in_use(kernels)}")
     print(f"{'env':>28} {'robots':>6} {'real-time x':>12} {'policy us/robot/step':>21}")
     cases = [("timed thesis-2 (100 tasks)", lambda n: timed_tasks_v0.parallel_env(
-        "thesis-2", n_robots=n, schedule="start_gaps"))]
-    cases.append(("orchard default", lambda n: orchard_v0.parallel_env("default", n_robots=n)))
+        "thesis-2", n_robots=n, schedule="start_gaps", kernels=kernels))]
+    cases.append(("orchard default", lambda n: orchard_v0.parallel_env(
+        "default", n_robots=n, kernels=kernels)))
     for name, make in cases:
         for n in robots:
-            rtf, us = time_alliance(make(n), steps, seed)
+            runs = [time_alliance(make(n), steps, seed) for _ in range(repeat)]
+            rtf, us = max(runs, key=lambda r: r[0])
             print(f"{name:>28} {n:>6} {rtf:>12,.0f} {us:>21,.1f}")
 
 
-def _kernels_in_use() -> str:
+def _kernels_in_use(choice: str = "auto") -> str:
     from alliance_marl.envs.core import kernels
 
+    if choice == "numpy":
+        return "numpy"
     return "numba" if kernels.AVAILABLE else "numpy (numba not installed)"
 
 
@@ -153,22 +160,31 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--preset", default="default")
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--repeat", type=int, default=3,
+                   help="runs per row; the fastest is printed (the machine's noise only "
+                        "ever slows a run down)")
+    p.add_argument("--kernels", choices=["auto", "numba", "numpy"], default="auto",
+                   help="the envs' kernels option (numba needs the fast extra)")
     p.add_argument("--alliance", action="store_true",
                    help="instead: real-time factor and policy cost with ALLIANCE in the loop")
     args = p.parse_args(argv)
+    if args.repeat < 1:
+        p.error(f"--repeat {args.repeat}: expected >= 1")
     if args.alliance:
-        alliance_table(args.robots, args.steps, args.seed)
+        alliance_table(args.robots, args.steps, args.seed, args.repeat, args.kernels)
         return 0
     print(f"orchard_v0 preset={args.preset}, random masked actions, {args.steps} steps, "
-          f"kernels: {_kernels_in_use()}")
+          f"best of {args.repeat}, kernels: {_kernels_in_use(args.kernels)}")
     print(f"{'robots':>6} {'mode':>8} {'env-steps/s':>12} {'agent-steps/s':>14} "
           f"{'real-time x':>12} {'env.step alone':>15} {'trivial env-steps/s':>20}")
     for n in args.robots:
         for mode in args.modes:
-            env = orchard_v0.parallel_env(args.preset, n_robots=n, action_mode=mode)
+            env = orchard_v0.parallel_env(args.preset, n_robots=n, action_mode=mode,
+                                          kernels=args.kernels)
             keys = list(env.observation_space(env.possible_agents[0]).spaces)
-            sps, rtf, env_only = time_env(env, args.steps, args.seed)
-            triv = time_trivial(n, keys, args.steps)
+            runs = [time_env(env, args.steps, args.seed) for _ in range(args.repeat)]
+            sps, rtf, env_only = max(runs)
+            triv = max(time_trivial(n, keys, args.steps) for _ in range(args.repeat))
             print(f"{n:>6} {mode:>8} {sps:>12,.0f} {sps * n:>14,.0f} {rtf:>12,.0f} "
                   f"{env_only:>15,.0f} {triv:>20,.0f}")
             env.close()

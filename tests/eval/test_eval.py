@@ -156,6 +156,23 @@ def test_cli_help_on_every_command():
     assert p.returncode == 0 and "robots" in p.stdout
 
 
+def test_bench_prints_its_tables(capsys):
+    from alliance_marl import bench
+
+    assert bench.main(["--robots", "2", "--modes", "task", "velocity", "--steps", "30",
+                       "--repeat", "1", "--kernels", "numpy", "--preset", "small"]) == 0
+    out = capsys.readouterr().out
+    assert "kernels: numpy" in out and "env.step alone" in out
+    rows = [line.split() for line in out.splitlines() if line.split()[:1] == ["2"]]
+    assert [r[1] for r in rows] == ["task", "velocity"]
+    assert all(float(r[2].replace(",", "")) > 0 for r in rows)
+    assert bench.main(["--alliance", "--robots", "2", "--steps", "30", "--repeat", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "best of 2" in out and out.count(" 2 ") >= 2
+    with pytest.raises(SystemExit):
+        bench.main(["--repeat", "0"])
+
+
 def test_cli_bad_input_is_a_clear_error():
     p = _cli("run", "--policy", "alliance", "--set", "n_robotz=3")
     assert p.returncode != 0 and "n_robotz" in p.stderr
