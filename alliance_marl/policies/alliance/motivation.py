@@ -227,9 +227,10 @@ class Motivation:
                     outcome = "gone"
                 elif not sf[a]:
                     outcome = "infeasible"
-                elif heard and dur > p.psi(key, t) + EPS_T:
+                elif heard and dur > (p.psi(key, t) if (psi := p.const_psi) is None
+                                      else psi) + EPS_T:
                     outcome = "acquiesced"
-                elif dur > p.lam(key, t) + EPS_T:
+                elif dur > (p.lam(key, t) if (lam := p.const_lam) is None else lam) + EPS_T:
                     outcome = "gave_up"
                 elif resets and self.options.reset_while_active and key in resets:
                     outcome = "reset"
