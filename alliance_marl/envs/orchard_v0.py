@@ -56,6 +56,13 @@ Episode end
 Metrics
     ``env.unwrapped.metrics()``: see :mod:`alliance_marl.envs.core.metrics`.
 
+Speed
+    ``kernels="auto"`` (the default) runs the kinematic motion step, the rays, the
+    task-mode navigator and the observation arrays as numba-compiled loops when numba
+    is installed (``pip install 'alliance_marl[fast]'``), else as numpy code;
+    ``"numba"`` / ``"numpy"`` force one. Trajectories are bit-identical either way
+    (:mod:`alliance_marl.envs.core.kernels`).
+
 Version history
     v0: initial release.
 """

@@ -87,6 +87,13 @@ Other accessors (``env.unwrapped``)
     baselines), ``task_times()``, ``slot_tasks(agent)``, ``work_state()``, ``world``
     (the core :class:`TimedWorld`, read only), ``config``.
 
+Speed
+    ``kernels="auto"`` (the default) builds the observation arrays with a
+    numba-compiled loop when numba is installed (``pip install
+    'alliance_marl[fast]'``), else with cached numpy code; ``"numba"`` / ``"numpy"``
+    force one. Trajectories are bit-identical either way
+    (:mod:`alliance_marl.envs.core.kernels`).
+
 Version history
     v0: initial release.
 """

@@ -1,4 +1,4 @@
-"""Kinematic numpy backend: unicycle integration with collision prevention.
+"""Kinematic backend: unicycle integration with collision prevention.
 
 Each step a robot's heading turns by ``ω·dt`` and it moves ``v·dt`` along the new
 heading. A move that would bring the robot closer than contact distance to a tree,
@@ -11,6 +11,11 @@ Trees sit on a lattice, so only the nearest tree can touch a robot, and the rays
 test a precomputed window of lattice trees around the robot's cell; pickers and
 robots are tested pairwise. Contact checks take the exact (slower) path only when
 some body is within contact distance.
+
+The motion step and the rays run as numpy array code or, with
+``OrchardConfig.kernels`` ``"numba"`` (or ``"auto"`` with numba installed), as the
+compiled loops of :mod:`alliance_marl.envs.core.kernels`; both give bit-identical
+results (:attr:`KinematicBackend.compiled` says which runs).
 """
 
 from __future__ import annotations

@@ -19,7 +19,9 @@ No gymnasium or pettingzoo here. :meth:`OrchardWorld.step` takes each robot's ta
 State lives in numpy arrays over robots ``(R,)`` and (robot, task) pairs. Rays,
 motion checks and the radio are vectorised; the per-robot updates (targets,
 arrivals, timers, phases, broadcasts) use scalar element access, which costs less
-than numpy's per-call overhead for teams of up to tens of robots.
+than numpy's per-call overhead for teams of up to tens of robots. The navigator,
+the motion step and the rays have compiled twins (``OrchardConfig.kernels``, see
+:mod:`alliance_marl.envs.core.kernels`) with bit-identical results.
 """
 
 from __future__ import annotations
