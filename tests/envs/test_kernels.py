@@ -103,12 +103,17 @@ def _trajectory_hash(kern: str, steps: int, seed: int, **kw) -> str:
         if not env.agents:
             obs, _ = env.reset()
         obs, rew, *_ = env.step(masked_random_actions(env, obs, rng))
-        for a in sorted(obs):
-            for key in sorted(obs[a]):
-                h.update(obs[a][key].tobytes())
-        h.update(np.array([rew[a] for a in sorted(rew)]).tobytes())
+        _digest(h, obs, rew)
     h.update(repr(sorted(env.unwrapped.metrics().items())).encode())
     return h.hexdigest()
+
+
+def _digest(h, obs: dict, rew: dict) -> None:
+    """Feed one step's observations and rewards, in agent and key order, to ``h``."""
+    for a in sorted(obs):
+        for key in sorted(obs[a]):
+            h.update(obs[a][key].tobytes())
+    h.update(np.array([rew[a] for a in sorted(rew)]).tobytes())
 
 
 @pytest.mark.parametrize("kw", [
@@ -131,10 +136,7 @@ def _timed_hash(kern: str, seed: int, preset: str, **kw) -> str:
     h = hashlib.sha256()
     while env.agents:
         obs, rew, *_ = env.step(pol.act(obs))
-        for a in sorted(obs):
-            for key in sorted(obs[a]):
-                h.update(obs[a][key].tobytes())
-        h.update(np.array([rew[a] for a in sorted(rew)]).tobytes())
+        _digest(h, obs, rew)
     h.update(repr(sorted(env.unwrapped.metrics().items())).encode())
     return h.hexdigest()
 

@@ -186,16 +186,10 @@ def proximity_py(pose, offsets, window, x0, y0, sx, sy, cmax, rmax, nc, tree_r2,
     return out
 
 
-def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_kind,
-               target_id, odometry, v_limit, work_over, capacity, threshold, known, n_pub,
-               amount, pickup, first_heard, t, base_xy, n_slots, n_targets, rcv, msgs,
-               inbox_size):
-    """The orchard's batch observation arrays (the compiled kernel's source; see
-    ``OrchardEnv._observe`` and ``observe.fill_inbox``): ``self (R, N_SELF)``, ``tasks
-    (R, S, N_TASK)``, ``bases (R, B, N_BASE)``, ``inbox (R, inbox_size, N_INBOX)``
-    float32, ``action_mask (R, n_targets)`` int8, the slot ids ``(R, S)`` (-1 empty)
-    and the number of deliveries that did not fit in an inbox."""
-    n, nb = pose.shape[0], base_xy.shape[0]
+def fill_inbox_py(rcv, msgs, n, inbox_size):
+    """Inboxes ``(R, inbox_size, N_INBOX)`` float32 from deliveries ``rcv (D,)``, ``msgs
+    (D, N_FIELDS)``: each robot keeps its first ``inbox_size``, in delivery order
+    (``observe.fill_inbox``); returns (inboxes, deliveries that did not fit)."""
     inbox = np.zeros((n, inbox_size, 7), dtype=np.float32)
     count = np.zeros(n, dtype=np.int64)
     dropped = 0
@@ -209,6 +203,24 @@ def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_
                 inbox[r, k, 1 + f] = msgs[d, f]
         else:
             dropped += 1
+    return inbox, dropped
+
+
+# kernels the others call: the compiled dispatcher once kernel() has built it
+_fill_inbox = fill_inbox_py
+
+
+def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_kind,
+               target_id, odometry, v_limit, work_over, capacity, threshold, known, n_pub,
+               amount, pickup, first_heard, t, base_xy, n_slots, n_targets, rcv, msgs,
+               inbox_size):
+    """The orchard's batch observation arrays (the compiled kernel's source; see
+    ``OrchardEnv._observe`` and ``observe.fill_inbox``): ``self (R, N_SELF)``, ``tasks
+    (R, S, N_TASK)``, ``bases (R, B, N_BASE)``, ``inbox (R, inbox_size, N_INBOX)``
+    float32, ``action_mask (R, n_targets)`` int8, the slot ids ``(R, S)`` (-1 empty)
+    and the number of deliveries that did not fit in an inbox."""
+    n, nb = pose.shape[0], base_xy.shape[0]
+    inbox, dropped = _fill_inbox(rcv, msgs, n, inbox_size)
     s = tmpl.copy()
     tasks = np.zeros((n, n_slots, 8), dtype=np.float32)
     bases = np.empty((n, nb, 3), dtype=np.float32)
@@ -392,19 +404,7 @@ def timed_observe_py(status, speed, target, active, known, n_pub, first_heard, w
                     if ok:
                         mask[i, 1 + q] = 1
                 q += 1
-    inbox = np.zeros((n, inbox_size, 7), dtype=np.float32)
-    count = np.zeros(n, dtype=np.int64)
-    dropped = 0
-    for d in range(rcv.shape[0]):
-        r = rcv[d]
-        q = count[r]
-        count[r] = q + 1
-        if q < inbox_size:
-            inbox[r, q, 0] = 1.0
-            for f in range(msgs.shape[1]):
-                inbox[r, q, 1 + f] = msgs[d, f]
-        else:
-            dropped += 1
+    inbox, dropped = _fill_inbox(rcv, msgs, n, inbox_size)
     return s, tasks, inbox, mask, ids, dropped
 
 
@@ -421,9 +421,13 @@ def kernel(name: str):
     if fn is None:
         import numba
 
+        if name in ("observe", "timed_observe"):  # compiled with the kernel they call
+            global _fill_inbox
+            _fill_inbox = kernel("fill_inbox")
+
         src = {"motion_step": motion_step_py, "proximity": proximity_py,
                "observe": observe_py, "navigate": navigate_py,
-               "timed_observe": timed_observe_py}[name]
+               "timed_observe": timed_observe_py, "fill_inbox": fill_inbox_py}[name]
         fn = numba.njit(cache=True, fastmath=False, nogil=True)(src)
         _compiled[name] = fn
     return fn
