@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from alliance_marl.envs.core import kernels
 from alliance_marl.envs.obs_layout import TARGET_BASE, TARGET_TASK
 
 ARC_THRESHOLD = 0.6  # [rad] heading error above which the robot arcs slowly
@@ -45,7 +46,9 @@ class Navigator:
 
     The per-robot routing is a short scalar computation, so it runs as a plain loop
     over the moving robots (numpy's per-call overhead would dominate on a handful of
-    robots); nothing in it is pairwise.
+    robots); nothing in it is pairwise. With ``compiled=True`` :meth:`command_targets`
+    runs the same loop as a numba kernel (``kernels.navigate_py``, bit-identical) and the
+    state (wait, avoid and overtake timers, turn side, last command) lives in arrays.
     """
 
     def __init__(self, layout, n: int, ray_offsets: np.ndarray, dt: float,
@@ -98,8 +101,6 @@ class Navigator:
         of a task target (stop radius ``stop_task``), the base ``base_xy[id]`` of a base
         target (``stop_base``)."""
         if self.compiled:
-            from alliance_marl.envs.core import kernels
-
             return kernels.kernel("navigate")(
                 xy, heading, target_kind, target_id, pickup, base_xy, stop_task, stop_base,
                 prox, v_max, w_max, moving, speed, self.wait, self.avoid_left,
