@@ -374,7 +374,7 @@ class OrchardConfig:
     max_time: float = 1800.0
     """Truncation time [s]."""
     physics: str = "kinematic"
-    """Physics backend: ``"kinematic"`` (numpy) or ``"bullet"``."""
+    """Physics backend: ``"kinematic"`` (unicycle kinematics) or ``"bullet"``."""
     kernels: str = "auto"
     """Implementation of the kinematic backend, the task-mode navigator and the
     observation arrays: ``"numba"`` (compiled loops, needs the ``fast`` extra),
