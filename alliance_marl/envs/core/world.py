@@ -427,6 +427,17 @@ class OrchardWorld:
         if len(rcv) == 0:
             return
         kind = msgs[:, rd.F_KIND]
+        if np.count_nonzero(kind):  # not only ACTIVATED (0): announcements or FINISHED
+            self._deliver_news(t, rcv, msgs, kind)
+        exp = self.cfg.radio.task_expiry
+        if math.isfinite(exp):
+            stale = self.known & (t - self.last_heard > exp)
+            self.known[stale] = False
+
+    def _deliver_news(self, t: float, rcv: np.ndarray, msgs: np.ndarray,
+                      kind: np.ndarray) -> None:
+        """Announcements make tasks known (and the end of work heard); FINISHED about a
+        collection makes it forgotten for good. Robot messages stay in the inbox."""
         ann = kind == rd.ANNOUNCE
         if ann.any():
             ar, aj = rcv[ann], msgs[ann, rd.F_TASK].astype(np.int64)
@@ -446,10 +457,6 @@ class OrchardWorld:
             fr, fj = rcv[fin], msgs[fin, rd.F_TASK].astype(np.int64)
             self.known[fr, fj] = False
             self.heard_done[fr, fj] = True
-        exp = self.cfg.radio.task_expiry
-        if math.isfinite(exp):
-            stale = self.known & (t - self.last_heard > exp)
-            self.known[stale] = False
 
     # ------------------------------------------------------------------ faults
     def _fault_step(self, t: float) -> None:
