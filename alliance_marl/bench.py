@@ -147,7 +147,7 @@ def _kernels_in_use(choice: str = "auto") -> str:
 
     if choice == "numpy":
         return "numpy"
-    return "numba" if kernels.AVAILABLE else "numpy (numba not installed)"
+    return "numba" if kernels.numba_usable() else "numpy (numba not installed or unusable)"
 
 
 def main(argv: list[str] | None = None) -> int:

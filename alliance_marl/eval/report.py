@@ -152,12 +152,12 @@ def _write_run_yaml(out: str, exps: Sequence[Experiment], jobs: list[dict[str, A
                 env = make_env(e.env_id, e.preset)
                 pol = make_team_policy(name, env, policy_kwargs=e.policy_kwargs.get(label))
                 policy_records[label] = _plain(pol.record())
-    from alliance_marl.envs.core.kernels import AVAILABLE
+    from alliance_marl.envs.core.kernels import numba_usable
 
     doc = {
         "package": "alliance_marl", "version": __version__, "wall_time_s": round(wall, 3),
         # what kernels="auto" ran (both give the same results)
-        "kernels_auto": "numba" if AVAILABLE else "numpy",
+        "kernels_auto": "numba" if numba_usable() else "numpy",
         "seeds": sorted({j["seed"] for j in jobs}),
         "experiments": [_plain(dataclasses.asdict(e)) for e in exps],
         "policies": policy_records, "configs": configs,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import sys
 
 import numpy as np
 import pytest
@@ -162,6 +163,16 @@ def test_kernels_option_is_validated(monkeypatch):
         OrchardConfig(kernels="numba")
     with pytest.raises(ConfigError, match="numba is not installed"):
         TimedTasksConfig(kernels="numba")
+    monkeypatch.setattr(kernels, "_usable", None)
     env = orchard_v0.parallel_env("small", kernels="auto")  # falls back to numpy
     assert not env.unwrapped._compiled and not env.unwrapped.world.backend.compiled
     assert not timed_tasks_v0.parallel_env("thesis-1", kernels="auto").unwrapped._compiled
+
+
+def test_auto_falls_back_when_numba_does_not_import(monkeypatch):
+    monkeypatch.setattr(kernels, "_usable", None)
+    monkeypatch.setitem(sys.modules, "numba", None)  # "import numba" raises ImportError
+    with pytest.warns(RuntimeWarning, match="numba is installed but does not import"):
+        env = orchard_v0.parallel_env("small", kernels="auto")
+    assert not env.unwrapped._compiled
+    assert not kernels.numba_usable()  # checked once

@@ -17,8 +17,9 @@ checks this on full rollouts and on fuzzed inputs. A platform whose numpy
 vectorises float64 ``sin``/``cos`` differently from its C library would make them
 differ by rounding, and that test would fail there.
 
-``OrchardConfig.kernels`` picks one: ``"auto"`` (numba when it is installed, the
-default), ``"numba"`` or ``"numpy"``. The kernels are compiled on first use and cached
+``OrchardConfig.kernels`` picks one: ``"auto"`` (numba when it is installed and
+imports, the default; a numba that fails to import gives a ``RuntimeWarning`` and the
+numpy code), ``"numba"`` or ``"numpy"``. The kernels are compiled on first use and cached
 on disk (numba's ``cache=True``), so later processes load them in milliseconds. The
 ``*_py`` functions are the kernels' source and also run uncompiled (slowly).
 """
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import warnings
 
 import numpy as np
 
@@ -408,10 +410,31 @@ def timed_observe_py(status, speed, target, active, known, n_pub, first_heard, w
     return s, tasks, inbox, mask, ids, dropped
 
 
+_usable: bool | None = None
+
+
+def numba_usable() -> bool:
+    """Whether numba is installed and imports (checked once per process). A numba that
+    is installed but fails to import (say, built for another numpy) makes
+    ``kernels="auto"`` fall back to the numpy code, with a ``RuntimeWarning``."""
+    global _usable
+    if _usable is None:
+        _usable = AVAILABLE
+        if AVAILABLE:
+            try:
+                import numba  # noqa: F401
+            except Exception as e:  # noqa: BLE001 - any import failure means "not usable"
+                warnings.warn(f"numba is installed but does not import ({e}); "
+                              "kernels='auto' uses the numpy code", RuntimeWarning,
+                              stacklevel=2)
+                _usable = False
+    return _usable
+
+
 def use_compiled(cfg) -> bool:
     """Whether ``cfg.kernels`` selects the compiled kernels."""
     choice = getattr(cfg, "kernels", "numpy")
-    return choice == "numba" or (choice == "auto" and AVAILABLE)
+    return choice == "numba" or (choice == "auto" and numba_usable())
 
 
 def kernel(name: str):
