@@ -1,13 +1,13 @@
-"""Compiled kernels of the orchard step (optional, needs ``numba``).
+"""Compiled kernels of the envs' steps (optional, needs ``numba``).
 
-Four pieces of the orchard's step have two implementations: numpy array code (or
-plain Python loops) and the loops below compiled by numba (``pip install
-'alliance_marl[fast]'``):
+These pieces have two implementations: numpy array code (or plain Python loops) and
+the loops below compiled by numba (``pip install 'alliance_marl[fast]'``):
 
 - the kinematic backend's motion step and proximity rays
   (:class:`~alliance_marl.envs.backends.kinematic.KinematicBackend`);
 - the task-mode Bug0 navigator (:class:`~alliance_marl.envs.core.navigation.Navigator`);
-- the batch observation arrays (``OrchardEnv._observe``).
+- the orchard's batch observation arrays (``OrchardEnv._observe``);
+- the timed-task env's observation arrays (``TimedTasksEnv._observe``).
 
 Both implementations apply the same IEEE operations in the same order (products and
 sums written out, not ``matmul``, whose BLAS kernel may fuse them; numba's
@@ -17,11 +17,12 @@ checks this on full rollouts and on fuzzed inputs. A platform whose numpy
 vectorises float64 ``sin``/``cos`` differently from its C library would make them
 differ by rounding, and that test would fail there.
 
-``OrchardConfig.kernels`` picks one: ``"auto"`` (numba when it is installed and
-imports, the default; a numba that fails to import gives a ``RuntimeWarning`` and the
-numpy code), ``"numba"`` or ``"numpy"``. The kernels are compiled on first use and cached
-on disk (numba's ``cache=True``), so later processes load them in milliseconds. The
-``*_py`` functions are the kernels' source and also run uncompiled (slowly).
+The ``kernels`` field of ``OrchardConfig`` and ``TimedTasksConfig`` picks one:
+``"auto"`` (numba when it is installed and imports, the default; a numba that fails
+to import gives a ``RuntimeWarning`` and the numpy code), ``"numba"`` or ``"numpy"``.
+The kernels are compiled on first use and cached on disk (numba's ``cache=True``), so
+later processes load them in milliseconds. The ``*_py`` functions are the kernels'
+source and also run uncompiled (slowly).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import warnings
 import numpy as np
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
-"""Whether numba can be imported (the kernels are compiled lazily on first use)."""
+"""Whether numba is installed (:func:`numba_usable` also checks that it imports)."""
 
 TWO_PI = 2 * np.pi
 PI = float(np.pi)
@@ -438,8 +439,9 @@ def use_compiled(cfg) -> bool:
 
 
 def kernel(name: str):
-    """The compiled kernel ``"motion_step"``, ``"proximity"``, ``"observe"`` or
-    ``"navigate"`` (compiled, or loaded from numba's cache, on first call)."""
+    """The compiled kernel ``"motion_step"``, ``"proximity"``, ``"navigate"``,
+    ``"observe"``, ``"timed_observe"`` or ``"fill_inbox"`` (compiled, or loaded from
+    numba's cache, on first call)."""
     fn = _compiled.get(name)
     if fn is None:
         import numba
