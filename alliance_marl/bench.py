@@ -72,7 +72,7 @@ def time_env(env, steps: int, seed: int = 0, policy=None) -> tuple[float, float,
     act = policy or _random_action_fn(env, rng)
     obs, _ = env.reset(seed=seed)
     for _ in range(WARMUP_STEPS):
-        obs, *_ = env.step(act(obs))
+        obs, *_ = env.step(act(obs)) if env.agents else env.reset()
     obs, _ = env.reset(seed=seed)
     dt = getattr(getattr(env.unwrapped, "config", None), "dt", 0.0)
     t_act = 0.0
@@ -106,7 +106,7 @@ def time_alliance(env, steps: int, seed: int = 0) -> tuple[float, float]:
     pol.reset(seed=seed)
     obs, _ = env.reset(seed=seed)
     for _ in range(WARMUP_STEPS):
-        obs, *_ = env.step(pol.act(obs))
+        obs, *_ = env.step(pol.act(obs)) if env.agents else env.reset()
     pol.reset(seed=seed)
     obs, _ = env.reset(seed=seed)
     t_pol = 0.0
