@@ -73,8 +73,15 @@ class KinematicBackend:
         self._false = np.zeros(n, dtype=bool)
         self.compiled = kk.use_compiled(cfg)
         """Whether the numba kernels run (:mod:`.kernels`); same results."""
+        # the compiled kernels' constant arguments
         x0, y0, sx, sy, cmax, rmax, nc = self._cell_consts
-        self._kargs_cell = (x0, y0, sx, sy, float(cmax), float(rmax), nc)
+        cell = (x0, y0, sx, sy, float(cmax), float(rmax), nc)
+        self._kargs_ray = (self._window, *cell, layout.tree_radius ** 2)
+        self._kargs_ray_tail = (cfg.picker_radius ** 2, self.r * self.r)
+        self._kargs_ray_end = (self.r, self.ray_range, float(layout.width),
+                               float(layout.height))
+        self._kargs_motion = (self.r, float(self._hi[0]), float(self._hi[1]),
+                              layout.tree_xy, *cell, self._lim_tree2)
 
     def reset(self, pose: np.ndarray, picker_xy: np.ndarray) -> None:
         self.pose = np.array(pose, dtype=np.float64)
@@ -118,9 +125,8 @@ class KinematicBackend:
              dt: float) -> MotionResult:
         if self.compiled:
             new, vo, wo, dist, rising = kk.kernel("motion_step")(
-                self.pose, v, w, present, float(dt), self.r, float(self._hi[0]),
-                float(self._hi[1]), self.lay.tree_xy, *self._kargs_cell, self._lim_tree2,
-                self.picker_xy, self._lim_pick2, self._lim_rob2, self._prev_hit)
+                self.pose, v, w, present, float(dt), *self._kargs_motion, self.picker_xy,
+                self._lim_pick2, self._lim_rob2, self._prev_hit)
             self.pose = new
             return MotionResult(vo, wo, dist, rising[0], rising[1], rising[2])
         p = self.pose
@@ -205,10 +211,8 @@ class KinematicBackend:
         p = self.pose
         if self.compiled:
             return kk.kernel("proximity")(
-                p, self.ray_offsets, self._window, *self._kargs_cell,
-                self.lay.tree_radius ** 2, self.picker_xy, self.cfg.picker_radius ** 2,
-                self.r * self.r, present, self.r, self.ray_range, float(self._size[0]),
-                float(self._size[1]))
+                p, self.ray_offsets, *self._kargs_ray, self.picker_xy, *self._kargs_ray_tail,
+                present, *self._kargs_ray_end)
         xy = p[:, :2]
         ang = p[:, 2:3] + self.ray_offsets  # (R, K)
         dirs = np.empty(ang.shape + (2,))
