@@ -128,6 +128,36 @@ def test_orchard_trajectories_identical(kw):
     assert _trajectory_hash("numba", 700, 5, **kw) == _trajectory_hash("numpy", 700, 5, **kw)
 
 
+def _orchard_alliance(kern: str, steps: int, seed: int, **kw) -> tuple[str, dict]:
+    env = orchard_v0.parallel_env("small", kernels=kern, **kw)
+    pol = AlliancePolicy.from_env(env)
+    pol.reset(seed=seed)
+    obs, _ = env.reset(seed=seed)
+    h = hashlib.sha256()
+    for _ in range(steps):
+        if not env.agents:
+            break
+        obs, rew, *_ = env.step(pol.act(obs))
+        _digest(h, obs, rew)
+    m = env.unwrapped.metrics()
+    h.update(repr(sorted(m.items())).encode())
+    return h.hexdigest(), m
+
+
+@pytest.mark.parametrize("kw", [
+    dict(n_robots=4, faults=[{"kind": "stall", "robot": 2, "at": 15.0, "duration": 10.0},
+                             {"kind": "slow", "robot": 0, "at": 5.0, "factor": 0.5},
+                             {"kind": "fail", "robot": 1, "at": 60.0}]),
+    dict(n_robots=3, action_mode="velocity"),
+], ids=["task-stall-slow-fail", "velocity"])
+def test_orchard_alliance_trajectories_identical(kw):
+    """Loads, unloads, timers paused by a stall, a slowed robot and a failure (the fused
+    drive kernel's completion hand-back) give the same trajectory on both paths."""
+    (h_nb, m), (h_np, _) = (_orchard_alliance(k, 2500, 3, **kw) for k in ("numba", "numpy"))
+    assert m["tasks_completed"] >= 2 and m["apples_delivered"] > 0
+    assert h_nb == h_np
+
+
 def _timed_hash(kern: str, seed: int, preset: str, **kw) -> str:
     env = timed_tasks_v0.parallel_env(preset, kernels=kern, **kw)
     assert env.unwrapped._compiled == (kern == "numba")

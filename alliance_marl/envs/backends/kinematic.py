@@ -82,6 +82,9 @@ class KinematicBackend:
                                float(layout.height))
         self._kargs_motion = (self.r, float(self._hi[0]), float(self._hi[1]),
                               layout.tree_xy, *cell, self._lim_tree2)
+        self.kernel_motion = (*self._kargs_motion, self._lim_pick2, self._lim_rob2)
+        """The motion kernel's constants (``motion_step_py``'s ``lo`` to ``lim_tree2``,
+        then ``lim_pick2``, ``lim_rob2``), for callers that run it inside their own."""
 
     def reset(self, pose: np.ndarray, picker_xy: np.ndarray) -> None:
         self.pose = np.array(pose, dtype=np.float64)
@@ -102,6 +105,12 @@ class KinematicBackend:
             self._cen = np.zeros((self.n, n_win + n_pk + self.n, 2))
             self._win_cells: list[int] | None = None  # cells whose trees are in _cen
         self._cen[:, n_win:n_win + n_pk] = self.picker_xy
+
+    @property
+    def prev_hit(self) -> np.ndarray:
+        """(3, R) bool: the collision classes blocked on the last step (updated in place
+        by the compiled motion kernel)."""
+        return self._prev_hit
 
     def place(self, robot: int, pose: np.ndarray) -> None:
         self.pose[robot] = pose

@@ -76,6 +76,13 @@ class Faults:
         return self.status == STATUS_ACTIVE
 
     @property
+    def present(self) -> np.ndarray:
+        """(R,) bool: deployed (failed robots included: they stay in the field)."""
+        if not self.any_fault:
+            return self._all
+        return self.status != STATUS_NOT_DEPLOYED
+
+    @property
     def can_move(self) -> np.ndarray:
         return self.active
 

@@ -6,6 +6,10 @@ the loops below compiled by numba (``pip install 'alliance_marl[fast]'``):
 - the kinematic backend's motion step and proximity rays
   (:class:`~alliance_marl.envs.backends.kinematic.KinematicBackend`);
 - the task-mode Bug0 navigator (:class:`~alliance_marl.envs.core.navigation.Navigator`);
+- steps 3 to 6 of the orchard step with the kinematic backend, as one kernel that calls
+  the navigator and the motion step (targets, commands, motion, collision counts,
+  arrivals, loading / unloading timers, phases; ``OrchardWorld._drive``); a step on
+  which a timer runs out hands the completions back to the Python code;
 - the orchard's batch observation arrays (``OrchardEnv._observe``);
 - the timed-task env's observation arrays (``TimedTasksEnv._observe``).
 
@@ -32,6 +36,20 @@ import math
 import warnings
 
 import numpy as np
+
+from alliance_marl.envs.core.tasks import LOADING as TASK_LOADING
+from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
+from alliance_marl.envs.obs_layout import (
+    PHASE_AT_BASE,
+    PHASE_COLLECTING,
+    PHASE_INITIAL,
+    PHASE_LOADING,
+    PHASE_RETURNING,
+    PHASE_UNLOADING,
+    TARGET_BASE,
+    TARGET_NONE,
+    TARGET_TASK,
+)
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed (:func:`numba_usable` also checks that it imports)."""
@@ -368,6 +386,152 @@ def navigate_py(xy, heading, tkind, tid, pickup, base_xy, stop_task, stop_base, 
     return v_out, w_out
 
 
+_motion_step = motion_step_py
+_navigate = navigate_py
+
+
+def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sensed, prox,
+                   pose, picker_xy, robot_hits, t, phase, tkind, tid_arr, load, capacity,
+                   busy_left, busy_task, load_time, unload_time, known, v_max0, w_max0,
+                   speed_factor, pickup, base_xy, stop_task, stop_base, v_ach, w_ach, odometry,
+                   collisions, deployed_time, idle_time, nav, dt, motion, prev_hit, task_state,
+                   task_amount, task_loader, task_t_load, r2_task, r2_base, base_radius, free,
+                   phase_before, starts, done):
+    """Steps 3 to 6 of ``OrchardWorld.step`` and its bookkeeping, for the kinematic
+    backend (the compiled kernel's source; ``OrchardWorld._drive_compiled`` calls it):
+    targets, the navigator (or the twist), the motion step, collision counts,
+    arrivals, the loading / unloading timers, phases and deployed / idle time, in the
+    same order and with the same operations as the Python code.
+
+    Updates the world's arrays in place. Writes ``free``, ``phase_before``, the loads
+    started ``starts (R, 2)`` (robot, task) and the robots whose timer ran out
+    ``done (R,)``; returns ``(new_pose, invalid, hits, n_starts, n_done)``. With
+    ``n_done > 0`` the completions, the phase update and the bookkeeping are left to
+    the caller (they call the radio and the task table).
+    """
+    n = phase.shape[0]
+    invalid = 0
+    for r in range(n):
+        ph = phase[r]
+        phase_before[r] = ph
+        free[r] = False
+        if ph == PHASE_LOADING or ph == PHASE_UNLOADING:
+            continue
+        if not active[r]:
+            tkind[r], tid_arr[r] = TARGET_NONE, -1
+            continue
+        free[r] = True
+        if not valid[r]:
+            invalid += 1
+            tkind[r], tid_arr[r] = TARGET_NONE, -1
+        else:
+            k = kind[r]
+            tkind[r] = k
+            tid_arr[r] = -1 if k == TARGET_NONE else tid[r]
+    moving = np.zeros(n, dtype=np.bool_)
+    any_moving = False
+    for r in range(n):
+        moving[r] = free[r] and (use_twist or tkind[r] != TARGET_NONE)
+        any_moving = any_moving or moving[r]
+    v = np.zeros(n)
+    w = np.zeros(n)
+    if any_moving:
+        vmax = v_max0 * speed_factor
+        wmax = w_max0 * speed_factor
+        if use_twist:
+            for r in range(n):
+                if moving[r]:
+                    v[r] = min(max(twist[r, 0], -1.0), 1.0) * vmax[r]
+                    w[r] = min(max(twist[r, 1], -1.0), 1.0) * wmax[r]
+        else:
+            vv, ww = _navigate(sensed[:, :2], sensed[:, 2], tkind, tid_arr, pickup, base_xy,
+                               stop_task, stop_base, prox, vmax, wmax, moving, v_ach, nav[0],
+                               nav[1], nav[2], nav[3], nav[4], nav[5], nav[6], nav[7], nav[8],
+                               nav[9], nav[10], nav[11], nav[12], nav[13], nav[14], nav[15],
+                               nav[16])
+            for r in range(n):
+                if moving[r]:
+                    v[r], w[r] = vv[r], ww[r]
+    new, vo, wo, dist, rising = _motion_step(
+        pose, v, w, present, dt, motion[0], motion[1], motion[2], motion[3], motion[4],
+        motion[5], motion[6], motion[7], motion[8], motion[9], motion[10], motion[11],
+        picker_xy, motion[12], motion[13], prev_hit)
+    hits = 0
+    for r in range(n):
+        v_ach[r], w_ach[r] = vo[r], wo[r]
+        odometry[r] += dist[r]
+        c = 0
+        for h in range(3):
+            if rising[h, r]:
+                collisions[h, r] += 1
+                c += 1
+        robot_hits[r] += c
+        hits += c
+    # arrivals (OrchardWorld._arrivals)
+    n_starts = 0
+    for r in range(n):
+        kd = tkind[r]
+        if kd == TARGET_NONE or not free[r]:
+            continue
+        j = tid_arr[r]
+        x, y = new[r, 0], new[r, 1]
+        if kd == TARGET_TASK:
+            dx, dy = x - pickup[j, 0], y - pickup[j, 1]
+            if dx * dx + dy * dy > r2_task:
+                continue
+            if task_state[j] != TASK_WAITING:
+                known[r, j] = False
+                tkind[r], tid_arr[r] = TARGET_NONE, -1
+                continue
+            if capacity[r] - load[r] < task_amount[j]:
+                continue
+            task_state[j] = TASK_LOADING
+            task_loader[j] = r
+            task_t_load[j] = t
+            starts[n_starts, 0], starts[n_starts, 1] = r, j
+            n_starts += 1
+            phase[r] = PHASE_LOADING
+            busy_left[r] = load_time[r]
+            busy_task[r] = j
+        elif load[r] > 0:
+            dx, dy = x - base_xy[j, 0], y - base_xy[j, 1]
+            if dx * dx + dy * dy <= r2_base:
+                phase[r] = PHASE_UNLOADING
+                busy_left[r] = unload_time[r]
+                busy_task[r] = j
+    # timers (OrchardWorld._busy_timers up to the completions)
+    n_done = 0
+    for r in range(n):
+        ph = phase[r]
+        if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and active[r]:
+            b = busy_left[r] - dt
+            busy_left[r] = b
+            if b <= 1e-9:
+                done[n_done] = r
+                n_done += 1
+    if n_done:
+        return new, invalid, hits, n_starts, n_done
+    # phases (OrchardWorld._phase_update) and bookkeeping
+    for r in range(n):
+        if not free[r] or phase[r] != phase_before[r]:
+            continue
+        kd = tkind[r]
+        if kd == TARGET_TASK:
+            phase[r] = PHASE_COLLECTING
+        elif kd == TARGET_BASE:
+            j = tid_arr[r]
+            d = math.hypot(new[r, 0] - base_xy[j, 0], new[r, 1] - base_xy[j, 1])
+            phase[r] = PHASE_AT_BASE if d <= base_radius else PHASE_RETURNING
+        else:
+            phase[r] = PHASE_INITIAL
+    for r in range(n):
+        if dep[r]:
+            deployed_time[r] += dt
+            if tkind[r] == TARGET_NONE:
+                idle_time[r] += dt
+    return new, invalid, hits, n_starts, n_done
+
+
 def timed_observe_py(status, speed, target, active, known, n_pub, first_heard, work_units,
                      dt, t, k_next, thesis, k0, first, period, b1_start, gaps, n_slots, rcv,
                      msgs, inbox_size):
@@ -440,19 +604,22 @@ def use_compiled(cfg) -> bool:
 
 def kernel(name: str):
     """The compiled kernel ``"motion_step"``, ``"proximity"``, ``"navigate"``,
-    ``"observe"``, ``"timed_observe"`` or ``"fill_inbox"`` (compiled, or loaded from
-    numba's cache, on first call)."""
+    ``"world_drive"``, ``"observe"``, ``"timed_observe"`` or ``"fill_inbox"`` (compiled,
+    or loaded from numba's cache, on first call)."""
     fn = _compiled.get(name)
     if fn is None:
         import numba
 
-        if name in ("observe", "timed_observe"):  # compiled with the kernel they call
-            global _fill_inbox
+        global _fill_inbox, _motion_step, _navigate
+        if name in ("observe", "timed_observe"):  # compiled with the kernels they call
             _fill_inbox = kernel("fill_inbox")
+        if name == "world_drive":
+            _motion_step, _navigate = kernel("motion_step"), kernel("navigate")
 
         src = {"motion_step": motion_step_py, "proximity": proximity_py,
                "observe": observe_py, "navigate": navigate_py,
-               "timed_observe": timed_observe_py, "fill_inbox": fill_inbox_py}[name]
+               "timed_observe": timed_observe_py, "fill_inbox": fill_inbox_py,
+               "world_drive": world_drive_py}[name]
         fn = numba.njit(cache=True, fastmath=False, nogil=True)(src)
         _compiled[name] = fn
     return fn

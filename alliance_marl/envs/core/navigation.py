@@ -85,6 +85,9 @@ class Navigator:
             self.wait, self.avoid_left, self.overtake_left, self.cmd_v = (
                 np.zeros(n) for _ in range(4))
             self.turn = np.ones(n)
+            self.kernel_state = (self.wait, self.avoid_left, self.overtake_left, self.turn,
+                                 self.cmd_v, *self._idx, *self._lay_args, self._consts)
+            """The kernel's arguments after the commanded speeds (``navigate_py``)."""
             return
         self.wait = [0.0] * n
         self.avoid_left = [0.0] * n

@@ -21,7 +21,9 @@ motion checks and the radio are vectorised; the per-robot updates (targets,
 arrivals, timers, phases, broadcasts) use scalar element access, which costs less
 than numpy's per-call overhead for teams of up to tens of robots. The navigator,
 the motion step and the rays have compiled twins (``OrchardConfig.kernels``, see
-:mod:`alliance_marl.envs.core.kernels`) with bit-identical results.
+:mod:`alliance_marl.envs.core.kernels`) with bit-identical results; with the kinematic
+backend, steps 3 to 6 then run as one compiled kernel (:meth:`OrchardWorld._drive`
+is its Python source of truth).
 """
 
 from __future__ import annotations
@@ -80,6 +82,13 @@ class OrchardWorld:
         self.stop_base = np.full(n, 0.5 * cfg.base_radius)
         self.nav = Navigator(self.layout, n, self.ray_offsets, cfg.dt,
                              compiled=kernels.use_compiled(cfg))
+        # the kinematic backend's compiled kernels: steps 3 to 6 run as one kernel
+        self._fused = bool(getattr(self.backend, "compiled", False)) and self.nav.compiled
+        self._no_twist = np.zeros((n, 2))
+        self._free = np.zeros(n, dtype=bool)
+        self._phase_before = np.zeros(n, dtype=np.int64)
+        self._starts = np.zeros((n, 2), dtype=np.int64)
+        self._done = np.zeros(n, dtype=np.int64)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -130,6 +139,18 @@ class OrchardWorld:
         self.step_events: dict[str, float] = {}
         self.fault_records: list = []
         self._eow_sent = False
+        if self._fused:  # the drive kernel's arguments that are the same all episode
+            be, tasks, cfg = self.backend, self.tasks, self.cfg
+            self._drive_args = (
+                self.phase, self.target_kind, self.target_id, self.load, self.capacity,
+                self.busy_left, self.busy_task, self.load_time, self.unload_time, self.known,
+                self.v_max0, self.w_max0, self.faults.speed_factor, tasks.pickup,
+                self.layout.base_xy, self.stop_task, self.stop_base, self.v_ach, self.w_ach,
+                self.odometry, self.collisions, self.deployed_time, self.idle_time,
+                self.nav.kernel_state, cfg.dt, be.kernel_motion, be.prev_hit, tasks.state,
+                tasks.amount, tasks.loader, tasks.t_load_start, cfg.pickup_radius ** 2,
+                cfg.base_radius ** 2, cfg.base_radius, self._free, self._phase_before,
+                self._starts, self._done)
 
     def _start_poses(self) -> np.ndarray:
         """Configured poses, or free grid cells nearest to the first base (facing +x)."""
@@ -162,7 +183,7 @@ class OrchardWorld:
     @property
     def present(self) -> np.ndarray:
         """(R,) bool: physically in the field (deployed; failed robots stay as obstacles)."""
-        return self.faults.status != 0
+        return self.faults.present
 
     def sensed_pose(self) -> np.ndarray:
         p = self.backend.pose.copy()
@@ -192,6 +213,21 @@ class OrchardWorld:
         self._fault_step(t)
         self._publish(t)
 
+        if self._fused:
+            self._drive_compiled(t, dt, kind, tid, twist, valid, pose, prox)
+        else:
+            self._drive(t, dt, kind, tid, twist, valid, pose, prox)
+        ev["picker_wait"] = (self.tasks.n - self.tasks.n_completed) * dt  # baskets waiting
+
+        self._broadcast(t)
+        self._deliver(t)
+        return ev
+
+    def _drive(self, t: float, dt: float, kind: Sequence[int], tid: Sequence[int],
+               twist: np.ndarray | None, valid: Sequence[bool], pose: np.ndarray,
+               prox: np.ndarray) -> None:
+        """Steps 3 to 6 (module docstring) and the deployed / idle bookkeeping."""
+        ev, per_robot_ev = self.step_events, self.per_robot_events
         # ---- targets: busy robots keep theirs, robots that cannot act have none, free
         # robots take the chosen one (none if it was masked out)
         active, phase = self.faults.active.tolist(), self.phase.tolist()
@@ -244,10 +280,12 @@ class OrchardWorld:
         # ---- arrivals, loading and unloading
         phase_before = self.phase.tolist()
         self._arrivals(t, free)
-        self._busy_timers(t, dt)
+        self._complete(t, self._busy_timers(dt))
         self._phase_update(free, phase_before)
 
-        # ---- bookkeeping
+        self._bookkeeping(dt)
+
+    def _bookkeeping(self, dt: float) -> None:
         dep = (self.present & ~self.faults.failed).tolist() if self.faults.any_fault else None
         dep_t, idle_t = self.deployed_time, self.idle_time
         for r, kd in enumerate(self.target_kind.tolist()):
@@ -255,11 +293,31 @@ class OrchardWorld:
                 dep_t[r] += dt
                 if kd == TARGET_NONE:
                     idle_t[r] += dt
-        ev["picker_wait"] = (self.tasks.n - self.tasks.n_completed) * dt  # baskets waiting
 
-        self._broadcast(t)
-        self._deliver(t)
-        return ev
+    def _drive_compiled(self, t: float, dt: float, kind: Sequence[int], tid: Sequence[int],
+                        twist: np.ndarray | None, valid: Sequence[bool], pose: np.ndarray,
+                        prox: np.ndarray) -> None:
+        """:meth:`_drive` as one compiled kernel (``kernels.world_drive_py``; kinematic
+        backend): same operations, same order. Completions (rare) return to Python."""
+        be, f = self.backend, self.faults
+        use_twist = twist is not None
+        present = self.present
+        new, invalid, hits, n_starts, n_done = kernels.kernel("world_drive")(
+            np.array(kind, dtype=np.int64), np.array(tid, dtype=np.int64),
+            np.array(valid, dtype=np.bool_), twist if use_twist else self._no_twist, use_twist,
+            f.active, present, (present & ~f.failed) if f.any_fault else present, pose, prox,
+            be.pose, be.picker_xy, self.per_robot_events[2], t, *self._drive_args)
+        be.pose = new
+        self.invalid_actions += invalid
+        if hits:
+            self.step_events["collision"] += float(hits)
+        if n_starts:
+            for j in self._starts[:n_starts, 1].tolist():
+                self.taken.setdefault(j, t)
+        if n_done:
+            self._complete(t, self._done[:n_done].tolist())
+            self._phase_update(self._free, self._phase_before.tolist())
+            self._bookkeeping(dt)
 
     def _arrivals(self, t: float, free: np.ndarray) -> None:
         """Free robots at their target start loading (a waiting basket that fits) or
@@ -299,10 +357,11 @@ class OrchardWorld:
                     self.busy_left[r] = self.unload_time[r]
                     self.busy_task[r] = j
 
-    def _busy_timers(self, t: float, dt: float) -> None:
+    def _busy_timers(self, dt: float) -> list[int]:
+        """Run the loading / unloading timers; returns the robots whose timer ran out."""
         phase = self.phase.tolist()
         if PHASE_LOADING not in phase and PHASE_UNLOADING not in phase:
-            return
+            return []
         active, left = self.faults.active.tolist(), self.busy_left
         done = []
         for r, ph in enumerate(phase):
@@ -311,6 +370,10 @@ class OrchardWorld:
                 left[r] = b
                 if b <= 1e-9:
                     done.append(r)
+        return done
+
+    def _complete(self, t: float, done: list[int]) -> None:
+        """Finish the loads and unloads of robots ``done`` (in robot order)."""
         for r in done:
             j = int(self.busy_task[r])
             if self.phase[r] == PHASE_LOADING:
