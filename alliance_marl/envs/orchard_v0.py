@@ -140,6 +140,7 @@ class OrchardEnv(ParallelEnv):
         self._obs_space, self._act_space = obs_space, act_space
         w = cfg.reward
         self._w = np.array([w.task_completed, w.apples_delivered, w.picker_wait, w.collision])
+        self._wl = self._w.tolist()
         self._renderer = None
         self._rng: np.random.Generator | None = None
         tmpl = np.zeros((n, L.N_SELF), dtype=np.float32)
@@ -207,14 +208,14 @@ class OrchardEnv(ParallelEnv):
             valid[i] = ok
         terms = wd.step(kind, tid, twist, valid, self._pose, self._prox)
         obs = self._observe()
-        tv = np.array([terms["task_completed"], terms["apples_delivered"],
-                       terms["picker_wait"], terms["collision"]])
-        team = float(tv @ self._w)
+        w0, w1, w2, w3 = self._wl  # the weighted sum written out, in term order
+        team = float(terms["task_completed"] * w0 + terms["apples_delivered"] * w1
+                     + terms["picker_wait"] * w2 + terms["collision"] * w3)
         if self.config.reward.shared:
             rewards = dict.fromkeys(self.agents, team)
         else:
             pr = wd.per_robot_events
-            shared_part = float(tv[2] * self._w[2]) / n
+            shared_part = float(terms["picker_wait"] * w2) / n
             ind = pr[0] * self._w[0] + pr[1] * self._w[1] + pr[2] * self._w[3] + shared_part
             rewards = {a: float(ind[i]) for a, i in index.items()}
         done = wd.finished
