@@ -164,7 +164,9 @@ class Navigator:
         for i in movers:
             x, y = xy_l[i]
             gx, gy = goal_l[i]
-            goal_dist = math.hypot(gx - x, gy - y)
+            # the C library's hypot, as in the compiled kernel (CPython's math.hypot
+            # rounds differently in about 1 case in 200)
+            goal_dist = float(np.hypot(gx - x, gy - y))
             if goal_dist <= stop_l[i]:
                 self.wait[i] = 0.0
                 self.cmd_v[i] = 0.0

@@ -417,7 +417,8 @@ class OrchardWorld:
                 phase[r] = PHASE_COLLECTING
             elif kd == TARGET_BASE:
                 j = ids[r]
-                d = math.hypot(xy.item(r, 0) - bases.item(j, 0), xy.item(r, 1) - bases.item(j, 1))
+                d = float(np.hypot(xy.item(r, 0) - bases.item(j, 0),  # C hypot, as compiled
+                                   xy.item(r, 1) - bases.item(j, 1)))
                 phase[r] = PHASE_AT_BASE if d <= rad else PHASE_RETURNING
             else:
                 phase[r] = PHASE_INITIAL
