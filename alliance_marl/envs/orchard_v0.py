@@ -281,12 +281,7 @@ class OrchardEnv(ParallelEnv):
         if any(can_ret):
             mask[:, 1 + self.n_slots:] = np.array(can_ret)[:, None]
         self._mask = mask
-        tarr = np.array([t], dtype=np.float32)
-        prox32 = prox.astype(np.float32)
-        return {a: {"self": s[i], "proximity": prox32[i], "tasks": tasks[i],
-                    "bases": bases[i], "inbox": inbox[i], "time": tarr,
-                    "action_mask": mask[i]}
-                for i, a in enumerate(self.possible_agents)}
+        return self._pack(s, prox, tasks, bases, inbox, mask, t)
 
     def _observe_compiled(self, wd, pose, prox, t, st) -> dict[str, dict[str, np.ndarray]]:
         """:meth:`_observe` with the compiled kernel (bit-identical arrays)."""
@@ -299,6 +294,11 @@ class OrchardEnv(ParallelEnv):
             self.n_targets, wd.inbox_rcv, wd.inbox_msgs, self.config.radio.inbox_size)
         self._mask = mask
         wd.dropped_inbox += dropped
+        return self._pack(s, prox, tasks, bases, inbox, mask, t)
+
+    def _pack(self, s, prox, tasks, bases, inbox, mask,
+              t: float) -> dict[str, dict[str, np.ndarray]]:
+        """Per-agent observation dicts: row ``i`` of each batch array for agent ``i``."""
         tarr = np.array([t], dtype=np.float32)
         prox32 = prox.astype(np.float32)
         return {a: {"self": s[i], "proximity": prox32[i], "tasks": tasks[i],

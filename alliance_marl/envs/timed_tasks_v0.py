@@ -268,10 +268,7 @@ class TimedTasksEnv(ParallelEnv):
             wd.dropped_inbox += dropped
         else:
             inbox = np.zeros((n, self.config.radio.inbox_size, L.N_INBOX), dtype=np.float32)
-        tarr = np.array([t], dtype=np.float32)
-        return {a: {"self": s[i], "tasks": tasks[i], "inbox": inbox[i], "time": tarr,
-                    "action_mask": mask[i]}
-                for i, a in enumerate(self.possible_agents)}
+        return self._pack(s, tasks, inbox, mask, t)
 
     def _observe_compiled(self, wd) -> dict[str, dict[str, np.ndarray]]:
         """:meth:`_observe` with the compiled kernel (bit-identical arrays, no caches)."""
@@ -284,7 +281,11 @@ class TimedTasksEnv(ParallelEnv):
             cfg.radio.inbox_size)
         self._mask = mask
         wd.dropped_inbox += dropped
-        tarr = np.array([wd.t], dtype=np.float32)
+        return self._pack(s, tasks, inbox, mask, wd.t)
+
+    def _pack(self, s, tasks, inbox, mask, t: float) -> dict[str, dict[str, np.ndarray]]:
+        """Per-agent observation dicts: row ``i`` of each batch array for agent ``i``."""
+        tarr = np.array([t], dtype=np.float32)
         return {a: {"self": s[i], "tasks": tasks[i], "inbox": inbox[i], "time": tarr,
                     "action_mask": mask[i]}
                 for i, a in enumerate(self.possible_agents)}

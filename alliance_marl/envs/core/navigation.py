@@ -106,9 +106,7 @@ class Navigator:
         if self.compiled:
             return kernels.kernel("navigate")(
                 xy, heading, target_kind, target_id, pickup, base_xy, stop_task, stop_base,
-                prox, v_max, w_max, moving, speed, self.wait, self.avoid_left,
-                self.overtake_left, self.turn, self.cmd_v, *self._idx, *self._lay_args,
-                self._consts)
+                prox, v_max, w_max, moving, speed, *self.kernel_state)
         goal = xy.tolist()
         stop = [0.0] * len(goal)
         for r, (kd, j) in enumerate(zip(target_kind.tolist(), target_id.tolist(),

@@ -99,8 +99,8 @@ class Radio:
         # per-node sequence numbers; several messages from one node in one step get
         # consecutive ones, in message order
         counter, n_ann = self.seq, 0
-        snd, tid = _as_list(sender, m), _as_list(task_id, m)
-        typ, knd = _as_list(task_type, m), _as_list(kind, m)
+        snd, tid = as_list(sender, m), as_list(task_id, m)
+        typ, knd = as_list(task_type, m), as_list(kind, m)
         rows = []
         for i, s in enumerate(snd):
             q = counter.item(s)
@@ -234,7 +234,7 @@ class Radio:
         return rcv, msgs
 
 
-def _as_list(x, m: int) -> list:
+def as_list(x, m: int) -> list:
     """``x`` (array, sequence, or one scalar for all ``m``) as a list."""
     if isinstance(x, np.ndarray):
         return x.tolist()

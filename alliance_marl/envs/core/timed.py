@@ -344,9 +344,8 @@ class TimedWorld:
         else:
             snd, task, kind = [], [], []
             for s, j, kd in out:
-                s = s.tolist() if isinstance(s, np.ndarray) else s
-                snd.extend(s)
-                task.extend(j.tolist() if isinstance(j, np.ndarray) else j)
+                snd.extend(rd.as_list(s, 0))
+                task.extend(rd.as_list(j, 0))
                 kind.extend([kd] * len(s))
         radio = self.radio
         xy = self.node_xy[snd] if radio.needs_positions else None
