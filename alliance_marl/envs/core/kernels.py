@@ -60,6 +60,20 @@ PI = float(np.pi)
 _compiled: dict[str, object] = {}
 
 
+def contact_py(cx, cy, x, y, px, py, lim2):
+    """Whether moving from ``(x, y)`` to ``(cx, cy)`` ends within contact distance
+    (squared: ``lim2``) of the body at ``(px, py)`` and closer to it than before."""
+    dx, dy = cx - px, cy - py
+    dn2 = dx * dx + dy * dy
+    if dn2 >= lim2:
+        return False
+    ox, oy = x - px, y - py
+    return dn2 < ox * ox + oy * oy
+
+
+_contact = contact_py  # the compiled dispatcher once kernel() has built it
+
+
 def motion_step_py(pose, v, w, present, dt, lo, hi_x, hi_y, tree_xy, x0, y0, sx, sy,
                    cmax, rmax, nc, lim_tree2, picker_xy, lim_pick2, lim_rob2, prev_hit):
     """One motion step (the compiled kernel's source; see ``KinematicBackend.step``).
@@ -94,22 +108,12 @@ def motion_step_py(pose, v, w, present, dt, lo, hi_x, hi_y, tree_xy, x0, y0, sx,
                 col = min(max(np.rint((cx - x0) / sx), 0.0), cmax)
                 row = min(max(np.rint((cy - y0) / sy), 0.0), rmax)
                 cell = int(row) * nc + int(col)
-                tx, ty = tree_xy[cell, 0], tree_xy[cell, 1]
-                dx, dy = cx - tx, cy - ty
-                dn2 = dx * dx + dy * dy
-                if dn2 < lim_tree2:
-                    ox, oy = x - tx, y - ty
-                    if dn2 < ox * ox + oy * oy:
-                        hit[0, i] = True
+                hit[0, i] = _contact(cx, cy, x, y, tree_xy[cell, 0], tree_xy[cell, 1],
+                                     lim_tree2)
                 for p in range(n_pk):
-                    px, py = picker_xy[p, 0], picker_xy[p, 1]
-                    dx, dy = cx - px, cy - py
-                    dn2 = dx * dx + dy * dy
-                    if dn2 < lim_pick2:
-                        ox, oy = x - px, y - py
-                        if dn2 < ox * ox + oy * oy:
-                            hit[2, i] = True
-                            break
+                    if _contact(cx, cy, x, y, picker_xy[p, 0], picker_xy[p, 1], lim_pick2):
+                        hit[2, i] = True
+                        break
                 blocked[i] = edge or hit[0, i] or hit[2, i]
     # robots: fixpoint over simultaneous moves (blocking one changes its final position)
     if n > 1:
@@ -131,14 +135,10 @@ def motion_step_py(pose, v, w, present, dt, lo, hi_x, hi_y, tree_xy, x0, y0, sx,
                 for j in range(n):
                     if j == i or not present[j]:
                         continue
-                    dx, dy = cx - fin[j, 0], cy - fin[j, 1]
-                    dn2 = dx * dx + dy * dy
-                    if dn2 < lim_rob2:
-                        ox, oy = x - fin[j, 0], y - fin[j, 1]
-                        if dn2 < ox * ox + oy * oy:
-                            clash[i] = True
-                            any_clash = True
-                            break
+                    if _contact(cx, cy, x, y, fin[j, 0], fin[j, 1], lim_rob2):
+                        clash[i] = True
+                        any_clash = True
+                        break
             if not any_clash:
                 break
             for i in range(n):
@@ -604,22 +604,24 @@ def use_compiled(cfg) -> bool:
 
 def kernel(name: str):
     """The compiled kernel ``"motion_step"``, ``"proximity"``, ``"navigate"``,
-    ``"world_drive"``, ``"observe"``, ``"timed_observe"`` or ``"fill_inbox"`` (compiled,
-    or loaded from numba's cache, on first call)."""
+    ``"world_drive"``, ``"observe"``, ``"timed_observe"``, ``"fill_inbox"`` or
+    ``"contact"`` (compiled, or loaded from numba's cache, on first call)."""
     fn = _compiled.get(name)
     if fn is None:
         import numba
 
-        global _fill_inbox, _motion_step, _navigate
+        global _fill_inbox, _motion_step, _navigate, _contact
         if name in ("observe", "timed_observe"):  # compiled with the kernels they call
             _fill_inbox = kernel("fill_inbox")
+        if name == "motion_step":
+            _contact = kernel("contact")
         if name == "world_drive":
             _motion_step, _navigate = kernel("motion_step"), kernel("navigate")
 
         src = {"motion_step": motion_step_py, "proximity": proximity_py,
                "observe": observe_py, "navigate": navigate_py,
                "timed_observe": timed_observe_py, "fill_inbox": fill_inbox_py,
-               "world_drive": world_drive_py}[name]
+               "world_drive": world_drive_py, "contact": contact_py}[name]
         fn = numba.njit(cache=True, fastmath=False, nogil=True)(src)
         _compiled[name] = fn
     return fn
