@@ -46,6 +46,8 @@ from alliance_marl.envs.obs_layout import (
     PHASE_LOADING,
     PHASE_RETURNING,
     PHASE_UNLOADING,
+    PHASE_WORKING,
+    STATUS_ACTIVE,
     TARGET_BASE,
     TARGET_NONE,
     TARGET_TASK,
@@ -254,8 +256,8 @@ def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_
         s[i, 8], s[i, 9], s[i, 10] = float(phase[i]), float(status[i]), busy_left[i]
         s[i, 11], s[i, 12] = float(target_kind[i]), float(target_id[i])
         s[i, 13], s[i, 14], s[i, 15] = odometry[i], v_limit[i], 1.0 if work_over[i] else 0.0
-        # free: active, not loading (3) or unloading (7)
-        free = status[i] == 1 and phase[i] != 3 and phase[i] != 7
+        free = (status[i] == STATUS_ACTIVE and phase[i] != PHASE_LOADING
+                and phase[i] != PHASE_UNLOADING)
         room = capacity[i] - load[i] if free else -math.inf
         mask[i, 0] = 1
         k = 0
@@ -307,9 +309,9 @@ def navigate_py(xy, heading, tkind, tid, pickup, base_xy, stop_task, stop_base, 
             continue
         x, y = xy[i, 0], xy[i, 1]
         j = tid[i]
-        if tkind[i] == 1:
+        if tkind[i] == TARGET_TASK:
             gx, gy, stop = pickup[j, 0], pickup[j, 1], stop_task[i]
-        elif tkind[i] == 2:
+        elif tkind[i] == TARGET_BASE:
             gx, gy, stop = base_xy[j, 0], base_xy[j, 1], stop_base[i]
         else:
             gx, gy, stop = x, y, 0.0
@@ -552,7 +554,7 @@ def timed_observe_py(status, speed, target, active, known, n_pub, first_heard, w
         j = target[i]
         s[i, 12] = j
         if j >= 0:
-            s[i, 11], s[i, 8] = 1.0, 9.0  # TARGET_TASK, PHASE_WORKING
+            s[i, 11], s[i, 8] = float(TARGET_TASK), float(PHASE_WORKING)
         mask[i, 0] = 1
         q = 0
         for j in range(n_pub):
