@@ -65,6 +65,10 @@ class AttemptLog:
     def unsubscribe(self, listener: Callable[[TaskAttempt], None]) -> None:
         self._listeners.remove(listener)
 
+    @property
+    def has_listeners(self) -> bool:
+        return bool(self._listeners)
+
     def open(self, robot: int, key: TaskKey, t: float) -> TaskAttempt:
         """Open an attempt (returns the already open one if there is one)."""
         a = self._open.get((robot, key))

@@ -25,6 +25,17 @@ Task mode returns the target ``int``; velocity mode returns
 base radius.
 
 The controller reads nothing but the observation dict it is given.
+
+**Compiled step.** With ``kernels="auto"`` (the default) or ``"numba"``, a task-mode
+controller without return-to-base sets (the timed-task env) runs steps 1 to 5 as one
+numba call (:mod:`.kernel`, state in :class:`.compiled.CompiledMotivation`), with the
+same decisions, event counts, attempt log and motivation state as the Python code.
+It is chosen at :meth:`AllianceController.reset` when numba imports and no trace is
+recorded. A step whose parameters are not all constants (a callable or a per-task
+override), whose attempt log has a listener, or whose observation the kernel does not
+model hands the rest of the episode to the Python code, which continues from the same
+state. :attr:`AllianceController.compiled` tells which code runs;
+``kernels="python"`` always uses the Python code.
 """
 
 from __future__ import annotations
@@ -34,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from alliance_marl.envs.core.kernels import numba_usable
 from alliance_marl.envs.obs_layout import (
     B_DX,
     B_DY,
@@ -62,11 +74,14 @@ from alliance_marl.policies.alliance.behaviours import (
     RobotGeometry,
     build_behaviours,
 )
+from alliance_marl.policies.alliance.compiled import CompiledMotivation
 from alliance_marl.policies.alliance.motivation import Motivation
 from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import AllianceParams, TaskKey
 
-__all__ = ["AllianceController", "BUSY_PHASES"]
+__all__ = ["AllianceController", "BUSY_PHASES", "KERNEL_CHOICES"]
+
+KERNEL_CHOICES = ("auto", "numba", "python")
 
 BUSY_PHASES = frozenset((PHASE_LOADING, PHASE_UNLOADING))
 """Phases in which the robot cannot do anything but its current task."""
@@ -90,13 +105,20 @@ class AllianceController:
                  geometry: RobotGeometry | None = None,
                  behaviours: Sequence[str | Callable[[], Behaviour]] | None = None,
                  trace: bool = False, slot_type: int | None = None,
-                 stop_fraction: float = 0.8) -> None:
+                 stop_fraction: float = 0.8, kernels: str = "auto") -> None:
         if action_mode not in ("task", "velocity"):
             raise ValueError(f"AllianceController: action_mode = {action_mode!r}: expected "
                              "'task' or 'velocity'")
         if n_task_slots < 1 or n_bases < 0:
             raise ValueError(f"AllianceController: n_task_slots = {n_task_slots}, n_bases = "
                              f"{n_bases}: expected >= 1 and >= 0")
+        if kernels not in KERNEL_CHOICES:
+            raise ValueError(f"AllianceController: kernels = {kernels!r}: expected one of "
+                             f"{KERNEL_CHOICES}")
+        if kernels == "numba" and not numba_usable():
+            raise ValueError("AllianceController: kernels = 'numba' needs numba "
+                             "(pip install 'alliance_marl[fast]')")
+        self.kernels = kernels
         self.index = int(index)
         self.n_task_slots = int(n_task_slots)
         self.n_bases = int(n_bases)
@@ -110,7 +132,7 @@ class AllianceController:
                           else TYPE_COLLECTION if self.n_bases > 0 else TYPE_TIMED)
         self.geometry = geometry if geometry is not None else RobotGeometry()
         self.stop_fraction = float(stop_fraction)
-        self.motivation = Motivation(self.index, params, self.dt, self.options, rng, trace)
+        self._mot = Motivation(self.index, params, self.dt, self.options, rng, trace)
         s = self.n_task_slots
         self._base_keys: tuple[TaskKey, ...] = tuple((TYPE_RETURN, b) for b in range(n_bases))
         self._base_targets = [1 + s + b for b in range(n_bases)]
@@ -120,12 +142,29 @@ class AllianceController:
 
     # ------------------------------------------------------------------ access
     @property
+    def motivation(self) -> Motivation:
+        """The robot's motivational behaviours. While the compiled step runs
+        (:attr:`compiled`), this is brought up to date from the kernel's state when read;
+        drive a :class:`Motivation` by hand only with ``kernels="python"``."""
+        if self._fast is not None and self._dirty:
+            self._fast.export(self._mot)
+            self._dirty = False
+        return self._mot
+
+    @property
+    def compiled(self) -> bool:
+        """Whether this episode's steps run compiled so far (see the module docstring)."""
+        return self._fast is not None
+
+    @property
     def params(self) -> AllianceParams:
-        return self.motivation.params
+        return self._mot.params
 
     @property
     def active_key(self) -> TaskKey | None:
-        return self.motivation.active_key
+        if self._fast is not None:
+            return self._fast.active_key()
+        return self._mot.active_key
 
     @property
     def trace(self) -> list[dict[str, Any]] | None:
@@ -134,11 +173,16 @@ class AllianceController:
         ``resets`` (keys reset this step), ``event`` (``"activated"``,
         ``"acquiesced"``, ``"gave_up"``, ``"reset"``, ``"infeasible"``, ``"gone"``,
         ``"finished"`` or None)."""
-        return self.motivation.trace
+        return self._mot.trace
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
         """New episode (optionally with a new RNG)."""
-        self.motivation.reset(rng)
+        self._mot.reset(rng)
+        self._fast: CompiledMotivation | None = None
+        self._dirty = False
+        if self.kernels != "python" and self._kernel_eligible():
+            self._fast = CompiledMotivation(self._mot, self.n_task_slots, self.dt,
+                                            self._steps_per_s, self.slot_type)
         self._sig: bytes | None = None
         self._targets: list[int] = []
         self._slot_of: list[int] = []  # slot index, or -1 - b for base b
@@ -155,7 +199,14 @@ class AllianceController:
     # ------------------------------------------------------------------ step
     def act(self, obs: dict[str, np.ndarray]) -> Action:
         """This robot's action for its observation ``obs`` (see the module docstring)."""
-        mot = self.motivation
+        if self._fast is not None:
+            target = self._fast.act(obs)
+            if target >= 0:
+                self._dirty = True
+                self._target = target
+                return target
+            self._to_python()  # the kernel changed nothing: the Python code takes over
+        mot = self._mot
         snap = self._snap
         t = snap(obs["time"].item())
         tasks = obs["tasks"]
@@ -233,7 +284,23 @@ class AllianceController:
         self._slot_of = slots + [-1 - b for b in range(self.n_bases)]
         self._n_slots_valid = len(slots)
         self._compact = slots == list(range(len(slots)))
-        self.motivation.set_sets(keys)
+        self._mot.set_sets(keys)
+
+    def _kernel_eligible(self) -> bool:
+        """Whether the compiled step can run: numba, task mode, no bases, no trace."""
+        return (self.arbiter is None and self.n_bases == 0 and not self._mot._trace_on
+                and numba_usable())
+
+    def _to_python(self) -> None:
+        """Hand the episode to the Python code: the kernel's state into the Motivation,
+        and the controller's set caches (rebuilt on the next step)."""
+        fast = self._fast
+        assert fast is not None
+        fast.export(self._mot)
+        self._fast = None
+        self._dirty = False
+        self._sig = None
+        self._mask_sig = None
 
     def _twist(self, obs: dict[str, np.ndarray], akey: TaskKey | None, pos: int,
                busy: bool) -> np.ndarray:

@@ -134,6 +134,8 @@ class AllianceParams:
             self.const_delta_slow = (self._theta / self.const_phi
                                      if self.const_phi is not None else None)
         self._uniform_fast = self.const_delta_fast is not None
+        self.version = getattr(self, "version", -1) + 1
+        """Incremented whenever a value changes (``set``, ``set_task``, ``clear_task``)."""
 
     def constant(self, name: str) -> float | None:
         """The value of a time parameter if it is the same number for every teammate,

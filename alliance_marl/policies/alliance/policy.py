@@ -59,12 +59,14 @@ class AlliancePolicy(TeamPolicy):
     @classmethod
     def from_env(cls, env: Any, *, seed: int | None = None, trace: bool = False,
                  behaviours: Sequence[str | Callable[[], Behaviour]] | None = None,
-                 **kw: Any) -> AlliancePolicy:
+                 kernels: str = "auto", **kw: Any) -> AlliancePolicy:
         """Build from an env's public surface. ``kw``: ALLIANCE parameters
         (``theta, delta_fast, delta_slow, phi, psi, lam, tau, rho``; a number, a
         callable, or a list with one value per agent) and options
         (``reset_while_active, clamp_at_theta, tie_break, broadcast_while_idle,
-        rate_jitter, hold_on_idle_mask``)."""
+        rate_jitter, hold_on_idle_mask``). ``kernels``: ``"auto"`` (the compiled
+        controller step where it applies, see :mod:`.kernel`), ``"numba"`` (the same,
+        but numba is required) or ``"python"``; both give the same decisions."""
         unknown = set(kw) - set(DEFAULTS) - set(_OPTION_NAMES)
         if unknown:
             raise TypeError(f"AlliancePolicy.from_env: unknown argument(s) {sorted(unknown)}; "
@@ -87,7 +89,7 @@ class AlliancePolicy(TeamPolicy):
                 robot_index(a, pos), n_task_slots=n_slots, n_bases=n_bases, dt=dt,
                 action_mode=mode, params=AllianceParams(**values), options=options,
                 geometry=_geometry(cfg, pos, n) if mode == "velocity" else None,
-                behaviours=behaviours, trace=trace)
+                behaviours=behaviours, trace=trace, kernels=kernels)
         info = {"dt": dt, "n_bases": n_bases,
                 "broadcast_period": getattr(cfg, "broadcast_period", None),
                 "broadcast_period_range": (getattr(cfg, "broadcast_period_min", None),
