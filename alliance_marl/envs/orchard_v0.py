@@ -87,6 +87,7 @@ from alliance_marl.envs.spaces import (
     check_discrete_action,
     check_twist_action,
     observation_space,
+    time_array,
 )
 
 __all__ = ["OrchardEnv", "parallel_env", "env", "raw_env"]
@@ -299,7 +300,7 @@ class OrchardEnv(ParallelEnv):
     def _pack(self, s, prox, tasks, bases, inbox, mask,
               t: float) -> dict[str, dict[str, np.ndarray]]:
         """Per-agent observation dicts: row ``i`` of each batch array for agent ``i``."""
-        tarr = np.array([t], dtype=np.float32)
+        tarr = time_array(t)
         prox32 = prox.astype(np.float32)
         return {a: {"self": s[i], "proximity": prox32[i], "tasks": tasks[i],
                     "bases": bases[i], "inbox": inbox[i], "time": tarr,

@@ -45,8 +45,20 @@ def observation_space(n_self: int, n_rays: int, n_slots: int, n_bases: int, inbo
     return spaces.Dict(d)
 
 
+_ONE_F32 = np.zeros(1, dtype=np.float32)
+
+
+def time_array(t: float) -> np.ndarray:
+    """The observations' ``time`` entry: ``t`` as a float32 array of shape ``(1,)``."""
+    out = _ONE_F32.copy()
+    out[0] = t
+    return out
+
+
 def check_discrete_action(agent: str, a: Any, n: int, space: spaces.Space) -> int:
     """Return ``a`` as int, or raise naming the agent and the space."""
+    if type(a) is int and 0 <= a < n:  # the common case, without the ABC checks below
+        return a
     if isinstance(a, (int, np.integer)) and not isinstance(a, bool) and 0 <= a < n:
         return int(a)
     if isinstance(a, np.ndarray) and a.shape in ((), (1,)) and a.dtype.kind in "iu":

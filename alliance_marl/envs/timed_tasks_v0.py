@@ -112,7 +112,7 @@ from alliance_marl.envs.config import resolve_config
 from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core.observe import fill_inbox, known_slots
 from alliance_marl.envs.core.timed import TimedWorld
-from alliance_marl.envs.spaces import check_discrete_action, observation_space
+from alliance_marl.envs.spaces import check_discrete_action, observation_space, time_array
 from alliance_marl.envs.timed_config import TIMED_PRESETS, TimedTasksConfig, timed_preset
 
 __all__ = ["TimedTasksEnv", "parallel_env", "raw_env", "env", "make_config",
@@ -134,7 +134,8 @@ class TimedTasksEnv(ParallelEnv):
     def __init__(self, config: TimedTasksConfig) -> None:
         self.config = config
         self.render_mode = config.render_mode
-        self.world = TimedWorld(config)
+        self._compiled = kernels.use_compiled(config)
+        self.world = TimedWorld(config, compiled=self._compiled)
         n = config.n_robots
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents: list[str] = []
@@ -158,7 +159,6 @@ class TimedTasksEnv(ParallelEnv):
         self._mask_lut[:2 * p] = ~self.world.window_closed(np.arange(2 * p) - p, first)
         self._mask_lut[2 * p:3 * p] = 1
         self._rng: np.random.Generator | None = None
-        self._compiled = kernels.use_compiled(config)
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -201,8 +201,15 @@ class TimedTasksEnv(ParallelEnv):
                     tid[i] = ids.item(i, a)
                 elif wd.active.item(i):  # masked out: idle, counted
                     wd.invalid_actions += 1
-        terms = wd.step(tid)
-        obs = self._observe()
+        if wd.fused:
+            terms, (s, tasks, inbox, mask, self._slot_ids, dropped) = wd.step_fused(
+                np.array(tid, dtype=np.int64), self.n_slots, self.config.radio.inbox_size)
+            self._mask = mask
+            wd.dropped_inbox += dropped
+            obs = self._pack(s, tasks, inbox, mask, wd.t)
+        else:
+            terms = wd.step(tid)
+            obs = self._observe()
         team = terms["task_completed"] * self._w_done + terms["task_wait"] * self._w_wait
         if self.config.reward.shared or not terms["task_completed"]:
             r = team if self.config.reward.shared else terms["task_wait"] * self._w_wait / wd.n
@@ -285,7 +292,7 @@ class TimedTasksEnv(ParallelEnv):
 
     def _pack(self, s, tasks, inbox, mask, t: float) -> dict[str, dict[str, np.ndarray]]:
         """Per-agent observation dicts: row ``i`` of each batch array for agent ``i``."""
-        tarr = np.array([t], dtype=np.float32)
+        tarr = time_array(t)
         return {a: {"self": s[i], "tasks": tasks[i], "inbox": inbox[i], "time": tarr,
                     "action_mask": mask[i]}
                 for i, a in enumerate(self.possible_agents)}

@@ -183,6 +183,76 @@ def test_timed_trajectories_identical(preset, kw):
     assert _timed_hash("numba", 2, preset, **kw) == _timed_hash("numpy", 2, preset, **kw)
 
 
+_WORLD_STATE = (
+    "t", "k", "n_published", "n_completed", "activations", "work_switches",
+    "redundant_finishes", "invalid_actions", "dropped_inbox", "idle_steps", "deployed_steps",
+    "first_work_t", "next_beacon", "_next_due", "_tlist", "_pairs", "segments",
+    "step_completers", "step_events", "known", "heard_done", "first_heard", "last_heard",
+    "work_units", "b1_iters", "k0", "t_publish", "t_complete", "completions", "completer",
+    "taken_t", "target", "last_task", "seg_start", "per_robot_completed")
+
+
+def _world_state(w) -> dict:
+    out = {}
+    for name in _WORLD_STATE:
+        v = getattr(w, name)
+        out[name] = ((v.dtype.str, v.tobytes()) if isinstance(v, np.ndarray)
+                     else repr(v))  # repr: NaN == NaN
+    out["next_tx"] = repr(np.asarray(w.next_tx, dtype=float).tolist())
+    out["radio"] = repr((w.radio.counts, w.radio.seq.tolist()))
+    return out
+
+
+@pytest.mark.parametrize("preset,kw,policy", [
+    ("thesis-1", dict(n_robots=3), "alliance"),
+    ("thesis-1", dict(n_robots=6, work_model="thesis", thesis_first_iteration=10,
+                      n_task_slots=3, max_time=40.0), "alliance"),
+    ("thesis-2", dict(n_robots=3, n_tasks=30, schedule="start_gaps", latency=0.35,
+                      inbox_size=2, beacon_period=1.0), "alliance"),
+    ("thesis-1", dict(n_robots=3, work_time=[5.0, 10.0, 3.0], broadcast_period=0.1), "random"),
+], ids=["plain", "thesis-few-slots-truncated", "latency-beacons", "random-policy"])
+def test_timed_fused_step_matches_python(preset, kw, policy):
+    """Without faults and with an ideal radio the compiled env runs the fused world
+    step (``TimedWorld.step_fused``); every step's observations, rewards, flags and
+    world state equal those of the Python world with the numpy observation."""
+    from alliance_marl.policies.registry import make_policy
+
+    envs = [timed_tasks_v0.parallel_env(preset, kernels=k, **kw) for k in ("numpy", "numba")]
+    pols = [make_policy(policy, env) for env in envs]
+    obs = []
+    for env, pol in zip(envs, pols, strict=True):
+        pol.reset(seed=4)
+        obs.append(env.reset(seed=4)[0])
+    assert envs[1].unwrapped.world.fused and not envs[0].unwrapped.world.fused
+    steps = 0
+    while envs[0].agents:
+        acts = [pol.act(o) for pol, o in zip(pols, obs, strict=True)]
+        assert acts[0] == acts[1], f"step {steps}"
+        outs = [env.step(a) for env, a in zip(envs, acts, strict=True)]
+        h = [hashlib.sha256() for _ in outs]
+        for hh, out in zip(h, outs, strict=True):
+            _digest(hh, out[0], out[1])
+        assert h[0].digest() == h[1].digest() and outs[0][2:] == outs[1][2:], f"step {steps}"
+        assert _world_state(envs[0].unwrapped.world) == _world_state(envs[1].unwrapped.world)
+        obs = [out[0] for out in outs]
+        steps += 1
+    assert not envs[1].agents
+    m = [repr(sorted(env.unwrapped.metrics().items())) for env in envs]
+    assert m[0] == m[1] and envs[0].unwrapped.world.n_completed > 0
+
+
+@pytest.mark.parametrize("kw", [dict(loss_prob=0.1), dict(comm_range=5.0), dict(jitter=0.2),
+                                dict(task_expiry=3.0),
+                                dict(faults=[{"kind": "fail", "robot": 1, "at": 5.0}])])
+def test_timed_fused_step_needs_no_faults_and_an_ideal_radio(kw):
+    env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="numba", **kw)
+    env.reset(seed=0)
+    assert not env.unwrapped.world.fused
+    env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="numba")
+    env.reset(seed=0)
+    assert env.unwrapped.world.fused
+
+
 def test_kernels_option_is_validated(monkeypatch):
     with pytest.raises(ConfigError, match="kernels"):
         OrchardConfig(kernels="cython")

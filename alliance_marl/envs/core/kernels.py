@@ -11,7 +11,10 @@ the loops below compiled by numba (``pip install 'alliance_marl[fast]'``):
   arrivals, loading / unloading timers, phases; ``OrchardWorld._drive``); a step on
   which a timer runs out hands the completions back to the Python code;
 - the orchard's batch observation arrays (``OrchardEnv._observe``);
-- the timed-task env's observation arrays (``TimedTasksEnv._observe``).
+- the timed-task env's observation arrays (``TimedTasksEnv._observe``);
+- the whole timed-task step (world and observation arrays) as one kernel when the
+  episode has no faults and an ideal radio (``TimedWorld.step_fused``; other episodes
+  run ``TimedWorld.step`` and the observation kernel).
 
 Both implementations apply the same IEEE operations in the same order (products and
 sums written out, not ``matmul``, whose BLAS kernel may fuse them; numba's
@@ -577,6 +580,244 @@ def timed_observe_py(status, speed, target, active, known, n_pub, first_heard, w
     return s, tasks, inbox, mask, ids, dropped
 
 
+_timed_observe = timed_observe_py  # the compiled dispatcher once kernel() has built it
+
+# TimedWorld scalars in the fused step's ``wi`` (int64) and ``wf`` (float64) arrays
+(WI_K, WI_NPUB, WI_NCOMP, WI_ACTIVATIONS, WI_SWITCHES, WI_REDUNDANT, WI_IDLE, WI_DEPLOYED,
+ WI_NSEG, WI_NCOMPLETERS, WI_MSG_SENT, WI_ANN_SENT, WI_MSG_DELIVERED, WI_ANN_DELIVERED,
+ WI_HEAD, WI_TAIL, WI_CHANGED) = range(17)
+N_WI = 17
+WF_T, WF_NEXT_BEACON, WF_NEXT_DUE, WF_FIRST_WORK, WF_COMPLETED, WF_WAIT = range(6)
+N_WF = 6
+# bits of wi[WI_CHANGED]: what the Python side has to refresh after a fused step
+CH_TARGETS, CH_KNOWN, CH_K0, CH_TX = 1, 2, 4, 8
+_ANNOUNCE, _FINISHED, _TIMED = 2, 1, 2  # radio.ANNOUNCE, radio.FINISHED, radio.TIMED
+
+
+def timed_set_targets_py(target, next_tx, wf):
+    """``TimedWorld._set_targets`` (the targets are already in ``target``)."""
+    nd = math.inf
+    for r in range(target.shape[0]):
+        if target[r] >= 0 and next_tx[r] < nd:
+            nd = next_tx[r]
+    wf[WF_NEXT_DUE] = nd
+
+
+def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
+                  b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
+                  taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
+                  speed, req, need, status, active, seg, completers, seq, pq, pq_step, dt,
+                  thesis, b1_on, first, n_min, full_speed, beacon_period, fixed_steps,
+                  t_period, b1_start, gaps, n_slots, inbox_size, n_deployed):
+    """``TimedWorld.step`` then ``TimedTasksEnv._observe`` as one call, for a world
+    without faults and with an ideal radio (no loss, unlimited range, no jitter, no
+    task expiry; ``TimedWorld._fused``). ``wf[WF_T]`` and ``wi[WI_K]`` already hold the
+    new time and step. Segments go to ``seg`` rows ``(robot, task, t0, t1)``, completers
+    to ``completers``, messages in flight to the ring buffer ``pq`` (rows as
+    ``Radio.send`` makes them, one per broadcast) with their delivery step
+    ``pq_step``. Returns the observation arrays of :func:`timed_observe_py`."""
+    n, n_tasks = known.shape
+    t, k = wf[WF_T], wi[WI_K]
+    eps = 1e-9
+    changed = 0
+    wi[WI_NCOMPLETERS] = 0
+    wf[WF_COMPLETED] = 0.0
+    wf[WF_WAIT] = (wi[WI_NPUB] - wi[WI_NCOMP]) * dt
+    # outgoing messages of this step (TimedWorld._out): sender, task, kind
+    cap_out = 2 * n_tasks + 2 * n
+    o_snd = np.empty(cap_out, dtype=np.int64)
+    o_task = np.empty(cap_out, dtype=np.int64)
+    o_kind = np.empty(cap_out, dtype=np.int64)
+    m = 0
+    n_pub = wi[WI_NPUB]
+    if n_pub < n_tasks and publish_at[n_pub] <= t + eps:  # _publish
+        i1 = np.searchsorted(publish_at, t + eps, side="right")
+        for j in range(n_pub, i1):
+            t_publish[j] = t
+            o_snd[m], o_task[m], o_kind[m] = n, j, _ANNOUNCE
+            m += 1
+        wi[WI_NPUB] = n_pub = i1
+    if t + eps >= wf[WF_NEXT_BEACON]:  # _beacon
+        wf[WF_NEXT_BEACON] += beacon_period
+        for j in range(n_pub):
+            if completions[j] == 0:
+                o_snd[m], o_task[m], o_kind[m] = n, j, _ANNOUNCE
+                m += 1
+    same = True
+    for r in range(n):
+        if tid[r] != target[r]:
+            same = False
+    if not same:  # _retarget
+        for r in range(n):
+            old, j = target[r], tid[r]
+            if old == j:
+                continue
+            if old >= 0:
+                q = wi[WI_NSEG]
+                seg[q, 0], seg[q, 1], seg[q, 2], seg[q, 3] = r, old, seg_start[r], t - dt
+                wi[WI_NSEG] = q + 1
+            if j < 0:
+                continue
+            wi[WI_ACTIVATIONS] += 1
+            last = last_task[r]
+            if last >= 0 and last != j and completions[last] == 0:
+                wi[WI_SWITCHES] += 1
+            last_task[r] = j
+            seg_start[r] = t - dt
+            if taken_t[j] != taken_t[j]:
+                taken_t[j] = t
+            if wf[WF_FIRST_WORK] != wf[WF_FIRST_WORK]:
+                wf[WF_FIRST_WORK] = t
+            if k0[r, j] < 0:
+                k0[r, j] = k
+                changed |= CH_K0
+        for r in range(n):
+            target[r] = tid[r]
+        timed_set_targets_py(target, next_tx, wf)
+        changed |= CH_TARGETS
+    n_work = 0
+    for r in range(n):
+        if target[r] >= 0:
+            n_work += 1
+    if n_work:  # _work; the pairs are fixed at its start
+        pairs = np.empty(n_work, dtype=np.int64)
+        q = 0
+        for r in range(n):
+            if target[r] >= 0:
+                pairs[q] = r
+                q += 1
+        done = np.zeros(n_work, dtype=np.bool_)
+        kc = k + first
+        for q in range(n_work):
+            r = pairs[q]
+            j = target[r]
+            if thesis:
+                if not b1_on[(kc - k0[r, j]) % t_period]:
+                    continue
+                n1 = b1_iters[r, j] + 1
+                b1_iters[r, j] = n1
+                if full_speed:
+                    work_units[r, j] = n1
+                    done[q] = n1 >= need[r]
+                else:
+                    u = work_units[r, j] + speed[r]
+                    work_units[r, j] = u
+                    done[q] = u >= req[r] and n1 > n_min
+            else:
+                u = work_units[r, j] + speed[r]
+                work_units[r, j] = u
+                done[q] = u >= req[r]
+        for q in range(n_work):  # _finish, in robot order
+            if not done[q]:
+                continue
+            r = pairs[q]
+            j = target[r]
+            known[r, j] = False
+            heard_done[r, j] = True
+            changed |= CH_KNOWN | CH_TARGETS
+            p = wi[WI_NSEG]
+            seg[p, 0], seg[p, 1], seg[p, 2], seg[p, 3] = r, j, seg_start[r], t
+            wi[WI_NSEG] = p + 1
+            target[r] = -1
+            timed_set_targets_py(target, next_tx, wf)
+            o_snd[m], o_task[m], o_kind[m] = r, j, _FINISHED
+            m += 1
+            if completions[j] == 0:
+                completions[j] = 1
+                completer[j] = r
+                t_complete[j] = t
+                wi[WI_NCOMP] += 1
+                per_robot_done[r] += 1
+                completers[wi[WI_NCOMPLETERS]] = r
+                wi[WI_NCOMPLETERS] += 1
+                wf[WF_COMPLETED] += 1.0
+            else:
+                wi[WI_REDUNDANT] += 1
+    wi[WI_DEPLOYED] += n_deployed
+    wi[WI_IDLE] += n_deployed - n_work
+    if t + eps >= wf[WF_NEXT_DUE]:  # ACTIVATED at each robot's period while it works
+        any_due = False
+        for r in range(n):
+            if target[r] >= 0 and next_tx[r] <= t + eps:
+                next_tx[r] = t + period[r]
+                o_snd[m], o_task[m], o_kind[m] = r, target[r], 0
+                m += 1
+                any_due = True
+        if any_due:
+            changed |= CH_TX
+        nd = math.inf
+        for r in range(n):
+            if target[r] >= 0 and next_tx[r] < nd:
+                nd = next_tx[r]
+        wf[WF_NEXT_DUE] = nd if nd > t + eps else t + dt
+    # _flush: Radio.send of an ideal radio, one row per broadcast
+    cap = pq.shape[0]
+    tail = wi[WI_TAIL]
+    n_ann = 0
+    for i in range(m):
+        sd = o_snd[i]
+        row = tail % cap
+        pq[row, 0] = seq[sd]
+        seq[sd] += 1
+        pq[row, 1], pq[row, 2], pq[row, 3] = t, sd, o_task[i]
+        pq[row, 4], pq[row, 5] = _TIMED, o_kind[i]
+        pq_step[row] = k + fixed_steps
+        tail += 1
+        if sd >= n:
+            n_ann += 1
+    wi[WI_TAIL] = tail
+    wi[WI_ANN_SENT] += n_ann
+    wi[WI_MSG_SENT] += m - n_ann
+    # _deliver: Radio.collect, then announcements and FINISHED update the task lists
+    head = wi[WI_HEAD]
+    h1 = head
+    while h1 < tail and pq_step[h1 % cap] == k:
+        h1 += 1
+    wi[WI_HEAD] = h1
+    n_rows = h1 - head
+    n_ann = 0
+    for h in range(head, h1):
+        row = h % cap
+        if pq[row, 5] == _ANNOUNCE:
+            n_ann += 1
+            j = int(pq[row, 3])
+            for r in range(n):
+                if not heard_done[r, j]:
+                    if not known[r, j]:
+                        known[r, j] = True
+                        changed |= CH_KNOWN
+                        if first_heard[r, j] != first_heard[r, j]:
+                            first_heard[r, j] = t
+                    last_heard[r, j] = t
+    wi[WI_ANN_DELIVERED] += n_ann * n
+    wi[WI_MSG_DELIVERED] += (n_rows - n_ann) * n
+    n_in = (n_rows - n_ann) * n
+    rcv = np.empty(n_in, dtype=np.int64)
+    msgs = np.empty((n_in, 6))
+    d = 0
+    for h in range(head, h1):
+        row = h % cap
+        kind = pq[row, 5]
+        if kind == _ANNOUNCE:
+            continue
+        if kind == _FINISHED:
+            j = int(pq[row, 3])
+            for r in range(n):
+                heard_done[r, j] = True
+                if known[r, j]:
+                    known[r, j] = False
+                    changed |= CH_KNOWN
+        for r in range(n):
+            rcv[d] = r
+            for f in range(6):
+                msgs[d, f] = pq[row, f]
+            d += 1
+    wi[WI_CHANGED] = changed
+    return _timed_observe(status, speed, target, active, known, n_pub, first_heard,
+                          work_units, dt, t, k + 1, thesis, k0, first, t_period, b1_start,
+                          gaps, n_slots, rcv, msgs, inbox_size)
+
+
 _usable: bool | None = None
 
 
@@ -612,9 +853,13 @@ def kernel(name: str):
     if fn is None:
         import numba
 
-        global _fill_inbox, _motion_step, _navigate, _contact
+        global _fill_inbox, _motion_step, _navigate, _contact, _timed_observe
+        global timed_set_targets_py
         if name in ("observe", "timed_observe"):  # compiled with the kernels they call
             _fill_inbox = kernel("fill_inbox")
+        if name == "timed_step":
+            _timed_observe = kernel("timed_observe")
+            timed_set_targets_py = kernel("timed_set_targets")
         if name == "motion_step":
             _contact = kernel("contact")
         if name == "world_drive":
@@ -623,7 +868,8 @@ def kernel(name: str):
         src = {"motion_step": motion_step_py, "proximity": proximity_py,
                "observe": observe_py, "navigate": navigate_py,
                "timed_observe": timed_observe_py, "fill_inbox": fill_inbox_py,
-               "world_drive": world_drive_py, "contact": contact_py}[name]
+               "world_drive": world_drive_py, "contact": contact_py,
+               "timed_step": timed_step_py, "timed_set_targets": timed_set_targets_py}[name]
         fn = numba.njit(cache=True, fastmath=False, nogil=True)(src)
         _compiled[name] = fn
     return fn

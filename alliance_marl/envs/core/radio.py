@@ -133,6 +133,17 @@ class Radio:
             self.pending.setdefault(step + self._fixed_steps, []).append((ri, msgs[mi], n_del))
 
     @property
+    def ideal(self) -> bool:
+        """No loss, unlimited range, no jitter: every message reaches every robot
+        exactly :attr:`fixed_steps` steps after it was sent."""
+        return self._unlimited and self._lossless and self.cfg.jitter == 0
+
+    @property
+    def fixed_steps(self) -> int:
+        """The delivery delay without jitter [env steps]: ``ceil(latency / dt)``, >= 1."""
+        return self._fixed_steps
+
+    @property
     def needs_positions(self) -> bool:
         """Whether :meth:`send` reads the sender and receiver positions (finite range)."""
         return not self._unlimited

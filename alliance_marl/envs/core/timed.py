@@ -23,6 +23,12 @@ Step ``k`` (sim time ``t = k * dt``) given each robot's target task id (``-1`` i
 6. the radio delivers what is due: announcements make tasks known, FINISHED makes
    them forgotten (for good), robot messages go to the inbox.
 
+With compiled kernels, an episode without faults and with an ideal radio (no loss,
+unlimited range, no jitter, no task expiry) runs steps 1 to 6 and the env's
+observation arrays as one numba call (:meth:`TimedWorld.step_fused`, source
+``kernels.timed_step_py``), bit-identical to :meth:`TimedWorld.step`; its messages in
+flight sit in a ring buffer instead of ``Radio.pending``, and ``gained`` stays empty.
+
 Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
 ``slow`` fault factor; ``progress = work_units * dt`` [s]; the requirement is
 ``progress >= work_time[r]``, i.e. ``ceil(work_time / dt)`` steps at full rate):
@@ -54,6 +60,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from alliance_marl.envs.config import per_robot
+from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core import radio as rd
 from alliance_marl.envs.core.faults import Faults
 from alliance_marl.envs.core.metrics import episode_metrics, recovery_times
@@ -77,8 +84,10 @@ def publish_times(cfg: TimedTasksConfig, rng: np.random.Generator) -> np.ndarray
 class TimedWorld:
     """Core state and step of ``timed_tasks_v0``. Create once; call :meth:`reset`."""
 
-    def __init__(self, cfg: TimedTasksConfig) -> None:
+    def __init__(self, cfg: TimedTasksConfig, compiled: bool = False) -> None:
         self.cfg = cfg
+        self.compiled = compiled
+        """Whether a fault-free episode with an ideal radio runs :meth:`step_fused`."""
         n = cfg.n_robots
         self.n = n
         self.n_tasks = cfg.n_tasks
@@ -157,7 +166,99 @@ class TimedWorld:
         self._set_targets([-1] * n)
         self._refresh_status()
         self._publish(0.0)
-        self._flush()
+        self._fused = (self.compiled and not self.faults.any_fault and self.radio.ideal
+                       and math.isinf(cfg.radio.task_expiry))
+        if self._fused:
+            self._fused_reset()
+        else:
+            self._flush()
+
+    def _fused_reset(self) -> None:
+        """State arrays of the fused step, and the reset's announcements into its ring
+        buffer (as :meth:`_flush` would send them)."""
+        n, nt = self.n, self.n_tasks
+        self.next_tx = np.zeros(n)
+        self._wi = np.zeros(kernels.N_WI, dtype=np.int64)
+        self._wi[kernels.WI_NPUB] = self.n_published
+        self._wf = np.zeros(kernels.N_WF)
+        self._wf[[kernels.WF_NEXT_BEACON, kernels.WF_NEXT_DUE, kernels.WF_FIRST_WORK]] = (
+            self.next_beacon, self._next_due, self.first_work_t)
+        self._seg = np.zeros((4 * n + 16, 4))
+        self._completers = np.zeros(n, dtype=np.int64)
+        fixed = self.radio.fixed_steps
+        cap = (fixed + 1) * (2 * nt + 2 * n)
+        self._pq = np.zeros((cap, rd.N_FIELDS))
+        self._pq_step = np.zeros(cap, dtype=np.int64)
+        self._b1_on_a = np.array(self._b1_on, dtype=np.bool_)
+        self._need_a = np.array(self._need_l, dtype=np.int64)
+        out, self._out = self._out, []
+        tail, seq, c = 0, self.radio.seq, self.radio.counts
+        for snd, task, kind in out:  # at reset: the publication of the tasks due at 0
+            for sd, j in zip(rd.as_list(snd, 0), rd.as_list(task, 0), strict=True):
+                self._pq[tail] = (seq[sd], self.t, sd, j, rd.TIMED, kind)
+                self._pq_step[tail] = fixed
+                seq[sd] += 1
+                c["announcements_sent" if sd >= n else "messages_sent"] += 1
+                tail += 1
+        self._wi[kernels.WI_TAIL] = tail
+        self._wi[kernels.WI_MSG_SENT] = c["messages_sent"]
+        self._wi[kernels.WI_ANN_SENT] = c["announcements_sent"]
+        f = self.faults
+        self._fused_args = (
+            self.known, self.heard_done, self.first_heard, self.last_heard, self.work_units,
+            self.b1_iters, self.k0, self.publish_at, self.t_publish, self.t_complete,
+            self.completions, self.completer, self.taken_t, self.target, self.last_task,
+            self.seg_start, self.next_tx, self.period, self.per_robot_completed, self.speed,
+            self.req_units, self._need_a, f.status, self.active)
+
+    def step_fused(self, tid: np.ndarray, n_slots: int, inbox_size: int):
+        """:meth:`step` and the env's observation arrays in one compiled call (only when
+        :attr:`fused`): ``tid`` int64 ``(R,)``. Returns ``(reward terms, (self, tasks,
+        inbox, action_mask, slot ids, inbox overflow))``."""
+        dt, cfg = self.cfg.dt, self.cfg
+        self.t = t = round(self.t + dt, 9)
+        self.k = k = self.k + 1
+        wi, wf = self._wi, self._wf
+        wi[kernels.WI_K] = k
+        wf[kernels.WF_T] = t
+        seg = self._seg
+        nseg0 = int(wi[kernels.WI_NSEG])
+        if nseg0 + 2 * self.n > len(seg):
+            self._seg = seg = np.concatenate([seg, np.zeros_like(seg)])
+        out = kernels.kernel("timed_step")(
+            tid, wi, wf, *self._fused_args, seg, self._completers, self.radio.seq, self._pq,
+            self._pq_step, dt, self.thesis, self._b1_on_a, cfg.thesis_first_iteration,
+            cfg.thesis_min_b1_iterations, self._full_speed, cfg.radio.beacon_period,
+            self.radio.fixed_steps, cfg.thesis_period, cfg.thesis_b1_start,
+            cfg.thesis_feedback_gaps, n_slots, inbox_size, self.n_deployed)
+        (_, self.n_published, self.n_completed, self.activations, self.work_switches,
+         self.redundant_finishes, self.idle_steps, self.deployed_steps, nseg, n_comp, m_sent,
+         a_sent, m_del, a_del, _, _, changed) = wi.tolist()
+        (_, self.next_beacon, self._next_due, self.first_work_t, done,
+         wait) = wf.tolist()
+        ev = self.step_events = {"task_completed": done, "task_wait": wait}
+        self.step_completers = self._completers[:n_comp].tolist() if n_comp else []
+        if nseg > nseg0:
+            self.segments.extend((int(r), int(j), t0, t1)
+                                 for r, j, t0, t1 in seg[nseg0:nseg].tolist())
+        if changed & kernels.CH_TARGETS:
+            self._tlist = tl = self.target.tolist()
+            self._pairs = [(r, j) for r, j in enumerate(tl) if j >= 0]
+            self.target_version += 1
+        if changed & kernels.CH_KNOWN:
+            self.known_version += 1
+        if changed & kernels.CH_K0:
+            self.k0_version += 1
+        c = self.radio.counts
+        c["messages_sent"], c["announcements_sent"] = m_sent, a_sent
+        c["messages_delivered"], c["announcements_delivered"] = m_del, a_del
+        return ev, out
+
+    @property
+    def fused(self) -> bool:
+        """Whether :meth:`step_fused` runs this episode: compiled kernels, no faults, an
+        ideal radio (no loss, unlimited range, no jitter) and no task expiry."""
+        return self._fused
 
     def _refresh_status(self) -> None:
         f = self.faults
