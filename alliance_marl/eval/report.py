@@ -38,9 +38,13 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
     exps = resolve(list(names) if not isinstance(names, str) else names)
     os.makedirs(out, exist_ok=True)
     jobs = [j for e in exps for j in e.jobs(seeds, tuple(policies) if policies else None)]
+    if make_plots:
+        _mark_timeline_jobs(jobs)
     t0 = time.perf_counter()
     rows = run_jobs(jobs, workers=workers, backend=backend, address=address)
     wall = time.perf_counter() - t0
+    timelines = {(r["condition"], r.get("work_model")): (r["seed"], r.pop("completion_times"))
+                 for r in rows if "completion_times" in r}
     tables.write_csv(rows, os.path.join(out, "results.csv"))
     md = [f"# Results (alliance_marl {__version__})", "",
           f"{len(rows)} episodes in {wall:.1f} s wall time; means ± 95 % CI over seeds.", ""]
@@ -65,8 +69,8 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
             for m in PLOT_METRICS:
                 plots.plot_bars(recs, m, os.path.join(out, f"{e.name}_{m}.png"),
                                 title=f"{e.name}: {m}")
-        if make_plots and e.name == "thesis-3":
-            _timeline(e, os.path.join(out, "thesis-3_timeline.png"))
+        if make_plots and e.name == "thesis-3" and timelines:
+            _timeline(timelines, os.path.join(out, "thesis-3_timeline.png"))
     with open(os.path.join(out, "tables.md"), "w", encoding="utf-8") as fh:
         fh.write("\n".join(md))
     if latex:
@@ -108,19 +112,23 @@ def _notes(e: Experiment, recs: list[dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
-def _timeline(e: Experiment, path: str) -> None:
-    """Cumulative completions of seed 0 for each robustness scenario and work model."""
-    timelines = {}
-    for cond in e.conditions:
-        for wm in ("plain", "thesis"):
-            env = make_env(e.env_id, cond.preset or e.preset, {"work_model": wm})
-            pol = make_team_policy(e.policies[0], env)
-            pol.reset(seed=0)
-            obs, _ = env.reset(seed=0)
-            while env.agents:
-                obs, *_ = env.step(pol.act(obs))
-            timelines[f"{cond.name} ({wm})"] = list(env.unwrapped.task_times()[1])
-    plots.plot_timeline(timelines, path, title="thesis-3: cumulative completions (seed 0)")
+def _mark_timeline_jobs(jobs: list[dict[str, Any]]) -> None:
+    """Ask thesis-3's first seed of its first policy, per scenario and work model, for
+    the completion times the timeline plot shows."""
+    mine = [j for j in jobs if j["experiment"] == "thesis-3"]
+    if mine:
+        first = (mine[0]["policy"], min(j["seed"] for j in mine))
+        for j in mine:
+            if (j["policy"], j["seed"]) == first:
+                j["completion_times"] = True
+
+
+def _timeline(timelines: dict[tuple[str, Any], tuple[int, list[float]]], path: str) -> None:
+    """Cumulative completions of one seed per robustness scenario and work model."""
+    seed = min(s for s, _ in timelines.values())
+    plots.plot_timeline({f"{cond} ({wm})" if wm else cond: times
+                         for (cond, wm), (_, times) in timelines.items()}, path,
+                        title=f"thesis-3: cumulative completions (seed {seed})")
 
 
 def _write_run_yaml(out: str, exps: Sequence[Experiment], jobs: list[dict[str, Any]],

@@ -50,10 +50,13 @@ def make_team_policy(policy: Any, env, seed: int | None = None,
 def run_episode(policy: Any, env_id: str = "orchard_v0", preset: str | None = None,
                 seed: int = 0, overrides: Mapping[str, Any] | None = None,
                 policy_kwargs: Mapping[str, Any] | None = None, record: str | None = None,
-                max_steps: int | None = None, env=None) -> dict[str, Any]:
+                max_steps: int | None = None, env=None,
+                completion_times: bool = False) -> dict[str, Any]:
     """Run one episode and return its metrics row (see module docstring).
 
     ``record``: write a GIF/MP4 of the episode there (orchard; needs ``imageio``).
+    ``completion_times``: also return the tasks' completion times [s] (task-id order,
+    NaN = not completed) under ``"completion_times"``.
     """
     if env is None:
         ov = dict(overrides or {})
@@ -75,6 +78,8 @@ def run_episode(policy: Any, env_id: str = "orchard_v0", preset: str | None = No
     row = dict(env.unwrapped.metrics())
     row["steps"] = steps
     row["wall_time"] = wall
+    if completion_times:
+        row["completion_times"] = env.unwrapped.task_times()[1].tolist()
     if frames is not None:
         write_video(record, frames, fps=int(round(1.0 / env.unwrapped.config.dt)))
     env.close()

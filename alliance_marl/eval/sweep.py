@@ -18,10 +18,12 @@ from alliance_marl.eval.runner import run_episode
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
-    """One episode of a job dict → its result row (job columns, then metrics)."""
+    """One episode of a job dict → its result row (job columns, then metrics; with
+    ``job["completion_times"]`` also the tasks' completion times)."""
     metrics = run_episode(job.get("policy_name", job["policy"]), env_id=job["env_id"],
                           preset=job["preset"], seed=job["seed"], overrides=job["overrides"],
-                          policy_kwargs=job.get("policy_kwargs"))
+                          policy_kwargs=job.get("policy_kwargs"),
+                          completion_times=bool(job.get("completion_times")))
     row = {"experiment": job["experiment"], "condition": job["condition"],
            "policy": job["policy"], "seed": job["seed"], **job["columns"]}
     row.update(metrics)

@@ -146,6 +146,22 @@ def test_cli_experiment_writes_results(tmp_path):
     assert (out / "run.yaml").exists() and (out / "thesis-3_timeline.png").exists()
     text = (out / "tables.md").read_text()
     assert "145.425" in text  # the thesis's base T_mission beside ours
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert "completion_times" not in header
+
+
+def test_timeline_jobs_return_the_completion_times():
+    from alliance_marl.eval.report import _mark_timeline_jobs
+    from alliance_marl.eval.sweep import run_job
+
+    jobs = list(resolve("thesis-3")[0].jobs(seeds=2))
+    _mark_timeline_jobs(jobs)
+    marked = [j for j in jobs if j.get("completion_times")]
+    assert len(marked) == 6 and {j["seed"] for j in marked} == {0}  # 3 scenarios x 2 models
+    row = run_job(marked[0])
+    times = row["completion_times"]
+    assert len(times) == row["tasks_published"] == 20
+    assert max(times) == pytest.approx(row["T_mission"])  # the first task is published at 0 s
 
 
 def test_cli_help_on_every_command():
