@@ -98,11 +98,13 @@ def time_trivial(n: int, keys: list[str], steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def time_alliance(env, steps: int, seed: int = 0) -> tuple[float, float]:
-    """ALLIANCE in the loop: (real-time factor, policy µs per robot per step)."""
+def time_alliance(env, steps: int, seed: int = 0,
+                  kernels: str = "auto") -> tuple[float, float]:
+    """ALLIANCE in the loop: (real-time factor, policy µs per robot per step).
+    ``kernels``: the controllers' option (``"python"``, ``"auto"`` or ``"numba"``)."""
     from alliance_marl.policies.registry import make_policy
 
-    pol = make_policy("alliance", env)
+    pol = make_policy("alliance", env, kernels=kernels)
     pol.reset(seed=seed)
     obs, _ = env.reset(seed=seed)
     for _ in range(WARMUP_STEPS):
@@ -137,7 +139,8 @@ def alliance_table(robots: list[int], steps: int, seed: int, repeat: int = 3,
         "default", n_robots=n, kernels=kernels)))
     for name, make in cases:
         for n in robots:
-            runs = [time_alliance(make(n), steps, seed) for _ in range(repeat)]
+            ctrl = "python" if kernels == "numpy" else kernels
+            runs = [time_alliance(make(n), steps, seed, ctrl) for _ in range(repeat)]
             rtf, us = max(runs, key=lambda r: r[0])
             print(f"{name:>28} {n:>6} {rtf:>12,.0f} {us:>21,.1f}")
 
@@ -164,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="runs per row; the fastest is printed (the machine's noise only "
                         "ever slows a run down)")
     p.add_argument("--kernels", choices=["auto", "numba", "numpy"], default="auto",
-                   help="the envs' kernels option (numba needs the fast extra)")
+                   help="the envs' kernels option and, with --alliance, the ALLIANCE "
+                        "controllers' (numpy: their Python code; numba needs the fast extra)")
     p.add_argument("--alliance", action="store_true",
                    help="instead: real-time factor and policy cost with ALLIANCE in the loop")
     args = p.parse_args(argv)
