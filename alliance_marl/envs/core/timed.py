@@ -176,7 +176,7 @@ class TimedWorld:
     def _fused_reset(self) -> None:
         """State arrays of the fused step, and the reset's announcements into its ring
         buffer (as :meth:`_flush` would send them)."""
-        n, nt = self.n, self.n_tasks
+        cfg, n, nt = self.cfg, self.n, self.n_tasks
         self.next_tx = np.zeros(n)
         self._wi = np.zeros(kernels.N_WI, dtype=np.int64)
         self._wi[kernels.WI_NPUB] = self.n_published
@@ -210,12 +210,17 @@ class TimedWorld:
             self.completions, self.completer, self.taken_t, self.target, self.last_task,
             self.seg_start, self.next_tx, self.period, self.per_robot_completed, self.speed,
             self.req_units, self._need_a, f.status, self.active)
+        self._fused_tail = (  # typed once, so every config reuses the same compiled kernel
+            float(cfg.dt), bool(self.thesis), self._b1_on_a, int(cfg.thesis_first_iteration),
+            int(cfg.thesis_min_b1_iterations), bool(self._full_speed),
+            float(cfg.radio.beacon_period), int(fixed), int(cfg.thesis_period),
+            int(cfg.thesis_b1_start), bool(cfg.thesis_feedback_gaps))
 
     def step_fused(self, tid: np.ndarray, n_slots: int, inbox_size: int):
         """:meth:`step` and the env's observation arrays in one compiled call (only when
         :attr:`fused`): ``tid`` int64 ``(R,)``. Returns ``(reward terms, (self, tasks,
         inbox, action_mask, slot ids, inbox overflow))``."""
-        dt, cfg = self.cfg.dt, self.cfg
+        dt = self.cfg.dt
         self.t = t = round(self.t + dt, 9)
         self.k = k = self.k + 1
         wi, wf = self._wi, self._wf
@@ -227,10 +232,7 @@ class TimedWorld:
             self._seg = seg = np.concatenate([seg, np.zeros_like(seg)])
         out = kernels.kernel("timed_step")(
             tid, wi, wf, *self._fused_args, seg, self._completers, self.radio.seq, self._pq,
-            self._pq_step, dt, self.thesis, self._b1_on_a, cfg.thesis_first_iteration,
-            cfg.thesis_min_b1_iterations, self._full_speed, cfg.radio.beacon_period,
-            self.radio.fixed_steps, cfg.thesis_period, cfg.thesis_b1_start,
-            cfg.thesis_feedback_gaps, n_slots, inbox_size, self.n_deployed)
+            self._pq_step, *self._fused_tail, n_slots, inbox_size, self.n_deployed)
         (_, self.n_published, self.n_completed, self.activations, self.work_switches,
          self.redundant_finishes, self.idle_steps, self.deployed_steps, nseg, n_comp, m_sent,
          a_sent, m_del, a_del, _, _, changed) = wi.tolist()
