@@ -10,7 +10,7 @@ from alliance_marl.envs import timed_tasks_v0
 from alliance_marl.envs.core.kernels import numba_usable
 from alliance_marl.policies.registry import make_policy
 
-from .policy_fakes import make_controller, make_obs, times
+from .policy_fakes import Msg, make_controller, make_obs, times
 
 pytestmark = pytest.mark.skipif(not numba_usable(), reason="needs numba")
 
@@ -127,6 +127,15 @@ def test_inputs_the_kernel_does_not_model_go_to_python():
     acts = [(c.act(make_obs(t, (3, 4, 5, 6, 7), n_slots=5)),
              py.act(make_obs(t, (3, 4, 5, 6, 7), n_slots=5))) for t in times(15)]
     assert all(a == b for a, b in acts) and not c.compiled
+    # one task id in two slots (the envs never do this): the Python code's reading
+    c, py = make_controller(trace=False, n_slots=2), make_controller(trace=False, n_slots=2)
+    py.kernels = "python"
+    py.reset(np.random.default_rng(0))
+    for t in times(12):
+        obs = make_obs(t, (5, 5), n_slots=2, inbox=[Msg(1, 5)] if t == 0.3 else [])
+        assert c.act(obs) == py.act(obs)
+        assert c.motivation.motivations.tolist() == py.motivation.motivations.tolist()
+    assert not c.compiled
 
 
 def test_kernels_argument_is_checked():

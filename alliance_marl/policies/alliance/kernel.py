@@ -221,7 +221,7 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
     """One ``AllianceController.act`` in task mode; returns the target, or
     :data:`PICK` (then the caller draws from ``cand`` and calls :func:`activate_py`),
     or a negative code (:data:`GROW_TASKS`, :data:`GROW_ROBOTS`, :data:`BAD_INPUT`)
-    before any state has changed."""
+    before any state has changed (``sc[SC_T]`` aside)."""
     n_task, n_rob = kr.shape[1], kr.shape[2]
     index = int(par[P_INDEX])
     # ---- validate first: nothing changes on a negative code
@@ -262,6 +262,13 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
                 same = False
             n += 1
     if not same or n != n_old:
+        seen = np.zeros(n_task, dtype=np.bool_)
+        for s in range(n_slots):
+            if tasks[s, T_VALID] > 0.5:
+                j = int(tasks[s, T_ID])
+                if seen[j]:
+                    return BAD_INPUT  # one task in two slots: not a set list the envs make
+                seen[j] = True
         akey = sc[SC_AKEY]
         old_m = np.zeros(n_task)
         if akey < 0:
