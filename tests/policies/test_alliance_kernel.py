@@ -101,6 +101,19 @@ def test_a_parameter_that_stops_being_constant_hands_over_to_python():
     assert all(c.compiled for c in pol.controllers.values())  # constants at reset
 
 
+def test_a_new_parameter_object_is_read():
+    from alliance_marl.policies.alliance import AllianceParams
+
+    def during(k, pol):
+        if k == 50:
+            for c in pol.controllers.values():
+                c.motivation.params = AllianceParams(psi=0.5, lam=1.0)
+
+    pol = compare("thesis-1", {"n_robots": 3}, {}, seed=0, during=during)
+    assert all(c.compiled for c in pol.controllers.values())
+    assert sum(c["gave_up"] for c in pol.event_counts().values()) > 0  # lam = 1 s took
+
+
 def test_attempt_listeners_and_traces_use_python():
     env = timed_tasks_v0.parallel_env("thesis-1", n_robots=2)
     pol = make_policy("alliance", env, kernels="numba")

@@ -37,7 +37,7 @@ class CompiledMotivation:
         self._alloc(max(self._slots, 8), max(mot.index + 1, 4), 16)
         self.sc[K.SC_JITTER] = mot.jitter
         self.par = np.zeros(K.N_PAR)
-        self._pv = -1
+        self._pv, self._p = -1, None  # the parameters loaded into par (version, object)
 
     def _alloc(self, n_tasks: int, n_robots: int, n_rows: int) -> None:
         (self.sc, self.kr, self.ks, self.ss, self.ev,
@@ -62,7 +62,7 @@ class CompiledMotivation:
         self.par[:] = (p.theta, p.tau, *vals, self._dt, self._f, self.mot.index,
                        o.reset_while_active, o.clamp_at_theta, o.tie_break == "random",
                        o.hold_on_idle_mask)
-        self._pv = p.version
+        self._pv, self._p = p.version, p
         return True
 
     # ------------------------------------------------------------------ step
@@ -71,7 +71,7 @@ class CompiledMotivation:
         that is not a constant, an attempt-log listener, or an input the kernel does
         not model); the state is then unchanged."""
         p = self.mot.params
-        if p.version != self._pv and not self._load_params():
+        if (p.version != self._pv or p is not self._p) and not self._load_params():
             return -1
         log = p.attempts
         if log.has_listeners:
