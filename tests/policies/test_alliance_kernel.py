@@ -101,13 +101,17 @@ def test_a_parameter_that_stops_being_constant_hands_over_to_python():
     assert all(c.compiled for c in pol.controllers.values())  # constants at reset
 
 
-def test_a_new_parameter_object_is_read():
-    from alliance_marl.policies.alliance import AllianceParams
+def test_new_parameter_and_option_objects_are_read():
+    from alliance_marl.policies.alliance import AllianceOptions, AllianceParams
 
     def during(k, pol):
-        if k == 50:
-            for c in pol.controllers.values():
+        for c in pol.controllers.values():
+            if k == 50:
                 c.motivation.params = AllianceParams(psi=0.5, lam=1.0)
+            if k == 120:
+                c.motivation.options = AllianceOptions(clamp_at_theta=True, tie_break="lowest_id")
+            if k == 200:
+                c.hold_on_idle_mask = True
 
     pol = compare("thesis-1", {"n_robots": 3}, {}, seed=0, during=during)
     assert all(c.compiled for c in pol.controllers.values())

@@ -27,7 +27,8 @@ With compiled kernels, an episode without faults and with an ideal radio (no los
 unlimited range, no jitter, no task expiry) runs steps 1 to 6 and the env's
 observation arrays as one numba call (:meth:`TimedWorld.step_fused`, source
 ``kernels.timed_step_py``), bit-identical to :meth:`TimedWorld.step`; its messages in
-flight sit in a ring buffer instead of ``Radio.pending``, and ``gained`` stays empty.
+flight sit in a ring buffer instead of ``Radio.pending``, and ``gained``,
+``inbox_rcv`` and ``inbox_msgs`` (the numpy observation's inputs) are not kept.
 
 Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
 ``slow`` fault factor; ``progress = work_units * dt`` [s]; the requirement is
@@ -292,6 +293,10 @@ class TimedWorld:
         -1, and targets of robots that are not active are ignored. Returns this step's
         reward terms: ``task_completed`` (count) and ``task_wait`` (task-seconds of
         waiting during the step)."""
+        if self._fused:
+            raise RuntimeError("this episode runs TimedWorld.step_fused (no faults, an ideal "
+                               "radio, compiled kernels); build the env with kernels='numpy' "
+                               "to step the world from Python")
         dt = self.cfg.dt
         self.t = t = round(self.t + dt, 9)
         self.k = k = self.k + 1

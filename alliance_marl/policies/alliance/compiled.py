@@ -26,9 +26,10 @@ class CompiledMotivation:
     controller with ``n_task_slots`` slots of type ``slot_type`` and no return sets."""
 
     def __init__(self, mot: Motivation, n_task_slots: int, dt: float, steps_per_s: int,
-                 slot_type: int) -> None:
+                 slot_type: int, controller) -> None:
         self._step, self._activate = K.compiled()
         self.mot = mot
+        self._ctrl = controller  # its hold_on_idle_mask
         self.slot_type = int(slot_type)
         self._slots = int(n_task_slots)
         self._dt = float(dt)
@@ -38,6 +39,7 @@ class CompiledMotivation:
         self.sc[K.SC_JITTER] = mot.jitter
         self.par = np.zeros(K.N_PAR)
         self._pv, self._p = -1, None  # the parameters loaded into par (version, object)
+        self._o, self._hold = None, None  # the options and hold flag loaded into par
 
     def _alloc(self, n_tasks: int, n_robots: int, n_rows: int) -> None:
         (self.sc, self.kr, self.ks, self.ss, self.ev,
@@ -58,11 +60,10 @@ class CompiledMotivation:
         vals = (p.const_delta_fast, p.const_delta_slow, p.const_phi, p.const_psi, p.const_lam)
         if any(v is None for v in vals):
             return False
-        o = self.mot.options
+        o, hold = self.mot.options, self._ctrl.hold_on_idle_mask
         self.par[:] = (p.theta, p.tau, *vals, self._dt, self._f, self.mot.index,
-                       o.reset_while_active, o.clamp_at_theta, o.tie_break == "random",
-                       o.hold_on_idle_mask)
-        self._pv, self._p = p.version, p
+                       o.reset_while_active, o.clamp_at_theta, o.tie_break == "random", hold)
+        self._pv, self._p, self._o, self._hold = p.version, p, o, hold
         return True
 
     # ------------------------------------------------------------------ step
@@ -71,15 +72,18 @@ class CompiledMotivation:
         that is not a constant, an attempt-log listener, or an input the kernel does
         not model); the state is then unchanged."""
         p = self.mot.params
-        if (p.version != self._pv or p is not self._p) and not self._load_params():
+        if ((p.version != self._pv or p is not self._p or self.mot.options is not self._o
+             or self._ctrl.hold_on_idle_mask != self._hold) and not self._load_params()):
             return -1
         log = p.attempts
         if log.has_listeners:
             return -1
-        inbox = obs["inbox"]
+        inbox, time = obs["inbox"], obs["time"]
+        if time.ndim != 1:
+            return -1
         if inbox.shape[0] > self._rows:
             self._resize(self.kr.shape[1], self.kr.shape[2], inbox.shape[0])
-        args = (obs["time"], obs["tasks"], inbox, obs["action_mask"], obs["self"])
+        args = (time, obs["tasks"], inbox, obs["action_mask"], obs["self"])
         sc = self.sc
         while True:
             code = self._step(*args, sc, self.kr, self.ks, self.ss, self.ev, self.cand,

@@ -182,7 +182,7 @@ class AllianceController:
         self._dirty = False
         if self.kernels != "python" and self._kernel_eligible():
             self._fast = CompiledMotivation(self._mot, self.n_task_slots, self.dt,
-                                            self._steps_per_s, self.slot_type)
+                                            self._steps_per_s, self.slot_type, self)
         self._sig: bytes | None = None
         self._targets: list[int] = []
         self._slot_of: list[int] = []  # slot index, or -1 - b for base b
