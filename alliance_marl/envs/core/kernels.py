@@ -603,6 +603,29 @@ def timed_set_targets_py(target, next_tx, wf):
     wf[WF_NEXT_DUE] = nd
 
 
+def timed_send_py(snd, task, kind, m, t, due, n, seq, pq, pq_step, wi):
+    """``Radio.send`` of an ideal radio (``TimedWorld._flush``): the first ``m``
+    broadcasts ``(snd, task, kind)`` at time ``t`` into the ring buffer ``pq``, one row
+    per broadcast, delivered at step ``due``; nodes ``>= n`` are announcement sources."""
+    cap = pq.shape[0]
+    tail = wi[WI_TAIL]
+    n_ann = 0
+    for i in range(m):
+        sd = snd[i]
+        row = tail % cap
+        pq[row, 0] = seq[sd]
+        seq[sd] += 1
+        pq[row, 1], pq[row, 2], pq[row, 3] = t, sd, task[i]
+        pq[row, 4], pq[row, 5] = _TIMED, kind[i]
+        pq_step[row] = due
+        tail += 1
+        if sd >= n:
+            n_ann += 1
+    wi[WI_TAIL] = tail
+    wi[WI_ANN_SENT] += n_ann
+    wi[WI_MSG_SENT] += m - n_ann
+
+
 def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
                   b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
                   taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
@@ -750,24 +773,9 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
             if target[r] >= 0 and next_tx[r] < nd:
                 nd = next_tx[r]
         wf[WF_NEXT_DUE] = nd if nd > t + eps else t + dt
-    # _flush: Radio.send of an ideal radio, one row per broadcast
-    cap = pq.shape[0]
+    timed_send_py(o_snd, o_task, o_kind, m, t, k + fixed_steps, n, seq, pq, pq_step, wi)
     tail = wi[WI_TAIL]
-    n_ann = 0
-    for i in range(m):
-        sd = o_snd[i]
-        row = tail % cap
-        pq[row, 0] = seq[sd]
-        seq[sd] += 1
-        pq[row, 1], pq[row, 2], pq[row, 3] = t, sd, o_task[i]
-        pq[row, 4], pq[row, 5] = _TIMED, o_kind[i]
-        pq_step[row] = k + fixed_steps
-        tail += 1
-        if sd >= n:
-            n_ann += 1
-    wi[WI_TAIL] = tail
-    wi[WI_ANN_SENT] += n_ann
-    wi[WI_MSG_SENT] += m - n_ann
+    cap = pq.shape[0]
     # _deliver: Radio.collect, then announcements and FINISHED update the task lists
     head = wi[WI_HEAD]
     h1 = head
@@ -854,12 +862,13 @@ def kernel(name: str):
         import numba
 
         global _fill_inbox, _motion_step, _navigate, _contact, _timed_observe
-        global timed_set_targets_py
+        global timed_set_targets_py, timed_send_py
         if name in ("observe", "timed_observe"):  # compiled with the kernels they call
             _fill_inbox = kernel("fill_inbox")
         if name == "timed_step":
             _timed_observe = kernel("timed_observe")
             timed_set_targets_py = kernel("timed_set_targets")
+            timed_send_py = kernel("timed_send")
         if name == "motion_step":
             _contact = kernel("contact")
         if name == "world_drive":
@@ -869,7 +878,8 @@ def kernel(name: str):
                "observe": observe_py, "navigate": navigate_py,
                "timed_observe": timed_observe_py, "fill_inbox": fill_inbox_py,
                "world_drive": world_drive_py, "contact": contact_py,
-               "timed_step": timed_step_py, "timed_set_targets": timed_set_targets_py}[name]
+               "timed_step": timed_step_py, "timed_set_targets": timed_set_targets_py,
+               "timed_send": timed_send_py}[name]
         fn = numba.njit(cache=True, fastmath=False, nogil=True)(src)
         _compiled[name] = fn
     return fn

@@ -82,6 +82,16 @@ def publish_times(cfg: TimedTasksConfig, rng: np.random.Generator) -> np.ndarray
     return np.concatenate([[0.0], np.cumsum(gaps)])
 
 
+def _concat(out: list) -> tuple[list[int], list[int], list[int]]:
+    """``TimedWorld._out`` batches ``(senders, tasks, kind)`` as three flat lists."""
+    snd, task, kind = [], [], []
+    for s, j, kd in out:
+        snd.extend(rd.as_list(s, 0))
+        task.extend(rd.as_list(j, 0))
+        kind.extend([kd] * len(s))
+    return snd, task, kind
+
+
 class TimedWorld:
     """Core state and step of ``timed_tasks_v0``. Create once; call :meth:`reset`."""
 
@@ -192,18 +202,15 @@ class TimedWorld:
         self._pq_step = np.zeros(cap, dtype=np.int64)
         self._b1_on_a = np.array(self._b1_on, dtype=np.bool_)
         self._need_a = np.array(self._need_l, dtype=np.int64)
-        out, self._out = self._out, []
-        tail, seq, c = 0, self.radio.seq, self.radio.counts
-        for snd, task, kind in out:  # at reset: the publication of the tasks due at 0
-            for sd, j in zip(rd.as_list(snd, 0), rd.as_list(task, 0), strict=True):
-                self._pq[tail] = (seq[sd], self.t, sd, j, rd.TIMED, kind)
-                self._pq_step[tail] = fixed
-                seq[sd] += 1
-                c["announcements_sent" if sd >= n else "messages_sent"] += 1
-                tail += 1
-        self._wi[kernels.WI_TAIL] = tail
-        self._wi[kernels.WI_MSG_SENT] = c["messages_sent"]
-        self._wi[kernels.WI_ANN_SENT] = c["announcements_sent"]
+        snd, task, kind = _concat(self._out)  # at reset: the tasks published at 0
+        self._out = []
+        kernels.kernel("timed_send")(
+            np.array(snd, dtype=np.int64), np.array(task, dtype=np.int64),
+            np.array(kind, dtype=np.int64), len(snd), float(self.t), fixed, n, self.radio.seq,
+            self._pq, self._pq_step, self._wi)
+        c = self.radio.counts
+        c["messages_sent"] = int(self._wi[kernels.WI_MSG_SENT])
+        c["announcements_sent"] = int(self._wi[kernels.WI_ANN_SENT])
         f = self.faults
         self._fused_args = (
             self.known, self.heard_done, self.first_heard, self.last_heard, self.work_units,
@@ -447,14 +454,7 @@ class TimedWorld:
         if not out:
             return
         self._out = []
-        if len(out) == 1:
-            snd, task, kind = out[0]
-        else:
-            snd, task, kind = [], [], []
-            for s, j, kd in out:
-                snd.extend(rd.as_list(s, 0))
-                task.extend(rd.as_list(j, 0))
-                kind.extend([kd] * len(s))
+        snd, task, kind = out[0] if len(out) == 1 else _concat(out)
         radio = self.radio
         xy = self.node_xy[snd] if radio.needs_positions else None
         radio.send(self.k, self.t, snd, xy, task, rd.TIMED, kind,
