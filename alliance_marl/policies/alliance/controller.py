@@ -16,7 +16,9 @@ Per step (:meth:`AllianceController.act`):
    default) the mask allows only idle while the active set is still listed. Busy
    robots output the same target (and a zero twist); the env ignores it meanwhile.
    An own FINISHED message ends the set at once (own knowledge).
-5. :meth:`Motivation.step`; the active set's target is the action (0 = idle).
+5. With a task parameter function (``task_params``, :mod:`.task_params`): the
+   per-set ``delta_fast``, ``phi`` and ``psi`` from this observation's features.
+6. :meth:`Motivation.step`; the active set's target is the action (0 = idle).
 
 Task mode returns the target ``int``; velocity mode returns
 ``{"target": int, "twist": float32 (2,)}`` with the twist from the :class:`Arbiter`
@@ -30,11 +32,12 @@ The controller reads nothing but the observation dict it is given.
 controller without return-to-base sets (the timed-task env) runs steps 1 to 5 as one
 numba call (:mod:`.kernel`, state in :class:`.compiled.CompiledMotivation`), with the
 same decisions, event counts, attempt log and motivation state as the Python code.
-It is chosen at :meth:`AllianceController.reset` when numba imports and no trace is
-recorded. A step whose parameters are not all constants (a callable or a per-task
-override), whose attempt log has a listener, or whose observation the kernel does not
-model hands the rest of the episode to the Python code, which continues from the same
-state. :attr:`AllianceController.compiled` tells which code runs;
+It is chosen at :meth:`AllianceController.reset` when numba imports, no trace is
+recorded and no task parameter function is given (those are callables, evaluated per
+step from the observation). A step whose parameters are not all constants (a callable
+or a per-task override), whose attempt log has a listener, or whose observation the
+kernel does not model hands the rest of the episode to the Python code, which
+continues from the same state. :attr:`AllianceController.compiled` tells which code runs;
 ``kernels="python"`` always uses the Python code.
 """
 
@@ -78,6 +81,7 @@ from alliance_marl.policies.alliance.compiled import CompiledMotivation
 from alliance_marl.policies.alliance.motivation import Motivation
 from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import AllianceParams, TaskKey
+from alliance_marl.policies.alliance.task_params import TaskParamProvider
 
 __all__ = ["AllianceController", "BUSY_PHASES", "KERNEL_CHOICES"]
 
@@ -105,7 +109,8 @@ class AllianceController:
                  geometry: RobotGeometry | None = None,
                  behaviours: Sequence[str | Callable[[], Behaviour]] | None = None,
                  trace: bool = False, slot_type: int | None = None,
-                 stop_fraction: float = 0.8, kernels: str = "auto") -> None:
+                 stop_fraction: float = 0.8, kernels: str = "auto",
+                 task_params: TaskParamProvider | None = None) -> None:
         if action_mode not in ("task", "velocity"):
             raise ValueError(f"AllianceController: action_mode = {action_mode!r}: expected "
                              "'task' or 'velocity'")
@@ -133,6 +138,11 @@ class AllianceController:
         self.geometry = geometry if geometry is not None else RobotGeometry()
         self.stop_fraction = float(stop_fraction)
         self._mot = Motivation(self.index, params, self.dt, self.options, rng, trace)
+        self.task_params = task_params
+        """Per-(robot, task) parameters from the observation (:mod:`.task_params`), or
+        None for the parameters as set."""
+        if task_params is not None:
+            task_params.install(self._mot.params)
         s = self.n_task_slots
         self._base_keys: tuple[TaskKey, ...] = tuple((TYPE_RETURN, b) for b in range(n_bases))
         self._base_targets = [1 + s + b for b in range(n_bases)]
@@ -178,6 +188,8 @@ class AllianceController:
     def reset(self, rng: np.random.Generator | None = None) -> None:
         """New episode (optionally with a new RNG)."""
         self._mot.reset(rng)
+        if self.task_params is not None:
+            self.task_params.reset()
         self._fast: CompiledMotivation | None = None
         self._dirty = False
         if self.kernels != "python" and self._kernel_eligible():
@@ -237,6 +249,8 @@ class AllianceController:
                 sf = [mk[i] for i in self._targets]
             self._sf = sf
             self._idle_only = not any(mk[1:])
+        if self.task_params is not None:
+            self.task_params.update(obs, mot.keys, self._slot_of, t)
         busy = False
         if mot.active_key is not None:
             sv = obs["self"]
@@ -287,9 +301,10 @@ class AllianceController:
         self._mot.set_sets(keys)
 
     def _kernel_eligible(self) -> bool:
-        """Whether the compiled step can run: numba, task mode, no bases, no trace."""
+        """Whether the compiled step can run: numba, task mode, no bases, no trace, no
+        task parameter function."""
         return (self.arbiter is None and self.n_bases == 0 and not self._mot._trace_on
-                and numba_usable())
+                and self.task_params is None and numba_usable())
 
     def _to_python(self) -> None:
         """Hand the episode to the Python code: the kernel's state into the Motivation,

@@ -271,8 +271,8 @@ class Motivation:
             # conversions from and to lists cost more than the arithmetic)
             new = [(v + inc) * s for v, s in zip(m, sf, strict=True)]
         else:
-            jd = self.jitter * dt
-            inc = [p.delta_fast(k, t) * jd for k in self.keys]
+            jit = self.jitter  # same operation order as the constant case
+            inc = [p.delta_fast(k, t) * jit * dt for k in self.keys]
             new = [(v + i) * s for v, i, s in zip(m, inc, sf, strict=True)]
         pos = self._pos
         for key, r in slow.items():

@@ -23,7 +23,13 @@ from alliance_marl.policies.alliance.behaviours import Behaviour, RobotGeometry
 from alliance_marl.policies.alliance.controller import AllianceController
 from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import DEFAULTS, AllianceParams
+from alliance_marl.policies.alliance.task_params import (
+    TaskFeatures,
+    TaskParamBounds,
+    TaskParamProvider,
+)
 from alliance_marl.policies.base import TeamPolicy
+from alliance_marl.policies.baselines.common import FieldMap
 
 __all__ = ["AlliancePolicy"]
 
@@ -59,14 +65,19 @@ class AlliancePolicy(TeamPolicy):
     @classmethod
     def from_env(cls, env: Any, *, seed: int | None = None, trace: bool = False,
                  behaviours: Sequence[str | Callable[[], Behaviour]] | None = None,
-                 kernels: str = "auto", **kw: Any) -> AlliancePolicy:
+                 kernels: str = "auto", task_params: Any = None,
+                 task_bounds: TaskParamBounds | None = None, **kw: Any) -> AlliancePolicy:
         """Build from an env's public surface. ``kw``: ALLIANCE parameters
         (``theta, delta_fast, delta_slow, phi, psi, lam, tau, rho``; a number, a
         callable, or a list with one value per agent) and options
         (``reset_while_active, clamp_at_theta, tie_break, broadcast_while_idle,
         rate_jitter, hold_on_idle_mask``). ``kernels``: ``"auto"`` (the compiled
         controller step where it applies, see :mod:`.kernel`), ``"numba"`` (the same,
-        but numba is required) or ``"python"``; both give the same decisions."""
+        but numba is required) or ``"python"``; both give the same decisions.
+        ``task_params``: a task parameter function (:mod:`.task_params`, e.g.
+        :class:`~.task_params.LinearTaskParams`), or a list with one per agent, giving
+        the robots per-task ``delta_fast`` / ``phi`` / ``psi`` from their own
+        observations, within ``task_bounds`` (default :class:`~.task_params.TaskParamBounds`)."""
         unknown = set(kw) - set(DEFAULTS) - set(_OPTION_NAMES)
         if unknown:
             raise TypeError(f"AlliancePolicy.from_env: unknown argument(s) {sorted(unknown)}; "
@@ -79,18 +90,27 @@ class AlliancePolicy(TeamPolicy):
         dt = float(cfg.dt)
         n_bases = int(getattr(cfg, "n_bases", 0) or 0)
         rho = _per_robot(getattr(cfg, "broadcast_period", None), n)
+        field = FieldMap.from_config(cfg) if task_params is not None else None
+        fns = _per_robot(task_params, n)
         controllers = {}
         for pos, a in enumerate(agents):
             osp, asp = env.observation_space(a), env.action_space(a)
             n_slots, mode = _check_spaces(a, osp, asp, n_bases)
             values = {"rho": rho[pos]}
             values.update({k: v[pos] for k, v in pvals.items()})
+            params = AllianceParams(**values)
+            provider = None
+            if fns[pos] is not None:
+                provider = TaskParamProvider(
+                    fns[pos], TaskFeatures(robot_index(a, pos), field, params.tau),
+                    task_bounds)
             controllers[a] = AllianceController(
                 robot_index(a, pos), n_task_slots=n_slots, n_bases=n_bases, dt=dt,
-                action_mode=mode, params=AllianceParams(**values), options=options,
+                action_mode=mode, params=params, options=options,
                 geometry=_geometry(cfg, pos, n) if mode == "velocity" else None,
-                behaviours=behaviours, trace=trace, kernels=kernels)
+                behaviours=behaviours, trace=trace, kernels=kernels, task_params=provider)
         info = {"dt": dt, "n_bases": n_bases,
+                **({"task_params": provider.record()} if provider is not None else {}),
                 "broadcast_period": getattr(cfg, "broadcast_period", None),
                 "broadcast_period_range": (getattr(cfg, "broadcast_period_min", None),
                                            getattr(cfg, "broadcast_period_max", None))}

@@ -15,6 +15,7 @@ turning and the keep-right lane offset are ignored.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -103,6 +104,29 @@ class FieldMap:
         from_headland = np.abs(px - here) + np.abs(here - qx) + dy
         return np.where(p_in, np.where(same_alley, manhattan, via),
                         np.where(q_in, from_headland, manhattan))
+
+
+    def route(self, px: float, py: float, qx: float, qy: float) -> float:
+        """:meth:`route_length` of one pair of points, in plain Python floats [m]
+        (for per-step use on a handful of points, where numpy's call overhead
+        dominates; ``tests/policies/test_task_params.py`` checks both agree)."""
+        lo, hi = self.band
+        xl, xr = self.headland_x
+        dy = abs(py - qy)
+        p_in = lo < px < hi
+        if p_in:
+            q_in = lo < qx < hi
+            if q_in and self._alley1(py) == self._alley1(qy):
+                return abs(px - qx) + dy
+            return min(abs(px - xl) + abs(qx - xl), abs(px - xr) + abs(qx - xr)) + dy
+        if lo < qx < hi:
+            here = xl if abs(px - xl) <= abs(px - xr) else xr
+            return abs(px - here) + abs(here - qx) + dy
+        return abs(px - qx) + dy
+
+    def _alley1(self, y: float) -> float:
+        a = math.floor((y - self.y0) / self.row_spacing) + 1
+        return min(max(a, 0), self.n_rows)
 
 
 def _field_map(cfg: Any) -> FieldMap | None:
