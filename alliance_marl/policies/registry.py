@@ -58,6 +58,25 @@ def _alliance(env: Any, **kw: Any) -> TeamPolicy:
 
 register_policy("alliance", _alliance)
 
+ETA_RULE = {"base_delay": 0.2, "per_metre": 0.1}
+"""The ``alliance-eta`` rule: activation delay ``0.2 s + 0.1 s/m x route`` for every
+behaviour set (task or base), with route the lane-route length from the robot."""
+ETA_OPTIONS = {"rate_jitter": 0.0, "reset_while_active": False}
+"""Options of ``alliance-eta`` (and ``es-params``): no rate jitter (distances break the
+ties) and a teammate's first message resets only the sets that are not active."""
+
+
+def _alliance_eta(env: Any, base_delay: float = ETA_RULE["base_delay"],
+                  per_metre: float = ETA_RULE["per_metre"], **kw: Any) -> TeamPolicy:
+    from alliance_marl.policies.alliance.policy import AlliancePolicy
+    from alliance_marl.policies.alliance.task_params import eta_rule
+
+    return AlliancePolicy.from_env(env, task_params=eta_rule(base_delay, per_metre),
+                                   **{**ETA_OPTIONS, **kw})
+
+
+register_policy("alliance-eta", _alliance_eta)
+
 
 def _l_alliance(env: Any, **kw: Any) -> TeamPolicy:
     from alliance_marl.policies.l_alliance import make_l_alliance
@@ -72,7 +91,7 @@ from alliance_marl.policies.baselines import register_baselines  # noqa: E402
 
 register_baselines(register_policy)
 
-LEARNED_POLICIES = ("rl-params", "marl", "tuned")
+LEARNED_POLICIES = ("rl-params", "marl", "tuned", "es-params")
 """Registered lazily: :mod:`alliance_marl.train.policies` (which builds on this
 package) is imported when one of them is first made."""
 
