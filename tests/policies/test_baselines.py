@@ -513,3 +513,42 @@ def test_greedy_reclaims_after_a_stall_and_the_staller_resumes():
                     max_time=400.0)
     m = run(env, GreedyPolicy.from_env(env), 0)
     assert m["F_ratio"] == 100.0 and m["terminated"] and m["tasks_completed_twice"] == 0
+
+
+# ---------------------------------------------------------------- central node failure
+
+
+@pytest.mark.parametrize("name", ["hungarian-oracle", "auction-centralised"])
+def test_central_node_failure_freezes_the_plans(name):
+    from alliance_marl.envs import orchard_v0
+    from alliance_marl.policies.registry import make_policy
+
+    def run(**kw):
+        env = orchard_v0.parallel_env("small")
+        pol = make_policy(name, env, **kw)
+        pol.reset(seed=0)
+        obs, _ = env.reset(seed=0)
+        acts = []
+        while env.agents:
+            a = pol.act(obs)
+            acts.append(a)
+            obs, *_ = env.step(a)
+        return acts, env.unwrapped.metrics(), pol.record()
+
+    ok, m_ok, _ = run()
+    late, m_late, rec = run(central_fails_at=60.0)
+    assert rec["central_node"] == {"host": "base 0", "fails_at": 60.0}
+    steps = int(round(60.0 / 0.1))
+    assert ok[:steps] == late[:steps]  # the same team until the node fails
+    assert m_ok["F_ratio"] == 100.0 and m_late["F_ratio"] < 100.0
+    assert m_late["tasks_completed_twice"] == 0
+    _, m_dead, _ = run(central_fails_at=0.0)
+    assert m_dead["tasks_completed"] == 0 and m_dead["apples_delivered"] == 0
+
+
+def test_central_node_rejects_a_bad_failure_time():
+    from alliance_marl.policies.baselines.central import CentralNode
+
+    for bad in (-1.0, float("nan"), "300", True):
+        with pytest.raises(ValueError, match="central_fails_at"):
+            CentralNode(bad)

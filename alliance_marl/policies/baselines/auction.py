@@ -40,6 +40,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from alliance_marl.policies.base import TeamPolicy
+from alliance_marl.policies.baselines.central import CentralNode
 from alliance_marl.policies.baselines.common import BIG, check_observations, env_info
 from alliance_marl.policies.baselines.oracle import CentralisedPlanner, Plan, TeamView, plan_action
 
@@ -52,19 +53,23 @@ class AuctionPolicy(TeamPolicy):
     name = "auction-centralised"
     centralised = True
 
-    def __init__(self, planner: CentralisedPlanner) -> None:
+    def __init__(self, planner: CentralisedPlanner, *,
+                 central_fails_at: float | None = None) -> None:
         self.planner = planner
+        self.central = CentralNode(central_fails_at)
         self.info = planner.info
         self.possible_agents = list(self.info.agents)
         self.reset()
 
     @classmethod
-    def from_env(cls, env: Any, *, seed: int | None = None) -> AuctionPolicy:
+    def from_env(cls, env: Any, *, seed: int | None = None,
+                 central_fails_at: float | None = None) -> AuctionPolicy:
         """Build from the env (``possible_agents``, spaces, ``unwrapped.config`` and
         ``unwrapped.oracle_state``); act on that env's observations. ``seed`` is
-        accepted for a uniform interface (deterministic). Task mode only."""
+        accepted for a uniform interface (deterministic). Task mode only.
+        ``central_fails_at`` [s]: the auctioneer's host fails then (:mod:`.central`)."""
         info = env_info(env, "auction")
-        return cls(CentralisedPlanner(env, info, "auction"))
+        return cls(CentralisedPlanner(env, info, "auction"), central_fails_at=central_fails_at)
 
     def reset(self, seed: int | None = None) -> None:
         n = len(self.possible_agents)
@@ -72,18 +77,24 @@ class AuctionPolicy(TeamPolicy):
         self.going_home: list[int | None] = [None] * n
         self.sales: list[tuple[float, int, int, float]] = []  # (t, task, winner, bid)
         self.reauctioned: list[tuple[float, int, int]] = []  # (t, task, from robot)
+        self.last_plans: list[Plan] = [None] * n  # the plans last given (for a failure)
 
     # ------------------------------------------------------------------ API
     def act(self, observations: Mapping[str, Any]) -> dict[str, int]:
         check_observations(observations, self.possible_agents, "auction")
         view = self.planner.view(observations)
-        self._maintain(view)
-        self._auction(view)
         ns = self.info.n_slots
+        alive = self.central.alive(view.t)
+        if alive:
+            self._maintain(view)
+            self._auction(view)
         out = {}
+        plans = self.last_plans
         for r, a in enumerate(self.possible_agents):
             if a in observations:
-                out[a] = plan_action(view, r, self._execute(view, r), ns)
+                plans[r] = (self._execute(view, r) if alive else
+                            self.central.fallback(view, r, plans[r], ns, observations[a]))
+                out[a] = plan_action(view, r, plans[r], ns)
         return out
 
     # ------------------------------------------------------------------ bookkeeping
@@ -176,4 +187,5 @@ class AuctionPolicy(TeamPolicy):
 
     def record(self) -> dict[str, Any]:
         return {"policy": self.name, "information": "centralised-oracle",
-                "n_sales": len(self.sales), "n_reauctioned": len(self.reauctioned)}
+                "n_sales": len(self.sales), "n_reauctioned": len(self.reauctioned),
+                "central_node": self.central.record()}

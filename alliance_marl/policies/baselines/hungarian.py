@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from alliance_marl.policies.base import TeamPolicy
+from alliance_marl.policies.baselines.central import CentralNode
 from alliance_marl.policies.baselines.common import BIG, check_observations, env_info
 from alliance_marl.policies.baselines.oracle import (
     CentralisedPlanner,
@@ -59,7 +60,7 @@ class HungarianOraclePolicy(TeamPolicy):
     centralised = True
 
     def __init__(self, planner: CentralisedPlanner, *, base_cost: float = 1e5,
-                 idle_cost: float = 1e6) -> None:
+                 idle_cost: float = 1e6, central_fails_at: float | None = None) -> None:
         if not 0 < base_cost < idle_cost < BIG:
             raise ValueError(f"hungarian: expected 0 < base_cost ({base_cost}) < idle_cost "
                              f"({idle_cost}) < {BIG}")
@@ -68,17 +69,20 @@ class HungarianOraclePolicy(TeamPolicy):
         self.possible_agents = list(self.info.agents)
         self.base_cost = float(base_cost)
         self.idle_cost = float(idle_cost)
+        self.central = CentralNode(central_fails_at)
         self.reset()
 
     @classmethod
     def from_env(cls, env: Any, *, seed: int | None = None, base_cost: float = 1e5,
-                 idle_cost: float = 1e6) -> HungarianOraclePolicy:
+                 idle_cost: float = 1e6, central_fails_at: float | None = None
+                 ) -> HungarianOraclePolicy:
         """Build from the env (``possible_agents``, spaces, ``unwrapped.config`` and
         ``unwrapped.oracle_state``); act on that env's observations. ``seed`` is
-        accepted for a uniform interface (deterministic). Task mode only."""
+        accepted for a uniform interface (deterministic). Task mode only.
+        ``central_fails_at`` [s]: the solver's host fails then (:mod:`.central`)."""
         info = env_info(env, "hungarian")
         return cls(CentralisedPlanner(env, info, "hungarian"), base_cost=base_cost,
-                   idle_cost=idle_cost)
+                   idle_cost=idle_cost, central_fails_at=central_fails_at)
 
     def reset(self, seed: int | None = None) -> None:
         self.plans: list[Plan] = [None] * len(self.possible_agents)
@@ -90,12 +94,21 @@ class HungarianOraclePolicy(TeamPolicy):
         check_observations(observations, self.possible_agents, "hungarian")
         view = self.planner.view(observations)
         ns, nav = self.info.n_slots, self.info.navigation
+        if not self.central.alive(view.t):
+            fb = self.central.fallback
+            return {a: plan_action(view, r, self._set_plan(r, fb(view, r, self.plans[r], ns,
+                                                                 observations[a])), ns)
+                    for r, a in enumerate(self.possible_agents) if a in observations}
         sig = view.signature(ns, nav)
         if sig != self._sig:
             self._sig = sig
             self._solve(view)
         return {a: plan_action(view, r, self.plans[r], ns)
                 for r, a in enumerate(self.possible_agents) if a in observations}
+
+    def _set_plan(self, r: int, plan: Plan) -> Plan:
+        self.plans[r] = plan
+        return plan
 
     # ------------------------------------------------------------------ solving
     def _solve(self, view: TeamView) -> None:
@@ -137,7 +150,8 @@ class HungarianOraclePolicy(TeamPolicy):
 
     def record(self) -> dict[str, Any]:
         return {"policy": self.name, "information": "centralised-oracle",
-                "base_cost": self.base_cost, "idle_cost": self.idle_cost}
+                "base_cost": self.base_cost, "idle_cost": self.idle_cost,
+                "central_node": self.central.record()}
 
 
 def assignment_costs(planner: CentralisedPlanner, view: TeamView, rows: list[int],
