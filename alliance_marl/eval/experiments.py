@@ -19,14 +19,16 @@ orchard-team-size         orchard, robots x pickers
 orchard-loss              orchard, Bernoulli loss p ∈ {0, 0.1, 0.3, 0.5, 0.7}
 orchard-failures          orchard, k of 5 robots failing mid-mission
 orchard-latency           orchard, radio latency sweep
-heterogeneous             orchard hetero-* presets: ALLIANCE vs L-ALLIANCE after learning
+heterogeneous             orchard hetero-* presets: ALLIANCE vs L-ALLIANCE (class-based and
+                          distance-aware regression) after learning
 heterogeneous-ablation    the same with L-ALLIANCE variants: no task categories, equal
                           activation delays (1 s), teammate-based φ
 baselines                 orchard: ALLIANCE and the classical baselines with no faults,
                           30 % loss and one robot failing at t = 300 s
 compare                   the main comparison (``alliance-marl compare``): alliance,
-                          l-alliance, tuned constants, rl-params, marl and every baseline
-                          under the ``baselines`` conditions, on held-out seeds from 10 000
+                          alliance-eta, es-params, l-alliance, tuned constants, rl-params,
+                          marl and every baseline under the ``baselines`` conditions plus
+                          ``slow-robot`` and ``central-fails``, held-out seeds from 10 000
 ========================= ================================================================
 
 Every thesis experiment runs under both work models of the timed-task env
@@ -49,6 +51,9 @@ class Condition:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     preset: str | None = None
     columns: Mapping[str, Any] = field(default_factory=dict)
+    policy_kwargs: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Extra policy arguments under this condition, by registry name (e.g. the
+    centralised baselines' ``central_fails_at``); other policies run unchanged."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +89,8 @@ class Experiment:
                             "preset": cond.preset or self.preset,
                             "overrides": {**dict(cond.overrides), **swept},
                             "columns": {**dict(cond.columns), **swept},
-                            "policy_kwargs": dict(self.policy_kwargs.get(label, {})),
+                            "policy_kwargs": {**self.policy_kwargs.get(label, {}),
+                                              **cond.policy_kwargs.get(name, {})},
                         }
 
 
@@ -144,6 +150,20 @@ FAULT_CONDITIONS = (
 """No faults, 30 % Bernoulli loss, robot 0 failing silently at t = 300 s."""
 
 BASELINES = ("greedy", "hungarian-oracle", "auction-centralised", "random")
+CENTRALISED = ("hungarian-oracle", "auction-centralised")
+
+COMPARE_CONDITIONS = FAULT_CONDITIONS + (
+    Condition("slow-robot", {"faults": ({"kind": "slow", "robot": 0, "at": 300.0,
+                                         "factor": 0.05},)}),
+    Condition("central-fails", policy_kwargs={p: {"central_fails_at": 300.0}
+                                              for p in CENTRALISED}),
+)
+"""The ``compare`` conditions: :data:`FAULT_CONDITIONS`, then ``slow-robot`` (robot 0
+drops to 5 % of its speed at t = 300 s and keeps broadcasting its claims: a robot
+that is alive but useless) and ``central-fails`` (the centralised baselines' planner,
+hosted at base 0, fails at t = 300 s; see :mod:`alliance_marl.policies.baselines.central`.
+Decentralised policies have no central node: their ``central-fails`` episodes are
+their no-fault episodes again)."""
 
 HELD_OUT_SEED0 = 10_000
 """Evaluation seeds of ``compare``; training and tuning use seeds below this."""
@@ -251,18 +271,23 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
         policies=("alliance", *BASELINES), conditions=FAULT_CONDITIONS),
     Experiment(
         "compare", "orchard_v0", "default",
-        "ALLIANCE, L-ALLIANCE, tuned constants, the learned policies (shipped checkpoints) "
-        "and the baselines on held-out seeds.",
-        policies=("alliance", "l-alliance", "tuned", "rl-params", "marl", *BASELINES),
-        conditions=FAULT_CONDITIONS, seed0=HELD_OUT_SEED0,
+        "ALLIANCE, its distance rule, L-ALLIANCE, tuned constants, the learned policies "
+        "(shipped artefacts) and the baselines on held-out seeds.",
+        policies=("alliance", "alliance-eta", "es-params", "l-alliance", "tuned",
+                  "rl-params", "marl", *BASELINES),
+        conditions=COMPARE_CONDITIONS, seed0=HELD_OUT_SEED0,
         policy_kwargs={"l-alliance": L_ALLIANCE_LEARNING}),
     Experiment(
         "heterogeneous", "orchard_v0", "hetero-speed-capacity",
         "Heterogeneous teams: ALLIANCE with hand-set constants vs L-ALLIANCE after learning "
-        "over 3 missions (seeds 1000-1002, disjoint from the evaluation seeds).",
-        policies=("alliance", "l-alliance"),
+        "over 3 missions (seeds 1000-1002, disjoint from the evaluation seeds): the "
+        "class-based reading (l-alliance, Parker's categories) and the distance-aware "
+        "one (l-regression: task time fitted per robot on route length, task type and "
+        "load; streaming ordering); alliance-eta (the hand-set distance rule) for scale.",
+        policies=("alliance", "l-alliance", "l-regression=l-alliance", "alliance-eta"),
         conditions=HETERO_CONDITIONS,
-        policy_kwargs={"l-alliance": L_ALLIANCE_LEARNING}),
+        policy_kwargs={"l-alliance": L_ALLIANCE_LEARNING,
+                       "l-regression": {**L_ALLIANCE_LEARNING, "estimator": "regression"}}),
     Experiment(
         "heterogeneous-ablation", "orchard_v0", "hetero-speed-capacity",
         "Why L-ALLIANCE loses on the heterogeneous presets: variants without task "

@@ -14,9 +14,11 @@ from alliance_marl.train.tuning_env import TRAIN_SEED_LIMIT
 
 def test_compare_covers_every_policy_and_condition():
     e = EXPERIMENTS["compare"]
-    assert set(e.policies) == {"alliance", "l-alliance", "tuned", "rl-params", "marl", "greedy",
-                               "hungarian-oracle", "auction-centralised", "random"}
-    assert [c.name for c in e.conditions] == ["no-faults", "loss-30", "one-fails"]
+    assert set(e.policies) == {"alliance", "alliance-eta", "es-params", "l-alliance", "tuned",
+                               "rl-params", "marl", "greedy", "hungarian-oracle",
+                               "auction-centralised", "random"}
+    assert [c.name for c in e.conditions] == ["no-faults", "loss-30", "one-fails",
+                                              "slow-robot", "central-fails"]
     assert e.seeds >= 10 and e.env_id == "orchard_v0" and e.preset == "default"
     jobs = list(e.jobs())
     assert len(jobs) == len(e.policies) * len(e.conditions) * e.seeds
@@ -48,6 +50,36 @@ def test_compare_cli_writes_results(tmp_path, capsys):
     for m in ("T_mission", "T_task_mean"):
         png = out / f"compare_{m}.png"
         assert os.path.getsize(png) > 1000
+
+
+def test_central_fails_reaches_only_the_centralised_policies():
+    e = EXPERIMENTS["compare"]
+    jobs = [j for j in e.jobs(seeds=1) if j["condition"] == "central-fails"]
+    kw = {j["policy"]: j["policy_kwargs"] for j in jobs}
+    assert kw["hungarian-oracle"] == {"central_fails_at": 300.0}
+    assert kw["auction-centralised"] == {"central_fails_at": 300.0}
+    assert kw["alliance"] == {} and kw["greedy"] == {} and kw["es-params"] == {}
+    assert kw["l-alliance"]["learn_missions"] == 3  # the experiment's own kwargs stay
+    assert all(j["overrides"] == {} for j in jobs)
+
+
+@pytest.mark.slow
+def test_new_conditions_complete_on_the_default_orchard():
+    from alliance_marl.eval.sweep import run_job
+
+    e = EXPERIMENTS["compare"]
+    want = {("slow-robot", "alliance-eta"), ("slow-robot", "greedy"),
+            ("central-fails", "hungarian-oracle"), ("central-fails", "alliance-eta")}
+    rows = {(j["condition"], j["policy"]): run_job(j) for j in e.jobs(seeds=1)
+            if (j["condition"], j["policy"]) in want}
+    assert set(rows) == want
+    # the slowed robot keeps its claims; ALLIANCE's takeover still completes every task
+    assert rows[("slow-robot", "alliance-eta")]["F_ratio"] == 100.0
+    assert rows[("central-fails", "alliance-eta")]["F_ratio"] == 100.0
+    # without its planner the centralised team leaves the later baskets
+    assert rows[("central-fails", "hungarian-oracle")]["F_ratio"] < 100.0
+    assert rows[("slow-robot", "greedy")]["T_mission"] > rows[("slow-robot",
+                                                               "alliance-eta")]["T_mission"]
 
 
 def test_compare_cli_bad_condition():
