@@ -144,12 +144,18 @@ def _quiet_logger(model) -> None:
 
 
 def _ppo_defaults(n_slots: int, total: int) -> dict[str, Any]:
-    n_steps = max(16, min(256, 1024 // max(n_slots, 1)))
+    """PPO settings for ``n_slots`` vector slots (envs x robots) and ``total`` samples.
+
+    ``n_steps`` is a multiple of 8, so the rollout (``n_steps * n_slots``) always has a
+    divisor between 8 and 64; the minibatch is the largest such divisor (halving a
+    64-batch until it divides the rollout gave 4 with 6 slots and 1 with 9)."""
+    n_slots = max(n_slots, 1)
+    n_steps = max(16, min(256, 1024 // n_slots))
     while n_steps * n_slots > max(total, 64) and n_steps > 8:
         n_steps //= 2
-    batch = max(8, min(64, n_steps * n_slots))
-    while (n_steps * n_slots) % batch:
-        batch //= 2
+    n_steps = max(8, n_steps - n_steps % 8)
+    rollout = n_steps * n_slots
+    batch = max(b for b in range(8, min(64, rollout) + 1) if rollout % b == 0)
     return {"n_steps": n_steps, "batch_size": batch, "n_epochs": 10, "gamma": 0.99,
             "gae_lambda": 0.95, "learning_rate": 3e-4, "ent_coef": 0.0}
 
