@@ -42,7 +42,7 @@ FORMAT = "alliance_marl.l_alliance.stats"
 VERSION = 1
 _TOP = ("format", "version", "settings", "robots")
 _ROBOT_REQUIRED = ("index", "monitors")
-_ROBOT_OPTIONAL = ("phase", "classes")
+_ROBOT_OPTIONAL = ("phase", "classes", "regression")
 _ENTRY_REQUIRED = ("trials", "counts")
 _ENTRY_DERIVED = ("n", "mean", "std", "task_time")
 
@@ -124,6 +124,8 @@ def validate_stats(data: Any, source: str = "L-ALLIANCE statistics") -> dict[str
                                    "'active' or 'adaptive'")
         if "classes" in rob and not isinstance(rob["classes"], Mapping):
             raise StatsFormatError(f"{src}: {p}.classes: expected an object")
+        if "regression" in rob:
+            _check_regression(src, f"{p}.regression", rob["regression"], parsed)
         mons = rob["monitors"]
         if not isinstance(mons, Mapping):
             raise StatsFormatError(f"{src}: {p}.monitors = {_short(mons)}: expected an object")
@@ -138,6 +140,26 @@ def validate_stats(data: Any, source: str = "L-ALLIANCE statistics") -> dict[str
             for c, entry in classes.items():
                 _check_entry(src, f"{pk}.{c}", entry, parsed)
     return dict(data)
+
+
+def _check_regression(src: str, p: str, r: Any, settings: LAllianceSettings) -> None:
+    """The regression estimator's trials: rows ``[route, is_return, load, time]``,
+    finite and >= 0, at most ``regression_window`` of them; the rest is derived."""
+    from alliance_marl.policies.l_alliance.regression import REG_FEATURES
+
+    _keys(src, p, r, ("trials",), ("features", "weights", "residual_std"))
+    if "features" in r and r["features"] != list(REG_FEATURES):
+        raise StatsFormatError(f"{src}: {p}.features = {_short(r['features'])}: expected "
+                               f"{list(REG_FEATURES)}")
+    trials = r["trials"]
+    if not isinstance(trials, list) or len(trials) > settings.regression_window:
+        raise StatsFormatError(f"{src}: {p}.trials: expected a list of at most "
+                               f"{settings.regression_window} rows")
+    for n, row in enumerate(trials):
+        if not (isinstance(row, list) and len(row) == len(REG_FEATURES) + 1 and all(
+                _num(x) and math.isfinite(x) and x >= 0 for x in row)):
+            raise StatsFormatError(f"{src}: {p}.trials[{n}] = {_short(row)}: expected "
+                                   f"[{', '.join(REG_FEATURES)}, time] as finite numbers >= 0")
 
 
 def _check_entry(src: str, p: str, e: Any, settings: LAllianceSettings) -> None:

@@ -39,6 +39,11 @@ from alliance_marl.policies.l_alliance.persistence import (
     load_stats,
     save_stats,
 )
+from alliance_marl.policies.l_alliance.regression import (
+    RegressionLearner,
+    RegressionParams,
+    TaskTimeModel,
+)
 from alliance_marl.policies.l_alliance.settings import LAllianceSettings
 
 __all__ = ["LAlliancePolicy", "learn_over_missions", "make_l_alliance", "L_ALLIANCE_PRESET"]
@@ -103,12 +108,15 @@ class LAlliancePolicy(TeamPolicy):
         elif not callable(classifier):
             raise TypeError(f"LAlliancePolicy: classifier = {classifier!r}: expected a "
                             "callable(TaskInfo) -> str | None")
-        alliance = AlliancePolicy.from_env(env, seed=seed, **kw)
-        team = [c.index for c in alliance.controllers.values()]
-        learners = {a: RobotLearner(c.index, c.params, teammates=team, settings=settings,
-                                    classifier=classifier, slot_type=c.slot_type,
-                                    n_bases=c.n_bases)
-                    for a, c in alliance.controllers.items()}
+        if settings.estimator == "regression":
+            alliance, learners = _regression_team(env, seed, settings, kw)
+        else:
+            alliance = AlliancePolicy.from_env(env, seed=seed, **kw)
+            team = [c.index for c in alliance.controllers.values()]
+            learners = {a: RobotLearner(c.index, c.params, teammates=team, settings=settings,
+                                        classifier=classifier, slot_type=c.slot_type,
+                                        n_bases=c.n_bases)
+                        for a, c in alliance.controllers.items()}
         pol = cls(alliance, learners, settings, classifier)
         if stats is not None:
             pol.load_stats(stats)
@@ -149,8 +157,13 @@ class LAlliancePolicy(TeamPolicy):
         mean, std, task_time), its phase and its learned parameters per class."""
         robots = {}
         for a, lr in self.learners.items():
-            robots[a] = {"index": lr.index, "phase": lr.phase,
-                         "monitors": lr.monitor.to_dict(), "classes": lr.class_parameters()}
+            if isinstance(lr, RegressionLearner):
+                robots[a] = {"index": lr.index, "phase": lr.phase, "monitors": {},
+                             "regression": lr.model.as_dict()}
+            else:
+                robots[a] = {"index": lr.index, "phase": lr.phase,
+                             "monitors": lr.monitor.to_dict(),
+                             "classes": lr.class_parameters()}
         return {"format": FORMAT, "version": VERSION,
                 "settings": {**self.settings.as_dict(),
                              "classifier": classifier_name(self.classifier)},
@@ -172,6 +185,10 @@ class LAlliancePolicy(TeamPolicy):
         if st["classifier"] != mine:
             raise StatsFormatError(f"{src}: learned with classifier {st['classifier']!r}; "
                                    f"this policy classifies with {mine!r}")
+        if st.get("estimator", "class") != self.settings.estimator:
+            raise StatsFormatError(f"{src}: learned with estimator = "
+                                   f"{st.get('estimator', 'class')!r}; this policy uses "
+                                   f"{self.settings.estimator!r}")
         if st["normalise"] != self.settings.normalise:
             raise StatsFormatError(f"{src}: learned with normalise = {st['normalise']!r}; "
                                    f"this policy uses {self.settings.normalise!r}")
@@ -190,8 +207,12 @@ class LAlliancePolicy(TeamPolicy):
                 raise StatsFormatError(f"{src}: robots.{a}.monitors has robot(s) {bad}, not in "
                                        f"this team {sorted(team)}")
         for a, lr in self.learners.items():
-            lr.monitor.clear()
             rob = data["robots"].get(a)
+            if isinstance(lr, RegressionLearner):
+                lr.model.load(rob["regression"]["trials"] if rob and "regression" in rob
+                              else [])
+                continue
+            lr.monitor.clear()
             if rob is None:
                 continue
             for k, classes in rob["monitors"].items():
@@ -201,12 +222,18 @@ class LAlliancePolicy(TeamPolicy):
     def clear_stats(self) -> None:
         """Forget everything learned."""
         for lr in self.learners.values():
-            lr.monitor.clear()
+            if isinstance(lr, RegressionLearner):
+                lr.model.load([])
+            else:
+                lr.monitor.clear()
 
     def parameters(self) -> dict[str, dict[str, Any]]:
         """Per agent: learned parameters per class (see
         :meth:`RobotLearner.class_parameters`) and phase."""
-        return {a: {"phase": lr.phase, "classes": _plain(lr.class_parameters())}
+        return {a: {"phase": lr.phase,
+                    **({"regression": _plain(lr.model.as_dict())}
+                       if isinstance(lr, RegressionLearner)
+                       else {"classes": _plain(lr.class_parameters())})}
                 for a, lr in self.learners.items()}
 
     def record(self) -> dict[str, Any]:
@@ -217,6 +244,25 @@ class LAlliancePolicy(TeamPolicy):
                              "missions": self.missions,
                              "phase": {a: lr.phase for a, lr in self.learners.items()}}
         return rec
+
+
+def _regression_team(env: Any, seed: int | None, settings: LAllianceSettings,
+                     kw: dict[str, Any]) -> tuple[AlliancePolicy, dict[str, RegressionLearner]]:
+    """ALLIANCE whose robots each have a :class:`.regression.RegressionParams` task
+    parameter function, and the learners that fit them."""
+    agents = list(env.possible_agents)
+    probe = AlliancePolicy.from_env(env, **kw)  # the robots' constant parameters
+    models, fns = {}, []
+    for a in agents:
+        p = probe.controllers[a].params
+        models[a] = TaskTimeModel(settings.regression_window, settings.min_trials)
+        fns.append(RegressionParams(models[a], settings, {
+            "delay": p.theta / p.get("delta_fast"), "phi": p.get("phi"),
+            "psi": p.get("psi")}))
+    alliance = AlliancePolicy.from_env(env, seed=seed, task_params=fns, **kw)
+    learners = {a: RegressionLearner(c.index, c.params, c.task_params, models[a], settings)
+                for a, c in alliance.controllers.items()}
+    return alliance, learners
 
 
 def _plain(obj: Any) -> Any:

@@ -17,6 +17,7 @@ __all__ = ["LAllianceSettings", "fast_delay", "delta_fast_rate", "NORMALISE_MODE
            "PHI_SOURCES"]
 
 NORMALISE_MODES = (None, "base_distance", "robot_distance")
+ESTIMATORS = ("class", "regression")
 PHI_SOURCES = ("own", "teammate")
 _GUARD = 1e-9
 
@@ -40,8 +41,10 @@ class LAllianceSettings:
     phi_source: str = "own"
     """``"own"``: φ_ij(k) = task_time(i, j) (as printed); ``"teammate"``: task_time(k, j)."""
     categories: bool = True
-    """True: Parker's categories (1: longest first, 2: shortest first). False: every
-    task is category 2, shortest first (an ablation)."""
+    """True: Parker's categories (1: longest first, 2: shortest first), made for a
+    fixed task set. False: every task is category 2, shortest first, the streaming
+    reading for baskets that keep arriving (the regression estimator always reads
+    it so)."""
     min_delay: float = 1.0
     """Shortest activation delay of a free task [s] (δ_fast = θ / delay)."""
     max_delay: float = 10.0
@@ -54,9 +57,17 @@ class LAllianceSettings:
     """Distance floor for normalisation [m]."""
     learn: bool = True
     """Update the monitors from new attempts (False: use loaded statistics only)."""
+    estimator: str = "class"
+    """``"class"``: task times per task class (Parker's reading, the default).
+    ``"regression"``: each robot's own task time fitted on the route length, the task
+    type and its load, predicted per basket; streaming ordering (every task category
+    2, shortest predicted first); see :mod:`.regression`."""
+    regression_window: int = 50
+    """Finished own attempts the regression estimator fits on (the latest ones)."""
 
     def __post_init__(self) -> None:
-        for name, lo in (("mu", 1), ("min_trials", 1), ("active_budget", 0)):
+        for name, lo in (("mu", 1), ("min_trials", 1), ("active_budget", 0),
+                         ("regression_window", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"L-ALLIANCE option {name} = {v!r}: expected an integer >= {lo}")
@@ -80,6 +91,13 @@ class LAllianceSettings:
         if self.max_delay < self.min_delay:
             raise ValueError(f"L-ALLIANCE option max_delay = {self.max_delay!r}: expected >= "
                              f"min_delay = {self.min_delay!r} [s]")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"L-ALLIANCE option estimator = {self.estimator!r}: expected one "
+                             f"of {ESTIMATORS}")
+        if self.estimator == "regression" and self.normalise is not None:
+            raise ValueError("L-ALLIANCE option normalise applies to estimator='class'; the "
+                             "regression estimator models distance itself (leave normalise "
+                             "unset)")
         for name in ("learn", "categories"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"L-ALLIANCE option {name} = {getattr(self, name)!r}: "
