@@ -252,7 +252,9 @@ def test_alliance_eta_completes_in_both_modes_and_records_its_function():
         _, m = _trajectory(env, pol, 0)
         assert m["F_ratio"] == 100.0
         rec = pol.record()
-        assert rec["task_params"]["function"]["weights"] == {"delay": {"route": 0.1}}
+        assert set(rec["task_params"]) == set(env.possible_agents)
+        assert all(r["function"]["weights"] == {"delay": {"route": 0.1}}
+                   for r in rec["task_params"].values())
         assert rec["options"]["reset_while_active"] is False
 
 
@@ -261,3 +263,44 @@ def test_task_params_change_the_decisions():
     plain = _trajectory(env, AlliancePolicy.from_env(env, reset_while_active=False), 0)
     eta = _trajectory(env, make_policy("alliance-eta", env), 0)
     assert plain[0] != eta[0]
+
+
+def test_timed_task_features_have_no_capacity_and_no_distance():
+    env = timed_tasks_v0.parallel_env("thesis-1")
+    obs, _ = env.reset(seed=0)
+    for _ in range(15):
+        obs, *_ = env.step({a: 0 for a in env.agents})
+    o = obs["robot_0"]
+    slots = [k for k in range(len(o["tasks"])) if o["tasks"][k, T_VALID] > 0.5]
+    assert slots
+    F = TaskFeatures(0).matrix(o, slots, 0, float(o["time"][0]))
+    col = FEATURE_INDEX
+    assert (F[:, col["fit"]] == 0).all() and (F[:, col["route"]] == 0).all()
+    assert (F[:, col["age"]] > 0).any()
+
+
+def test_psi_is_fixed_at_activation_and_phi_when_a_claim_is_first_weighed():
+    fn = LinearTaskParams(bias={"delay": 0.2, "phi": 10.0, "psi": 10.0},
+                          weights={"phi": {"route": 1.0}, "psi": {"route": 2.0}})
+    prov = TaskParamProvider(fn, TaskFeatures(0))
+    params = AllianceParams()
+    prov.install(params)
+    key = (TYPE_COLLECTION, 5)
+
+    def step(dist, t):
+        obs = _obs(tasks=[(5, dist, 0.0, 5, 0.0)] if dist is not None else [])
+        prov.update(obs, (key,) if dist is not None else (), [0] if dist is not None else [],
+                    t=t)
+
+    step(20.0, 0.0)
+    prov.on_activate(key)
+    assert params.phi(1, key, 0.0) == 30.0 and params.psi(key, 0.0) == 50.0
+    step(5.0, 1.0)  # the robot came closer: its live values change, the fixed ones do not
+    assert params.psi(key, 1.0) == 50.0 and prov.value("psi", key, live=True) == 20.0
+    assert params.phi(1, key, 1.0) == 30.0 and params.phi(2, key, 1.0) == 15.0
+    assert params.delta_fast(key, 1.0) == pytest.approx(100 / 0.2)
+    prov.on_activate(None)
+    assert params.psi(key, 1.0) == 20.0
+    step(None, 2.0)  # the task left the observation: its fixed phi values are dropped
+    step(8.0, 3.0)
+    assert params.phi(1, key, 3.0) == 18.0

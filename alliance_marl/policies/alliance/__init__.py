@@ -3,7 +3,8 @@
 Modules: :mod:`.params` (parameter provider), :mod:`.options` (ambiguity options),
 :mod:`.attempts` (monitored task attempts), :mod:`.motivation` (motivational
 behaviours of one robot), :mod:`.behaviours` (Arbiter and Bug0 for velocity mode),
-:mod:`.controller` (one robot), :mod:`.policy` (the team).
+:mod:`.controller` (one robot), :mod:`.policy` (the team), :mod:`.task_params`
+(per-(robot, task) parameters computed from the robot's own observation).
 """
 
 from alliance_marl.policies.alliance.attempts import AttemptLog, TaskAttempt, TaskKey
@@ -22,10 +23,18 @@ from alliance_marl.policies.alliance.motivation import Motivation
 from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import DEFAULTS, AllianceParams
 from alliance_marl.policies.alliance.policy import AlliancePolicy
+from alliance_marl.policies.alliance.task_params import (
+    TASK_FEATURES,
+    LinearTaskParams,
+    TaskFeatures,
+    TaskParamBounds,
+    eta_rule,
+)
 
 __all__ = [
     "AllianceController", "AllianceOptions", "AllianceParams", "AlliancePolicy", "Arbiter",
     "AttemptLog", "Avoid", "Behaviour", "DEFAULTS", "Motivation", "NavigateSafely",
     "RobotGeometry", "TaskAttempt", "TaskKey", "list_behaviours", "make_behaviour",
-    "register_behaviour",
+    "register_behaviour", "TASK_FEATURES", "LinearTaskParams", "TaskFeatures",
+    "TaskParamBounds", "eta_rule",
 ]

@@ -190,6 +190,7 @@ class AllianceController:
         self._mot.reset(rng)
         if self.task_params is not None:
             self.task_params.reset()
+        self._tp_active: TaskKey | None = None
         self._fast: CompiledMotivation | None = None
         self._dirty = False
         if self.kernels != "python" and self._kernel_eligible():
@@ -261,6 +262,9 @@ class AllianceController:
                     busy = True
         pos = mot.step(t, self._sf, busy)
         akey = mot.active_key
+        if self.task_params is not None and akey != self._tp_active:
+            self._tp_active = akey
+            self.task_params.on_activate(akey)
         if akey is None:
             target = 0
         elif pos >= 0:

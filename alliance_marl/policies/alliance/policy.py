@@ -109,8 +109,10 @@ class AlliancePolicy(TeamPolicy):
                 action_mode=mode, params=params, options=options,
                 geometry=_geometry(cfg, pos, n) if mode == "velocity" else None,
                 behaviours=behaviours, trace=trace, kernels=kernels, task_params=provider)
+        task_rec = {a: c.task_params.record() for a, c in controllers.items()
+                    if c.task_params is not None}
         info = {"dt": dt, "n_bases": n_bases,
-                **({"task_params": provider.record()} if provider is not None else {}),
+                **({"task_params": task_rec} if task_rec else {}),
                 "broadcast_period": getattr(cfg, "broadcast_period", None),
                 "broadcast_period_range": (getattr(cfg, "broadcast_period_min", None),
                                            getattr(cfg, "broadcast_period_max", None))}

@@ -24,8 +24,10 @@ name           unit      meaning
                          an env without lanes (timed tasks) the straight distance.
 ``eta``        s         ``route`` / the robot's current speed limit
                          (``S_SPEED_LIMIT``; capped at ``ETA_MAX`` when it is 0)
-``fit``        1         basket size / free capacity (0 for return sets; > 1 means
-                         it does not fit, and then the action mask forbids it anyway)
+``fit``        1         basket size / free capacity (0 for return sets and for
+                         robots without a capacity, as in timed tasks; > 1 means it
+                         does not fit, and then the action mask forbids it anyway;
+                         ``ETA_MAX`` when the robot is full)
 ``age``        s         time since the robot first heard of the task (0 for bases)
 ``claimed``    0/1       a teammate's ACTIVATED message about it arrived within τ
 ``load``       1         the robot's own load / capacity (same on every row)
@@ -72,6 +74,14 @@ values up by task key. The motivation update then uses them exactly as it uses a
 other callable parameter (rates still get the robot's ``rate_jitter`` factor).
 Because the parameters are callables, the compiled controller step hands the
 episode to the Python code (see :mod:`.controller`), with the same decisions.
+
+When values are taken: the activation delay is evaluated at every step on the
+current observation (a motivation integrates its rate, so the rate may change as the
+robot moves). ψ_ij is compared with the time since robot i activated j, so it is
+fixed at activation, from the features then. φ_ij(k) is compared with the time since
+teammate k's first claim on j, so it is fixed the first time robot i weighs that
+claim (the step the claim arrives, while j is listed). Evaluating them again from a
+later position would compare a remaining time with an elapsed one.
 
 A function whose outputs are the robot's constants (zero weights, biases equal to
 ``theta / delta_fast``, ``phi`` and ``psi``) gives the hand-set trajectory bit for bit
@@ -205,21 +215,21 @@ class TaskFeatures:
         bases = self._obs.get("bases")
         base_d = float(bases[:, B_DIST].min()) if bases is not None and len(bases) else 0.0
         self._ctx = (float(s[S_X]), float(s[S_Y]), float(s[S_SPEED_LIMIT]), cap - load,
-                     load / cap if cap > 0 else 0.0, base_d)
+                     load / cap if cap > 0 else 0.0, base_d, cap)
         return self._ctx
 
     def row(self, where: int) -> list[float]:
         """The feature row of task slot ``where`` (>= 0) or base ``-1 - where`` in the
         observation given to :meth:`begin`. Plain Python: a robot has a handful of
         sets, where numpy's per-call cost would dominate."""
-        px, py, vmax, free, load_frac, base_d = self._ctx or self._context()
+        px, py, vmax, free, load_frac, base_d, cap = self._ctx or self._context()
         field = self.field
         if where >= 0:
             r = self._obs["tasks"][where].tolist()
             route = (field.route(px, py, px + r[T_DX], py + r[T_DY]) if field is not None
                      else r[T_DIST])
             amount = r[T_AMOUNT]
-            fit = amount / free if free > 0 else (ETA_MAX if amount > 0 else 0.0)
+            fit = amount / free if free > 0 else (ETA_MAX if amount > 0 and cap > 0 else 0.0)
             last = self._heard.get(int(r[T_ID]), -math.inf)
             claimed = 1.0 if last > self._t - self.tau else 0.0
             age, is_return = r[T_AGE], 0.0
@@ -358,6 +368,8 @@ class TaskParamProvider:
         self._where_of: Sequence[int] | None = None
         self._where: dict[TaskKey, int] = {}
         self._cache: dict[TaskKey, dict[str, float]] = {}
+        self._phi_at: dict[tuple[int, TaskKey], float] = {}
+        self._psi_at: tuple[TaskKey, float] | None = None
 
     def install(self, params: AllianceParams) -> None:
         """Put the look-up callables in ``params``; its constants stay the values of
@@ -376,7 +388,8 @@ class TaskParamProvider:
         if "delay" in self.outputs:
             kw["delta_fast"] = lambda key, t: look("delay", key)
         if "phi" in self.outputs:
-            kw["phi"] = lambda k, key, t: look("phi", key)
+            phi = self.phi
+            kw["phi"] = lambda k, key, t: phi(k, key)
         if "psi" in self.outputs:
             kw["psi"] = lambda key, t: look("psi", key)
         params.set(**kw)
@@ -390,7 +403,15 @@ class TaskParamProvider:
         if keys is not self._keys or where is not self._where_of:
             self._keys, self._where_of = keys, where
             self._where = dict(zip(keys, where, strict=True))
+            if self._phi_at:
+                self._phi_at = {p: v for p, v in self._phi_at.items() if p[1] in self._where}
         self._cache.clear()
+
+    def on_activate(self, key: TaskKey | None) -> None:
+        """The controller activated ``key`` this step (None: it is idle): fix its ψ."""
+        self._psi_at = None
+        if key is not None and "psi" in self.outputs and key in self._where:
+            self._psi_at = (key, self.value("psi", key, live=True))
 
     def row_for(self, key: TaskKey) -> list[float] | None:
         """The feature row of set ``key`` in this step's observation (None if the set
@@ -398,9 +419,13 @@ class TaskParamProvider:
         where = self._where.get(key)
         return None if where is None else self.features.row(where)
 
-    def value(self, output: str, key: TaskKey) -> float:
-        """This step's bounded value of ``output`` for set ``key`` (``"delay"`` is
-        returned as the rate ``delta_fast = theta / delay`` [motivation/s])."""
+    def value(self, output: str, key: TaskKey, live: bool = False) -> float:
+        """The bounded value of ``output`` for set ``key`` (``"delay"`` is returned as
+        the rate ``delta_fast = theta / delay`` [motivation/s]): this step's, or for
+        ``"psi"`` the one fixed at activation (``live=True``: this step's)."""
+        if output == "psi" and not live and self._psi_at is not None and \
+                self._psi_at[0] == key:
+            return self._psi_at[1]
         vals = self._cache.get(key)
         if vals is None:
             where = self._where.get(key)
@@ -408,6 +433,16 @@ class TaskParamProvider:
                 return self._const[output]
             vals = self._cache[key] = self._evaluate(self.features.row(where))
         return vals[output]
+
+    def phi(self, k: int, key: TaskKey) -> float:
+        """φ_ij(k): fixed the first time it is asked for (the step teammate k's first
+        claim on ``key`` is weighed), until the set leaves the observation."""
+        v = self._phi_at.get((k, key))
+        if v is None:
+            v = self.value("phi", key)
+            if key in self._where:
+                self._phi_at[(k, key)] = v
+        return v
 
     def _evaluate(self, row: list[float]) -> dict[str, float]:
         fn = self.fn
