@@ -43,8 +43,11 @@ def test_model_recovers_a_linear_task_time_and_adds_the_residual_std():
 
 def test_parameters_follow_the_predicted_time_shortest_first():
     m = TaskTimeModel(min_trials=2)
-    for d in (5.0, 15.0, 25.0, 35.0):
+    assert m.min_trials == 5  # never fewer trials than coefficients + 1
+    for d in (5.0, 12.5, 20.0, 27.5):
         m.add((d, 0.0, 0.0), 4.0 + d)
+    assert not m.ready
+    m.add((35.0, 0.0, 0.0), 39.0)
     s = LAllianceSettings(estimator="regression", min_delay=1.0, max_delay=10.0)
     fn = RegressionParams(m, s, {"delay": 1.0, "phi": 90.0, "psi": 90.0})
     near, far = fn.eval_row(_row(5.0)), fn.eval_row(_row(35.0))
@@ -52,6 +55,7 @@ def test_parameters_follow_the_predicted_time_shortest_first():
     # low / high = the fitted trials' range: the nearest gets min_delay, the farthest max
     assert near["delay"] == pytest.approx(1.0) and far["delay"] == pytest.approx(10.0)
     assert fn.eval_row(_row(20.0))["delay"] == pytest.approx(5.5)
+    assert fn.eval_row(_row(80.0))["delay"] == 10.0  # beyond the trials: clipped
     untrained = RegressionParams(TaskTimeModel(), s, {"delay": 1.0, "phi": 90.0, "psi": 80.0})
     assert untrained.eval_row(_row(5.0)) == {"delay": 1.0, "phi": 90.0, "psi": 80.0}
 

@@ -12,7 +12,8 @@ Usage::
 Modules: :mod:`.classes` (task classes: which monitor an attempt goes to),
 :mod:`.monitor` (task-time windows and how attempts count), :mod:`.settings`
 (options and the δ_fast formula), :mod:`.learner` (the SPEC §3 parameter updates,
-categories, phases; one per robot), :mod:`.persistence`
+categories, phases; one per robot), :mod:`.regression` (the distance-aware
+estimator: each robot's task time fitted per basket), :mod:`.persistence`
 (JSON save/load with validation), :mod:`.policy` (team policy, learning helper,
 registry factory).
 """

@@ -22,6 +22,12 @@ is the expected time ``tt(i, j)`` ("mean + one standard deviation", as in Parker
     low, high   = min, max of tt over the robot's own fitted trials,
     scale       = (max_delay - min_delay) / (high - low)   (0 when high == low)
 
+A basket predicted outside ``[low, high]`` gets its delay clipped to ``[min_delay,
+max_delay]`` (Parker's tasks all lie in the monitored range; new baskets need not).
+φ is fixed the first time the robot weighs a teammate's claim, ψ when it activates
+the task (:mod:`~alliance_marl.policies.alliance.task_params`), so both are total
+times predicted from where the robot was then.
+
 This is the **streaming reading** of the task ordering: every task is category 2,
 shortest predicted first. Parker's category 1 (tasks the robot does better than
 every teammate, longest first) would need each teammate's time on this basket, which
@@ -29,7 +35,8 @@ depends on where the teammate is; a robot does not know that, so the regression
 estimator has no category 1. The literal, class-based reading stays the default
 (``estimator="class"``).
 
-Until the robot has ``min_trials`` finished attempts, its sets use the constant
+Until the robot has ``min_trials`` finished attempts (at least :data:`MIN_FIT_TRIALS`,
+one more than the model's coefficients), its sets use the constant
 ALLIANCE parameters (the active-learning phase). The rates are then bounded like
 every task parameter function's
 (:class:`~alliance_marl.policies.alliance.task_params.TaskParamBounds`).
@@ -56,6 +63,8 @@ REG_FEATURES = ("route", "is_return", "load")
 """Features of the task-time model (after the intercept)."""
 _COLS = [FEATURE_INDEX[f] for f in REG_FEATURES]
 _RIDGE = 1e-6  # keeps the normal equations solvable with few or collinear trials
+MIN_FIT_TRIALS = len(REG_FEATURES) + 2
+"""Finished attempts the model needs at least (one more than its coefficients)."""
 
 
 class TaskTimeModel:
@@ -63,7 +72,7 @@ class TaskTimeModel:
 
     def __init__(self, window: int = 50, min_trials: int = 3) -> None:
         self.trials: deque[tuple[tuple[float, ...], float]] = deque(maxlen=int(window))
-        self.min_trials = int(min_trials)
+        self.min_trials = max(int(min_trials), MIN_FIT_TRIALS)
         self.w: np.ndarray | None = None
         self.sd = 0.0
         self.low = self.high = math.nan
@@ -136,7 +145,7 @@ class RegressionParams:
         tt = m.expected([row[i] for i in _COLS])
         s = self.settings
         delay = fast_delay(tt, m.low, m.high, s.min_delay, s.max_delay, 2)
-        return {"delay": delay, "phi": tt, "psi": tt}
+        return {"delay": min(max(delay, s.min_delay), s.max_delay), "phi": tt, "psi": tt}
 
     def __call__(self, F: np.ndarray) -> dict[str, np.ndarray]:
         rows = [self.eval_row(r) for r in np.asarray(F, dtype=np.float64).tolist()]
