@@ -542,6 +542,8 @@ def test_central_node_failure_freezes_the_plans(name):
     assert ok[:steps] == late[:steps]  # the same team until the node fails
     assert m_ok["F_ratio"] == 100.0 and m_late["F_ratio"] < 100.0
     assert m_late["tasks_completed_twice"] == 0
+    # the robots still finish what they were sent to and unload it (the fallback)
+    assert m_late["apples_delivered"] > 0
     _, m_dead, _ = run(central_fails_at=0.0)
     assert m_dead["tasks_completed"] == 0 and m_dead["apples_delivered"] == 0
 
