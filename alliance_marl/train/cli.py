@@ -114,6 +114,26 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     u.add_argument("--quiet", action="store_true")
     u.set_defaults(func=cmd_tune)
 
+    e = ts.add_parser("es", help="CMA-ES over the task parameter function of ALLIANCE "
+                      "(es-params)")
+    e.add_argument("--generations", type=int, default=20)
+    e.add_argument("--popsize", type=int, default=8)
+    e.add_argument("--seeds-per-candidate", type=int, default=8,
+                   help="training seeds per candidate, cycling through the conditions")
+    e.add_argument("--val-seeds", type=int, default=8, help="validation seeds (from 5000)")
+    e.add_argument("--val-every", type=int, default=2, help="validate every N generations")
+    e.add_argument("--env", default="orchard_v0")
+    e.add_argument("--preset", default=None)
+    e.add_argument("--sigma0", type=float, default=1.0)
+    e.add_argument("--seed", type=int, default=0, help="CMA-ES seed")
+    e.add_argument("--workers", type=int, default=1)
+    e.add_argument("--backend", choices=["local", "ray"], default="local")
+    e.add_argument("--address", default=None, help="Ray cluster address")
+    e.add_argument("--out", default="es-params.json")
+    e.add_argument("--curve", default=None, help="learning-curve CSV (default: beside --out)")
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(func=cmd_es)
+
     i = ts.add_parser("info", help="print a checkpoint's metadata")
     i.add_argument("path")
     i.add_argument("--full", action="store_true", help="all metadata as JSON")
@@ -211,6 +231,29 @@ def cmd_tune(args: argparse.Namespace) -> int:
     print(f"wrote {args.out}: best {args.objective} {res['value']:.3f} "
           f"(hand-set {res['hand_set_value']:.3f}) with "
           + ", ".join(f"{k}={v:.4g}" for k, v in res["params"].items()))
+    return 0
+
+
+def cmd_es(args: argparse.Namespace) -> int:
+    from alliance_marl.train.es_params import train_es
+
+    cmd = (f"alliance-marl train es --generations {args.generations} --popsize {args.popsize} "
+           f"--seeds-per-candidate {args.seeds_per_candidate} --val-seeds {args.val_seeds} "
+           f"--val-every {args.val_every} --env {args.env}"
+           + (f" --preset {args.preset}" if args.preset else "")
+           + f" --sigma0 {args.sigma0} --seed {args.seed} --workers {args.workers} "
+           f"--out {args.out}")
+    art = train_es(generations=args.generations, popsize=args.popsize,
+                   seeds_per_candidate=args.seeds_per_candidate, val_seeds=args.val_seeds,
+                   val_every=args.val_every, env=args.env, preset=args.preset,
+                   sigma0=args.sigma0, seed=args.seed, workers=args.workers,
+                   backend=args.backend, address=args.address, out=args.out,
+                   curve=args.curve, command=cmd.strip(), progress=not args.quiet)
+    tr = art["training"]
+    first, last = tr["curve"][0], tr["curve"][-1]
+    print(f"wrote {args.out}: {tr['episodes']} episodes, {tr['env_steps']} env steps, "
+          f"{tr['wall_time_s']:.0f} s; validation mu(T_task) {first['val_T_task_mean']:.2f} "
+          f"s at the start, {last['val_T_task_mean']:.2f} s at the end")
     return 0
 
 

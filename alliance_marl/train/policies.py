@@ -13,6 +13,11 @@
     tuned-constants JSON file (:mod:`alliance_marl.train.static_tuning`), the "tuned
     constants" control. Decentralised, like ``alliance``.
 
+``es-params[:PATH]`` — ALLIANCE whose per-(robot, task) activation delay, φ and ψ come
+    from a linear function of the robot's own task features
+    (:mod:`alliance_marl.policies.alliance.task_params`), with the weights found by
+    CMA-ES (:mod:`alliance_marl.train.es_params`). Decentralised.
+
 ``marl[:PATH]`` — :class:`MarlPolicy`
     The trained shared-parameter MaskablePPO network acting per robot on the flat
     features of its own observations (:class:`~alliance_marl.train.marl_env.MarlEncoder`),
@@ -43,6 +48,7 @@ SHIPPED = {
     ("rl-params", "orchard_v0"): "rl-params-orchard.npz",
     ("marl", "orchard_v0"): "marl-orchard.npz",
     ("tuned", "orchard_v0"): "tuned-constants-orchard.json",
+    ("es-params", "orchard_v0"): "es-params-orchard.json",
 }
 """Shipped checkpoints by (kind, env id); commands and costs in checkpoints/README.md."""
 
@@ -238,8 +244,30 @@ def _tuned(env: Any, path: str | None = None, **kw: Any) -> TeamPolicy:
                           **kw})
 
 
+def _es_params(env: Any, path: str | None = None, function: Mapping[str, Any] | None = None,
+               **kw: Any) -> TeamPolicy:
+    """ALLIANCE with the task parameter function of an ``es-params`` file (or, during
+    training, the candidate ``function`` given as a dict)."""
+    from alliance_marl.policies.alliance.policy import AlliancePolicy
+    from alliance_marl.policies.alliance.task_params import LinearTaskParams
+    from alliance_marl.train.es_params import ES_ALLIANCE_KWARGS, load_es
+
+    from alliance_marl.policies.alliance.task_params import TaskParamBounds
+
+    if function is not None:
+        if path is not None:
+            raise ValueError("es-params: pass a file (es-params:PATH) or function=, not both")
+        fn, akw, bounds = LinearTaskParams.from_dict(function), dict(ES_ALLIANCE_KWARGS), {}
+    else:
+        art = load_es(path or default_checkpoint("es-params", env))
+        fn, akw = LinearTaskParams.from_dict(art["function"]), dict(art["alliance_kwargs"])
+        bounds = art.get("bounds", {})
+    return AlliancePolicy.from_env(env, task_params=fn, task_bounds=TaskParamBounds(**bounds),
+                                   **{**akw, **kw})
+
+
 FACTORIES: dict[str, Callable[..., TeamPolicy]] = {"rl-params": _rl_params, "marl": _marl,
-                                                   "tuned": _tuned}
+                                                   "tuned": _tuned, "es-params": _es_params}
 """``factory(env, path=None, **kw)`` by registry name; the registry
 (:data:`alliance_marl.policies.registry.LEARNED_POLICIES`) calls them lazily and passes
 ``path`` for names written ``rl-params:PATH`` / ``marl:PATH`` / ``tuned:PATH``."""
