@@ -249,10 +249,8 @@ def _es_params(env: Any, path: str | None = None, function: Mapping[str, Any] | 
     """ALLIANCE with the task parameter function of an ``es-params`` file (or, during
     training, the candidate ``function`` given as a dict)."""
     from alliance_marl.policies.alliance.policy import AlliancePolicy
-    from alliance_marl.policies.alliance.task_params import LinearTaskParams
+    from alliance_marl.policies.alliance.task_params import LinearTaskParams, TaskParamBounds
     from alliance_marl.train.es_params import ES_ALLIANCE_KWARGS, load_es
-
-    from alliance_marl.policies.alliance.task_params import TaskParamBounds
 
     if function is not None:
         if path is not None:
