@@ -98,13 +98,14 @@ def time_trivial(n: int, keys: list[str], steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def time_alliance(env, steps: int, seed: int = 0,
-                  kernels: str = "auto") -> tuple[float, float]:
+def time_alliance(env, steps: int, seed: int = 0, kernels: str = "auto",
+                  policy: str = "alliance") -> tuple[float, float]:
     """ALLIANCE in the loop: (real-time factor, policy µs per robot per step).
-    ``kernels``: the controllers' option (``"python"``, ``"auto"`` or ``"numba"``)."""
+    ``kernels``: the controllers' option (``"python"``, ``"auto"`` or ``"numba"``);
+    ``policy``: a registered ALLIANCE variant (``alliance``, ``alliance-eta``, ...)."""
     from alliance_marl.policies.registry import make_policy
 
-    pol = make_policy("alliance", env, kernels=kernels)
+    pol = make_policy(policy, env, kernels=kernels)
     pol.reset(seed=seed)
     obs, _ = env.reset(seed=seed)
     for _ in range(WARMUP_STEPS):
@@ -127,22 +128,24 @@ def time_alliance(env, steps: int, seed: int = 0,
 
 
 def alliance_table(robots: list[int], steps: int, seed: int, repeat: int = 3,
-                   kernels: str = "auto") -> None:
+                   kernels: str = "auto", policies: tuple[str, ...] = ("alliance",)) -> None:
     from alliance_marl.envs import orchard_v0, timed_tasks_v0
 
     print(f"ALLIANCE in the loop, {steps} steps, best of {repeat}, kernels: "
           f"{_kernels_in_use(kernels)}")
-    print(f"{'env':>28} {'robots':>6} {'real-time x':>12} {'policy us/robot/step':>21}")
+    print(f"{'env':>28} {'policy':>14} {'robots':>6} {'real-time x':>12} "
+          f"{'policy us/robot/step':>21}")
     cases = [("timed thesis-2 (100 tasks)", lambda n: timed_tasks_v0.parallel_env(
         "thesis-2", n_robots=n, schedule="start_gaps", kernels=kernels))]
     cases.append(("orchard default", lambda n: orchard_v0.parallel_env(
         "default", n_robots=n, kernels=kernels)))
     for name, make in cases:
         for n in robots:
-            ctrl = "python" if kernels == "numpy" else kernels
-            runs = [time_alliance(make(n), steps, seed, ctrl) for _ in range(repeat)]
-            rtf, us = max(runs, key=lambda r: r[0])
-            print(f"{name:>28} {n:>6} {rtf:>12,.0f} {us:>21,.1f}")
+            for pol in policies:
+                ctrl = "python" if kernels == "numpy" else kernels
+                runs = [time_alliance(make(n), steps, seed, ctrl, pol) for _ in range(repeat)]
+                rtf, us = max(runs, key=lambda r: r[0])
+                print(f"{name:>28} {pol:>14} {n:>6} {rtf:>12,.0f} {us:>21,.1f}")
 
 
 def _kernels_in_use(choice: str = "auto") -> str:
@@ -171,11 +174,15 @@ def main(argv: list[str] | None = None) -> int:
                         "controllers' (numpy: their Python code; numba needs the fast extra)")
     p.add_argument("--alliance", action="store_true",
                    help="instead: real-time factor and policy cost with ALLIANCE in the loop")
+    p.add_argument("--policies", nargs="+", default=["alliance"],
+                   help="with --alliance: the registered ALLIANCE variants to time, one row "
+                        "each in the same run (e.g. alliance alliance-eta es-params)")
     args = p.parse_args(argv)
     if args.repeat < 1:
         p.error(f"--repeat {args.repeat}: expected >= 1")
     if args.alliance:
-        alliance_table(args.robots, args.steps, args.seed, args.repeat, args.kernels)
+        alliance_table(args.robots, args.steps, args.seed, args.repeat, args.kernels,
+                       tuple(args.policies))
         return 0
     print(f"orchard_v0 preset={args.preset}, random masked actions, {args.steps} steps, "
           f"best of {args.repeat}, kernels: {_kernels_in_use(args.kernels)}")

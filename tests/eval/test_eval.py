@@ -182,9 +182,11 @@ def test_bench_prints_its_tables(capsys):
     rows = [line.split() for line in out.splitlines() if line.split()[:1] == ["2"]]
     assert [r[1] for r in rows] == ["task", "velocity"]
     assert all(float(r[2].replace(",", "")) > 0 for r in rows)
-    assert bench.main(["--alliance", "--robots", "2", "--steps", "30", "--repeat", "2"]) == 0
+    assert bench.main(["--alliance", "--robots", "2", "--steps", "30", "--repeat", "2",
+                       "--policies", "alliance", "alliance-eta"]) == 0
     out = capsys.readouterr().out
-    assert "best of 2" in out and out.count(" 2 ") >= 2
+    assert "best of 2" in out and out.count(" 2 ") >= 4
+    assert sum(" alliance-eta " in line for line in out.splitlines()) == 2  # both envs
     with pytest.raises(SystemExit):
         bench.main(["--repeat", "0"])
 
