@@ -120,7 +120,7 @@ def test_wrong_env_and_kind_are_clear_errors(tmp_path):
 def test_register_names():
     from alliance_marl.policies.registry import LEARNED_POLICIES, list_policies
 
-    assert set(FACTORIES) == {"rl-params", "marl", "tuned"} == set(LEARNED_POLICIES)
+    assert set(FACTORIES) == {"rl-params", "marl", "tuned", "es-params"} == set(LEARNED_POLICIES)
     assert set(LEARNED_POLICIES) <= set(list_policies())
 
 
