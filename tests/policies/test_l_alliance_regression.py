@@ -108,3 +108,18 @@ def test_registered_l_alliance_runs_the_regression_estimator():
     m = run_episode("l-alliance", preset="small", seed=0,
                     policy_kwargs={"estimator": "regression", "learn_missions": 1})
     assert m["F_ratio"] == 100.0 and math.isfinite(m["T_task_mean"])
+
+
+def test_a_robot_slower_than_its_teammates_gets_long_delays():
+    s = LAllianceSettings(estimator="regression", min_delay=1.0, max_delay=10.0)
+    m = TaskTimeModel(min_trials=5)
+    for d in (5.0, 10.0, 15.0, 20.0, 25.0):
+        m.add((d, 0.0, 0.0), 60.0 + d)  # slow at every basket
+    fn = RegressionParams(m, s, {"delay": 1.0, "phi": 90.0, "psi": 90.0})
+    alone = fn.eval_row(_row(5.0))["delay"]
+    for _ in range(5):
+        m.add_teammate(1, 20.0)  # the teammate takes 20 s per task, as heard
+    assert alone == pytest.approx(1.0)  # its own range only: the nearest is the shortest
+    assert m.bounds() == (20.0, pytest.approx(85.0))
+    # against the teammate (20 s): 1 + (65 - 20) * 9 / (85 - 20), not min_delay
+    assert fn.eval_row(_row(5.0))["delay"] == pytest.approx(1 + 45 * 9 / 65)

@@ -147,7 +147,19 @@ def _check_regression(src: str, p: str, r: Any, settings: LAllianceSettings) -> 
     finite and >= 0, at most ``regression_window`` of them; the rest is derived."""
     from alliance_marl.policies.l_alliance.regression import REG_FEATURES
 
-    _keys(src, p, r, ("trials",), ("features", "weights", "residual_std"))
+    _keys(src, p, r, ("trials",), ("features", "weights", "residual_std",
+                                   "teammate_trials"))
+    mates = r.get("teammate_trials", {})
+    if not isinstance(mates, Mapping):
+        raise StatsFormatError(f"{src}: {p}.teammate_trials: expected an object")
+    for k, ys in mates.items():
+        if not (isinstance(k, str) and k.isdigit()):
+            raise StatsFormatError(f"{src}: {p}.teammate_trials: key {k!r} is not a robot "
+                                   "index such as '1'")
+        if not isinstance(ys, list) or len(ys) > settings.regression_window or not all(
+                _num(y) and math.isfinite(y) and y >= 0 for y in ys):
+            raise StatsFormatError(f"{src}: {p}.teammate_trials.{k}: expected at most "
+                                   f"{settings.regression_window} finite times >= 0 [s]")
     if "features" in r and r["features"] != list(REG_FEATURES):
         raise StatsFormatError(f"{src}: {p}.features = {_short(r['features'])}: expected "
                                f"{list(REG_FEATURES)}")

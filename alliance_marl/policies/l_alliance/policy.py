@@ -209,8 +209,10 @@ class LAlliancePolicy(TeamPolicy):
         for a, lr in self.learners.items():
             rob = data["robots"].get(a)
             if isinstance(lr, RegressionLearner):
-                lr.model.load(rob["regression"]["trials"] if rob and "regression" in rob
-                              else [])
+                reg = rob.get("regression", {}) if rob else {}
+                lr.model.load(reg.get("trials", []))
+                lr.model.load_teammates({int(k): v for k, v in
+                                         reg.get("teammate_trials", {}).items()})
                 continue
             lr.monitor.clear()
             if rob is None:
@@ -224,6 +226,7 @@ class LAlliancePolicy(TeamPolicy):
         for lr in self.learners.values():
             if isinstance(lr, RegressionLearner):
                 lr.model.load([])
+                lr.model.load_teammates({})
             else:
                 lr.monitor.clear()
 

@@ -19,8 +19,15 @@ is the expected time ``tt(i, j)`` ("mean + one standard deviation", as in Parker
     phi_ij      = tt(i, j)                   (the same for every teammate)
     psi_ij      = tt(i, j)
     delta_fast  = theta / (min_delay + (tt(i, j) - low) * scale)
-    low, high   = min, max of tt over the robot's own fitted trials,
+    low, high   = min, max of tt over the robot's own fitted trials and of the
+                  teammates' task times as heard (mean + std of each teammate's last
+                  ``regression_window`` finished attempts, first ACTIVATED to
+                  FINISHED), as Parker's min / max over every robot k and task j
     scale       = (max_delay - min_delay) / (high - low)   (0 when high == low)
+
+So a robot that is slower than its teammates (longer predicted times than anything
+they take) gets delays near ``max_delay`` and leaves the baskets to them, while a
+fast robot's near baskets get ``min_delay``.
 
 A basket predicted outside ``[low, high]`` gets its delay clipped to ``[min_delay,
 max_delay]`` (Parker's tasks all lie in the monitored range; new baskets need not).
@@ -76,7 +83,10 @@ class TaskTimeModel:
         self.w: np.ndarray | None = None
         self.sd = 0.0
         self.low = self.high = math.nan
+        self.mates: dict[int, deque[float]] = {}
         self.version = 0
+        self._bounds_at = -1
+        self._bounds = (math.nan, math.nan)
 
     def add(self, x: Sequence[float], y: float) -> None:
         """One finished attempt: features ``x`` at activation, duration ``y`` [s]."""
@@ -119,9 +129,33 @@ class TaskTimeModel:
             v += wi * xi
         return max(v, 0.0) + self.sd
 
+    def add_teammate(self, k: int, y: float) -> None:
+        """A teammate's finished attempt as heard, duration ``y`` [s]."""
+        self.mates.setdefault(int(k), deque(maxlen=self.trials.maxlen)).append(float(y))
+        self.version += 1
+
+    def load_teammates(self, mates: Mapping[int, Sequence[float]]) -> None:
+        self.mates = {int(k): deque((float(v) for v in ys), maxlen=self.trials.maxlen)
+                      for k, ys in mates.items()}
+        self.version += 1
+
+    def bounds(self) -> tuple[float, float]:
+        """``(low, high)``: over the own fitted trials' ``tt`` and the teammates' task
+        times (mean + std of their heard durations)."""
+        if self._bounds_at != self.version:
+            lo, hi = self.low, self.high
+            for ys in self.mates.values():
+                if ys:
+                    a = np.asarray(ys)
+                    tt = float(a.mean() + a.std())
+                    lo, hi = min(lo, tt), max(hi, tt)
+            self._bounds, self._bounds_at = (lo, hi), self.version
+        return self._bounds
+
     def as_dict(self) -> dict[str, Any]:
         return {"features": list(REG_FEATURES),
                 "trials": [[*x, y] for x, y in self.trials],
+                "teammate_trials": {str(k): list(ys) for k, ys in self.mates.items()},
                 "weights": None if self.w is None else self.w.tolist(), "residual_std": self.sd}
 
 
@@ -144,7 +178,8 @@ class RegressionParams:
             return dict(self.constants)
         tt = m.expected([row[i] for i in _COLS])
         s = self.settings
-        delay = fast_delay(tt, m.low, m.high, s.min_delay, s.max_delay, 2)
+        low, high = m.bounds()
+        delay = fast_delay(tt, low, high, s.min_delay, s.max_delay, 2)
         return {"delay": min(max(delay, s.min_delay), s.max_delay), "phi": tt, "psi": tt}
 
     def __call__(self, F: np.ndarray) -> dict[str, np.ndarray]:
@@ -185,6 +220,8 @@ class RegressionLearner:
 
     def on_attempt(self, a: TaskAttempt) -> None:
         if a.robot != self.index:
+            if self.settings.learn and a.outcome == "finished":
+                self.model.add_teammate(a.robot, a.duration)
             return
         x = self._start.pop(a.key, None)
         if x is None or not self.settings.learn or a.outcome != "finished":
