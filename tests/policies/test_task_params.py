@@ -53,7 +53,7 @@ from alliance_marl.policies.alliance.task_params import (
     TaskParamProvider,
     eta_rule,
 )
-from alliance_marl.policies.baselines.common import FieldMap
+from alliance_marl.policies.field_map import FieldMap
 from alliance_marl.policies.registry import make_policy
 
 FEATURE = st.floats(min_value=0.0, max_value=1e4, allow_nan=False)

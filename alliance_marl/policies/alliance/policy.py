@@ -29,7 +29,7 @@ from alliance_marl.policies.alliance.task_params import (
     TaskParamProvider,
 )
 from alliance_marl.policies.base import TeamPolicy
-from alliance_marl.policies.baselines.common import FieldMap
+from alliance_marl.policies.field_map import FieldMap
 
 __all__ = ["AlliancePolicy"]
 

@@ -173,7 +173,7 @@ class TaskParamBounds:
 class TaskFeatures:
     """Feature rows (:data:`TASK_FEATURES`) of one robot's behaviour sets.
 
-    ``field`` is the orchard's lane map (:class:`~alliance_marl.policies.baselines.common.FieldMap`,
+    ``field`` is the orchard's lane map (:class:`~alliance_marl.policies.field_map.FieldMap`,
     from the public config) or None (straight distances); ``tau`` [s] the window of the
     ``claimed`` flag; ``index`` the robot's own index (its own messages are not claims).
     """

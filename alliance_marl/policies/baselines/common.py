@@ -4,18 +4,12 @@ Nothing here imports the env core; everything is derived from the public config
 (the field map every robot knows) and the observation layout of
 :mod:`alliance_marl.envs.obs_layout`.
 
-Routing estimate (:meth:`FieldMap.route_length`): tree rows are walls, so a robot in
-an alley that must reach another alley drives out along its alley to a headland
-travel line, along the headland, and into the goal's alley — the same lane route the
-built-in navigator takes. The estimate is the Manhattan length of that route (the
-cheaper headland side is taken); inside one alley, or between two points on the same
-headland, it is the Manhattan / straight distance. Robot-to-robot interference,
-turning and the keep-right lane offset are ignored.
+Routing estimates come from :class:`alliance_marl.policies.field_map.FieldMap` (the
+lane map every robot knows), shared with ALLIANCE's task features.
 """
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -39,6 +33,8 @@ from alliance_marl.envs.obs_layout import (
     T_ID,
     T_VALID,
 )
+from alliance_marl.policies.field_map import FieldMap
+from alliance_marl.policies.field_map import field_map as _field_map
 
 __all__ = ["EnvInfo", "FieldMap", "env_info", "robot_index", "per_robot", "is_busy",
            "slot_ids", "inbox_rows", "BIG"]
@@ -65,84 +61,6 @@ def per_robot(value: Any, n: int, default: float = 0.0) -> np.ndarray:
     if arr.shape != (n,):
         raise ValueError(f"per-robot value {value!r}: expected a number or {n} entries")
     return arr.copy()
-
-
-@dataclass(frozen=True)
-class FieldMap:
-    """The orchard's lane geometry (from the public config) for route estimates [m]."""
-
-    y0: float  # y of the first tree row
-    row_spacing: float
-    n_rows: int
-    band: tuple[float, float]  # x range in which a robot is between tree rows
-    headland_x: tuple[float, float]  # x of the left / right headland travel lines
-
-    @staticmethod
-    def from_config(cfg: Any) -> FieldMap | None:
-        """The lane map of an orchard config; ``None`` for envs without navigation."""
-        return _field_map(cfg)
-
-    def alley(self, y: np.ndarray) -> np.ndarray:
-        a = np.floor((np.asarray(y, dtype=np.float64) - self.y0) / self.row_spacing) + 1
-        return np.clip(a, 0, self.n_rows)
-
-    def route_length(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """Lane-route length estimate from points ``p (..., 2)`` to ``q (..., 2)``
-        (broadcast against each other) [m]."""
-        p = np.asarray(p, dtype=np.float64)
-        q = np.asarray(q, dtype=np.float64)
-        px, py, qx, qy = p[..., 0], p[..., 1], q[..., 0], q[..., 1]
-        lo, hi = self.band
-        xl, xr = self.headland_x
-        p_in, q_in = (lo < px) & (px < hi), (lo < qx) & (qx < hi)
-        dy = np.abs(py - qy)
-        manhattan = np.abs(px - qx) + dy
-        via = np.minimum(np.abs(px - xl) + np.abs(qx - xl),
-                         np.abs(px - xr) + np.abs(qx - xr)) + dy
-        same_alley = p_in & q_in & (self.alley(py) == self.alley(qy))
-        here = np.where(np.abs(px - xl) <= np.abs(px - xr), xl, xr)
-        from_headland = np.abs(px - here) + np.abs(here - qx) + dy
-        return np.where(p_in, np.where(same_alley, manhattan, via),
-                        np.where(q_in, from_headland, manhattan))
-
-
-    def route(self, px: float, py: float, qx: float, qy: float) -> float:
-        """:meth:`route_length` of one pair of points, in plain Python floats [m]
-        (for per-step use on a handful of points, where numpy's call overhead
-        dominates; ``tests/policies/test_task_params.py`` checks both agree)."""
-        lo, hi = self.band
-        xl, xr = self.headland_x
-        dy = abs(py - qy)
-        p_in = lo < px < hi
-        if p_in:
-            q_in = lo < qx < hi
-            if q_in and self._alley1(py) == self._alley1(qy):
-                return abs(px - qx) + dy
-            return min(abs(px - xl) + abs(qx - xl), abs(px - xr) + abs(qx - xr)) + dy
-        if lo < qx < hi:
-            here = xl if abs(px - xl) <= abs(px - xr) else xr
-            return abs(px - here) + abs(here - qx) + dy
-        return abs(px - qx) + dy
-
-    def _alley1(self, y: float) -> float:
-        a = math.floor((y - self.y0) / self.row_spacing) + 1
-        return min(max(a, 0), self.n_rows)
-
-
-def _field_map(cfg: Any) -> FieldMap | None:
-    """The lane map of an orchard config, ``None`` for envs without navigation."""
-    need = ("n_rows", "trees_per_row", "tree_spacing", "row_spacing", "headland",
-            "tree_radius", "robot_radius")
-    if not all(hasattr(cfg, k) for k in need):
-        return None
-    w = 2 * cfg.headland + (cfg.trees_per_row - 1) * cfg.tree_spacing
-    margin = cfg.tree_radius + cfg.robot_radius + 0.2
-    hl_in = min(cfg.headland / 2, cfg.tree_radius + cfg.robot_radius + 0.75)
-    x_last = cfg.headland + (cfg.trees_per_row - 1) * cfg.tree_spacing
-    return FieldMap(y0=float(cfg.headland), row_spacing=float(cfg.row_spacing),
-                    n_rows=int(cfg.n_rows),
-                    band=(float(cfg.headland - margin), float(x_last + margin)),
-                    headland_x=(float(cfg.headland - hl_in), float(w - cfg.headland + hl_in)))
 
 
 @dataclass(frozen=True)
