@@ -10,8 +10,15 @@ import numpy as np
 import pytest
 
 from alliance_marl.envs import orchard_v0
+from alliance_marl.envs.obs_layout import N_INBOX, N_SELF, N_TASK, TYPE_TIMED
 from alliance_marl.eval.runner import run_episode
-from alliance_marl.policies.alliance.task_params import FEATURE_INDEX, N_FEATURES
+from alliance_marl.policies.alliance.params import AllianceParams
+from alliance_marl.policies.alliance.task_params import (
+    FEATURE_INDEX,
+    N_FEATURES,
+    TaskFeatures,
+    TaskParamProvider,
+)
 from alliance_marl.policies.l_alliance import LAllianceSettings
 from alliance_marl.policies.l_alliance.persistence import StatsFormatError, load_stats
 from alliance_marl.policies.l_alliance.policy import LAlliancePolicy, learn_over_missions
@@ -49,15 +56,24 @@ def test_parameters_follow_the_predicted_time_shortest_first():
     assert not m.ready
     m.add((35.0, 0.0, 0.0), 39.0)
     s = LAllianceSettings(estimator="regression", min_delay=1.0, max_delay=10.0)
-    fn = RegressionParams(m, s, {"delay": 1.0, "phi": 90.0, "psi": 90.0})
+    fn = RegressionParams(m, s)
     near, far = fn.eval_row(_row(5.0)), fn.eval_row(_row(35.0))
     assert near["phi"] == near["psi"] == pytest.approx(m.expected((5.0, 0.0, 0.0)))
     # low / high = the fitted trials' range: the nearest gets min_delay, the farthest max
     assert near["delay"] == pytest.approx(1.0) and far["delay"] == pytest.approx(10.0)
     assert fn.eval_row(_row(20.0))["delay"] == pytest.approx(5.5)
     assert fn.eval_row(_row(80.0))["delay"] == 10.0  # beyond the trials: clipped
-    untrained = RegressionParams(TaskTimeModel(), s, {"delay": 1.0, "phi": 90.0, "psi": 80.0})
-    assert untrained.eval_row(_row(5.0)) == {"delay": 1.0, "phi": 90.0, "psi": 80.0}
+    untrained = RegressionParams(TaskTimeModel(), s)
+    assert untrained.eval_row(_row(5.0)) is None
+    # until the model is ready the robot's constants apply (delta_fast 100 /s = 1 s delay)
+    prov = TaskParamProvider(untrained, TaskFeatures(0))
+    prov.install(AllianceParams(psi=80.0))
+    obs = {"self": np.zeros(N_SELF, np.float32), "tasks": np.zeros((2, N_TASK), np.float32),
+           "inbox": np.zeros((1, N_INBOX), np.float32)}
+    obs["tasks"][0, :2] = 1.0, 4.0  # valid, id 4
+    prov.update(obs, ((TYPE_TIMED, 4),), [0], t=0.0)
+    assert {o: prov.value(o, (TYPE_TIMED, 4)) for o in ("delay", "phi", "psi")} == {
+        "delay": 100.0, "phi": 90.0, "psi": 80.0}
 
 
 def test_settings_validate_the_estimator():
@@ -115,7 +131,7 @@ def test_a_robot_slower_than_its_teammates_gets_long_delays():
     m = TaskTimeModel(min_trials=5)
     for d in (5.0, 10.0, 15.0, 20.0, 25.0):
         m.add((d, 0.0, 0.0), 60.0 + d)  # slow at every basket
-    fn = RegressionParams(m, s, {"delay": 1.0, "phi": 90.0, "psi": 90.0})
+    fn = RegressionParams(m, s)
     alone = fn.eval_row(_row(5.0))["delay"]
     for _ in range(5):
         m.add_teammate(1, 20.0)  # the teammate takes 20 s per task, as heard

@@ -50,7 +50,9 @@ A task parameter function maps ``F`` to per-set arrays, by output name:
 - ``"phi"`` [s]: ``phi_ij`` (the same for every teammate k);
 - ``"psi"`` [s]: ``psi_ij``.
 
-An output the function does not give keeps the robot's constant value.
+An output the function does not give keeps the robot's constant value; a function
+that has no value yet (a model still learning) may return None, and the robot's
+constants are then used, within the same bounds.
 :class:`LinearTaskParams` is ``bias + F @ w`` per output; any callable
 ``fn(F) -> {name: array (n_sets,)}`` with an ``outputs`` attribute works.
 
@@ -332,6 +334,11 @@ def eta_rule(base_delay: float = 0.2, per_metre: float = 0.1) -> LinearTaskParam
                             weights={"delay": {"route": per_metre}})
 
 
+def _clip(v: float, lo: float, hi: float) -> float:
+    """``v`` within ``[lo, hi]``; NaN becomes ``hi`` (the slow end of every bound)."""
+    return hi if v != v else lo if v < lo else hi if v > hi else v
+
+
 def _finite(name: str, v: Any) -> float:
     if isinstance(v, bool):
         raise ValueError(f"LinearTaskParams: {name} = {v!r}: expected a finite number")
@@ -383,6 +390,9 @@ class TaskParamProvider:
         self._params = params
         self._theta = params.theta
         self._const = {"delay": const["delta_fast"], "phi": const["phi"], "psi": const["psi"]}
+        fast = const["delta_fast"]
+        self._const_raw = {"delay": self._theta / fast if fast else math.inf,
+                           "phi": const["phi"], "psi": const["psi"]}
         look = self.value
         kw: dict[str, Any] = {}
         if "delay" in self.outputs:
@@ -450,18 +460,20 @@ class TaskParamProvider:
             raw = fn.eval_row(row)
         else:
             got = fn(np.array([row], dtype=np.float64))
-            raw = {o: float(np.asarray(got[o], dtype=np.float64).reshape(-1)[0])
-                   for o in self.outputs}
+            raw = None if got is None else {
+                o: float(np.asarray(got[o], dtype=np.float64).reshape(-1)[0])
+                for o in self.outputs}
+        if raw is None:  # the function has no value yet: the robot's constants
+            raw = self._const_raw
         b = self.bounds
         out = {}
         for o in self.outputs:
-            v = raw[o]
             if o == "delay":
-                lo, hi = b.delay_range(self._theta)
-                out[o] = self._theta / (hi if v != v else lo if v < lo else hi if v > hi else v)
+                out[o] = self._theta / _clip(raw[o], *b.delay_range(self._theta))
+            elif o == "phi":
+                out[o] = _clip(raw[o], b.phi_min, b.phi_max)
             else:
-                lo, hi = (b.phi_min, b.phi_max) if o == "phi" else (b.psi_min, b.psi_max)
-                out[o] = hi if v != v else lo if v < lo else hi if v > hi else v
+                out[o] = _clip(raw[o], b.psi_min, b.psi_max)
         return out
 
     def record(self) -> dict[str, Any]:

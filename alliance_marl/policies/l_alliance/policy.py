@@ -253,15 +253,9 @@ def _regression_team(env: Any, seed: int | None, settings: LAllianceSettings,
                      kw: dict[str, Any]) -> tuple[AlliancePolicy, dict[str, RegressionLearner]]:
     """ALLIANCE whose robots each have a :class:`.regression.RegressionParams` task
     parameter function, and the learners that fit them."""
-    agents = list(env.possible_agents)
-    probe = AlliancePolicy.from_env(env, **kw)  # the robots' constant parameters
-    models, fns = {}, []
-    for a in agents:
-        p = probe.controllers[a].params
-        models[a] = TaskTimeModel(settings.regression_window, settings.min_trials)
-        fns.append(RegressionParams(models[a], settings, {
-            "delay": p.theta / p.get("delta_fast"), "phi": p.get("phi"),
-            "psi": p.get("psi")}))
+    models = {a: TaskTimeModel(settings.regression_window, settings.min_trials)
+              for a in env.possible_agents}
+    fns = [RegressionParams(m, settings) for m in models.values()]
     alliance = AlliancePolicy.from_env(env, seed=seed, task_params=fns, **kw)
     learners = {a: RegressionLearner(c.index, c.params, c.task_params, models[a], settings)
                 for a, c in alliance.controllers.items()}

@@ -161,28 +161,28 @@ class TaskTimeModel:
 
 class RegressionParams:
     """The task parameter function of one robot (outputs delay, φ, ψ; see the module
-    docstring). ``constants``: the robot's ALLIANCE delay, φ and ψ used until the
-    model is ready."""
+    docstring). None until the model is ready: the controller then uses the robot's
+    constant ALLIANCE parameters."""
 
     outputs = ("delay", "phi", "psi")
 
-    def __init__(self, model: TaskTimeModel, settings: LAllianceSettings,
-                 constants: Mapping[str, float]) -> None:
+    def __init__(self, model: TaskTimeModel, settings: LAllianceSettings) -> None:
         self.model = model
         self.settings = settings
-        self.constants = dict(constants)
 
-    def eval_row(self, row: list[float]) -> dict[str, float]:
+    def eval_row(self, row: list[float]) -> dict[str, float] | None:
         m = self.model
         if not m.ready:
-            return dict(self.constants)
+            return None
         tt = m.expected([row[i] for i in _COLS])
         s = self.settings
         low, high = m.bounds()
         delay = fast_delay(tt, low, high, s.min_delay, s.max_delay, 2)
         return {"delay": min(max(delay, s.min_delay), s.max_delay), "phi": tt, "psi": tt}
 
-    def __call__(self, F: np.ndarray) -> dict[str, np.ndarray]:
+    def __call__(self, F: np.ndarray) -> dict[str, np.ndarray] | None:
+        if not self.model.ready:
+            return None
         rows = [self.eval_row(r) for r in np.asarray(F, dtype=np.float64).tolist()]
         return {o: np.array([r[o] for r in rows]) for o in self.outputs}
 
