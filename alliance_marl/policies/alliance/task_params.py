@@ -54,7 +54,12 @@ An output the function does not give keeps the robot's constant value; a functio
 that has no value yet (a model still learning) may return None, and the robot's
 constants are then used, within the same bounds.
 :class:`LinearTaskParams` is ``bias + F @ w`` per output; any callable
-``fn(F) -> {name: array (n_sets,)}`` with an ``outputs`` attribute works.
+``fn(F) -> {name: array (n_sets,)}`` with an ``outputs`` attribute works. A
+function may also give one set at a time: ``eval_row(row) -> {name: float}``, or
+``eval_key(key, row)`` when its values also depend on which set it is (a value
+chosen for that task earlier, as the learned parameter policy of
+:mod:`alliance_marl.train.task_rl` does); the provider prefers ``eval_key``, then
+``eval_row``.
 
 Bounds (:class:`TaskParamBounds`) are applied to whatever the function returns:
 ``delta_fast_ij`` is clipped to ``[delta_min, delta_max]`` (via the delay), ``phi`` and
@@ -441,7 +446,7 @@ class TaskParamProvider:
             where = self._where.get(key)
             if where is None:
                 return self._const[output]
-            vals = self._cache[key] = self._evaluate(self.features.row(where))
+            vals = self._cache[key] = self._evaluate(self.features.row(where), key)
         return vals[output]
 
     def phi(self, k: int, key: TaskKey) -> float:
@@ -454,9 +459,11 @@ class TaskParamProvider:
                 self._phi_at[(k, key)] = v
         return v
 
-    def _evaluate(self, row: list[float]) -> dict[str, float]:
+    def _evaluate(self, row: list[float], key: TaskKey | None = None) -> dict[str, float]:
         fn = self.fn
-        if hasattr(fn, "eval_row"):
+        if key is not None and hasattr(fn, "eval_key"):
+            raw = fn.eval_key(key, row)
+        elif hasattr(fn, "eval_row"):
             raw = fn.eval_row(row)
         else:
             got = fn(np.array([row], dtype=np.float64))
