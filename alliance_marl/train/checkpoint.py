@@ -5,8 +5,10 @@ File layout (a numpy ``.npz`` zip):
 
 - ``__meta__``: uint8 array holding UTF-8 JSON (:func:`metadata`): ``format`` =
   ``"alliance_marl.checkpoint"``, ``format_version``, ``kind`` (``rl-params`` or
-  ``marl``), ``algo`` (``ppo``, ``sac``, ``maskable_ppo``), ``activation``,
-  ``net_arch``, ``spaces`` (observation and action space descriptions),
+  ``marl``), ``algo`` (``ppo``, ``sac``, ``maskable_ppo``, or ``ppo_rows``: PPO with
+  the per-task network of :mod:`alliance_marl.train.row_policy`), ``activation``,
+  ``net_arch`` (for ``ppo_rows``: ``n_rows``, ``n_cols``, ``n_out``, ``hidden``),
+  ``spaces`` (observation and action space descriptions),
   ``config`` (the resolved env / tuning / training config), ``package_version``,
   ``training`` (wall time [s], env steps, learner steps, seed, ...), ``evaluation``,
   ``tensors`` (name → shape) and ``sha256`` of the tensors.
@@ -33,7 +35,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from alliance_marl.train.nets import ACTOR_PREFIX, MlpActor
+from alliance_marl.train.nets import ACTOR_PREFIX, MlpActor, RowActor
 
 __all__ = ["CheckpointError", "Checkpoint", "save_checkpoint", "load_checkpoint",
            "load_sb3_model", "update_metadata", "describe_space", "space_from_description",
@@ -42,6 +44,8 @@ __all__ = ["CheckpointError", "Checkpoint", "save_checkpoint", "load_checkpoint"
 FORMAT = "alliance_marl.checkpoint"
 FORMAT_VERSION = 1
 KINDS = ("rl-params", "marl")
+ROWS = "ppo_rows"
+ALGOS = (*ACTOR_PREFIX, ROWS)
 META_KEY = "__meta__"
 PREFIX = "sb3/"
 
@@ -83,6 +87,8 @@ def _digest(arrays: Mapping[str, np.ndarray]) -> str:
 
 
 def _algo_name(model: Any) -> str:
+    if type(getattr(model, "policy", None)).__name__ == "RowActorCritic":
+        return ROWS
     name = type(model).__name__
     return {"PPO": "ppo", "SAC": "sac", "MaskablePPO": "maskable_ppo"}.get(name, name.lower())
 
@@ -95,6 +101,9 @@ def _activation(model: Any) -> str:
 
 
 def _net_arch(model: Any) -> Any:
+    if _algo_name(model) == ROWS:
+        n_rows, n_cols, n_out, hidden, _ = model.policy._dims
+        return {"n_rows": n_rows, "n_cols": n_cols, "n_out": n_out, "hidden": hidden}
     arch = (model.policy_kwargs or {}).get("net_arch")
     if arch is None:
         return None
@@ -114,7 +123,7 @@ def save_checkpoint(path: str | os.PathLike, model: Any, kind: str,
     if kind not in KINDS:
         raise ValueError(f"checkpoint kind {kind!r}: expected one of {KINDS}")
     algo = _algo_name(model)
-    if algo not in ACTOR_PREFIX:
+    if algo not in ALGOS:
         raise ValueError(f"cannot checkpoint a {type(model).__name__}: expected PPO, SAC "
                          "or MaskablePPO")
     sd = model.policy.state_dict()
@@ -186,11 +195,17 @@ class Checkpoint:
     def action_space(self) -> spaces.Space:
         return space_from_description(self.meta["spaces"]["action"])
 
-    def actor(self) -> MlpActor:
+    def actor(self) -> MlpActor | RowActor:
         """The deterministic actor in numpy (see :mod:`alliance_marl.train.nets`)."""
         try:
-            actor = MlpActor.from_state_dict(self.arrays, self.algo, self.meta["activation"])
-        except (ValueError, KeyError) as exc:
+            if self.algo == ROWS:
+                arch = self.meta.get("net_arch") or {}
+                actor = RowActor.from_state_dict(self.arrays, int(arch["n_rows"]),
+                                                 int(arch["n_cols"]))
+            else:
+                actor = MlpActor.from_state_dict(self.arrays, self.algo,
+                                                 self.meta["activation"])
+        except (ValueError, KeyError, TypeError) as exc:
             raise CheckpointError(f"{self.path}: cannot rebuild the actor: {exc}") from None
         obs = self.meta["spaces"]["observation"]
         if obs["type"] != "Box" or actor.in_dim != int(np.prod(obs["shape"])):
@@ -258,9 +273,9 @@ def _validate(p: str, meta: Any, arrays: dict[str, np.ndarray], kind: str | None
         raise CheckpointError(f"{p}: kind {meta['kind']!r}, expected one of {KINDS}")
     if kind is not None and meta["kind"] != kind:
         raise CheckpointError(f"{p}: a {meta['kind']!r} checkpoint, expected {kind!r}")
-    if meta["algo"] not in ACTOR_PREFIX:
+    if meta["algo"] not in ALGOS:
         raise CheckpointError(f"{p}: algo {meta['algo']!r}, expected one of "
-                              f"{sorted(ACTOR_PREFIX)}")
+                              f"{sorted(ALGOS)}")
     want = meta["tensors"]
     if set(want) != set(arrays):
         raise CheckpointError(f"{p}: tensors {sorted(set(arrays) ^ set(want))} missing or "
@@ -305,7 +320,13 @@ def load_sb3_model(path: str | os.PathLike, env: Any = None, **kw: Any) -> Any:
                           ) from exc
     cls = _sb3_class(ck.algo)
     policy_kwargs: dict[str, Any] = {}
-    if ck.meta.get("net_arch") is not None:
+    policy: Any = "MlpPolicy"
+    if ck.algo == ROWS:
+        from alliance_marl.train.row_policy import RowActorCritic
+
+        policy = RowActorCritic
+        policy_kwargs.update({k: int(v) for k, v in ck.meta["net_arch"].items()})
+    elif ck.meta.get("net_arch") is not None:
         policy_kwargs["net_arch"] = ck.meta["net_arch"]
     policy_kwargs["activation_fn"] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[
         ck.meta["activation"]]
@@ -313,7 +334,7 @@ def load_sb3_model(path: str | os.PathLike, env: Any = None, **kw: Any) -> Any:
         env = _space_env(ck.observation_space(), ck.action_space())
     if ck.algo == "sac":
         kw.setdefault("buffer_size", 10_000)  # SB3's 1e6 default allocates hundreds of MB
-    model = cls("MlpPolicy", env, policy_kwargs=policy_kwargs, device="cpu", verbose=0, **kw)
+    model = cls(policy, env, policy_kwargs=policy_kwargs, device="cpu", verbose=0, **kw)
     sd = {k: torch.from_numpy(np.array(a)) for k, a in ck.arrays.items()}
     current = model.policy.state_dict()
     for k, v in current.items():  # non-float buffers are not stored
@@ -333,7 +354,7 @@ def _sb3_class(algo: str) -> Any:
     except ImportError as exc:  # pragma: no cover - depends on extras
         raise ImportError("loading an SB3 model needs stable-baselines3 and sb3-contrib: "
                           "pip install 'alliance_marl[train]'") from exc
-    return {"ppo": sb3.PPO, "sac": sb3.SAC}[algo]
+    return {"ppo": sb3.PPO, ROWS: sb3.PPO, "sac": sb3.SAC}[algo]
 
 
 def _space_env(obs: spaces.Space, act: spaces.Space) -> Any:

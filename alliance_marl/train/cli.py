@@ -9,6 +9,8 @@
                                [--params phi delta_slow delta_fast psi] [--max-factor F]
                                [--base key=value ...] [--eval-seeds N]
                                [--workers W] [--backend local|ray [--address A]]
+    alliance-marl train params-v2 --timesteps N [--reset-while-active] [--n-envs K]
+                                  [--val-every N] [--val-seeds N] [--out PATH] ...
     alliance-marl train marl --timesteps N --env NAME --seed S [S ...] [--out PATH]
                              [--action-repeat K] ...
     alliance-marl train tune --trials N [--tune-seeds 0 1 2] [--out best.json] ...
@@ -86,6 +88,46 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                    "-1/60), completed, latency, collision")
     _common(p, 3000)
     p.set_defaults(func=cmd_params)
+
+    v = ts.add_parser("params-v2", help="train rl-params version 2: per-task ALLIANCE "
+                      "parameters decided on events, with a shared per-task network (PPO)")
+    v.add_argument("--timesteps", type=int, default=3000, help="learner samples")
+    v.add_argument("--env", default="orchard_v0")
+    v.add_argument("--preset", default=None)
+    v.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="env config override, repeatable")
+    v.add_argument("--seed", type=int, default=0, help="training seed (< 10000)")
+    v.add_argument("--reset-while-active", action="store_true",
+                   help="ALLIANCE's literal reading: a teammate's first message also "
+                   "resets the active set (default: only the others, as alliance-eta)")
+    v.add_argument("--max-factor", type=float, default=4.0,
+                   help="per-task multipliers range over [1/F, F]")
+    v.add_argument("--max-hold", type=float, default=30.0,
+                   help="[s] a robot decides at least this often")
+    v.add_argument("--n-envs", type=int, default=2, help="env copies")
+    v.add_argument("--vec-mode", choices=["dummy", "subproc"], default="dummy")
+    v.add_argument("--n-steps", type=int, default=1024,
+                   help="PPO rollout length per vector slot")
+    v.add_argument("--batch-size", type=int, default=512,
+                   help="PPO minibatch (or the largest divisor of the rollout below it)")
+    v.add_argument("--n-epochs", type=int, default=5)
+    v.add_argument("--lr", type=float, default=1e-4, help="learning rate")
+    v.add_argument("--gamma", type=float, default=0.95, help="discount per decision step")
+    v.add_argument("--gae-lambda", type=float, default=0.9)
+    v.add_argument("--target-kl", type=float, default=0.02,
+                   help="stop an update's epochs early beyond this KL (0: never)")
+    v.add_argument("--log-std-init", type=float, default=-1.5,
+                   help="initial log std of the per-row Gaussian (exponent units)")
+    v.add_argument("--val-every", type=int, default=20_000,
+                   help="validate every N learner samples")
+    v.add_argument("--val-seeds", type=int, default=4, help="validation seeds (from 5000)")
+    v.add_argument("--eval-seeds", type=int, default=5,
+                   help="held-out evaluation seeds (10000, ...); 0 = none")
+    v.add_argument("--out", default="rl-params-v2.npz")
+    v.add_argument("--curve", default=None, help="learning-curve CSV (default: beside --out)")
+    v.add_argument("--json", action="store_true")
+    v.add_argument("--quiet", action="store_true")
+    v.set_defaults(func=cmd_params_v2)
 
     m = ts.add_parser("marl", help="train end-to-end shared-parameter MaskablePPO")
     m.add_argument("--action-repeat", type=int, default=5,
@@ -203,6 +245,51 @@ def cmd_params(args: argparse.Namespace) -> int:
                      "eval_seeds": args.eval_seeds, "out": out,
                      "progress": not args.quiet})
     return _run(jobs, args)
+
+
+def cmd_params_v2(args: argparse.Namespace) -> int:
+    from alliance_marl.train.train import train_task_params
+
+    cmd = " ".join(["alliance-marl train params-v2", f"--timesteps {args.timesteps}",
+                    f"--env {args.env}", *([f"--preset {args.preset}"] if args.preset else []),
+                    *[f"--set {x}" for x in (args.set or [])], f"--seed {args.seed}",
+                    *(["--reset-while-active"] if args.reset_while_active else []),
+                    f"--max-factor {args.max_factor}", f"--max-hold {args.max_hold}",
+                    f"--n-envs {args.n_envs}", f"--n-steps {args.n_steps}",
+                    f"--batch-size {args.batch_size}", f"--n-epochs {args.n_epochs}",
+                    f"--lr {args.lr}", f"--gamma {args.gamma}",
+                    f"--gae-lambda {args.gae_lambda}", f"--target-kl {args.target_kl}",
+                    f"--log-std-init {args.log_std_init}",
+                    f"--val-every {args.val_every}",
+                    f"--val-seeds {args.val_seeds}", f"--eval-seeds {args.eval_seeds}",
+                    f"--out {args.out}"])
+    r = train_task_params(args.timesteps, args.env, args.preset, _parse_set(args.set),
+                          args.seed, reset_while_active=args.reset_while_active,
+                          max_factor=args.max_factor, max_hold=args.max_hold,
+                          n_envs=args.n_envs, vec_mode=args.vec_mode,
+                          log_std_init=args.log_std_init,
+                          algo_kwargs={"n_steps": args.n_steps, "batch_size": args.batch_size,
+                                       "n_epochs": args.n_epochs, "learning_rate": args.lr,
+                                       "gamma": args.gamma, "gae_lambda": args.gae_lambda,
+                                       "target_kl": args.target_kl or None},
+                          val_every=args.val_every, val_seeds=args.val_seeds,
+                          eval_seeds=args.eval_seeds, out=args.out, curve=args.curve,
+                          command=cmd, progress=not args.quiet)
+    if args.json:
+        print(json.dumps(r, default=str))
+        return 0
+    tr = r["training"]
+    first, last = tr["curve"][0], tr["curve"][-1]
+    print(f"checkpoint {r['checkpoint']}: {tr['learner_samples']} samples, {tr['env_steps']} "
+          f"env steps, {tr['episodes']} episodes, {tr['wall_time_s']:.0f} s; validation "
+          f"mu(T_task) {first['val_T_task_mean']:.2f} s at the start, "
+          f"{last['val_T_task_mean']:.2f} s at the end; curve {r['curve']}")
+    for label, res in (r.get("evaluation") or {}).get("policies", {}).items():
+        tt, fr = res["T_task_mean"], res["F_ratio"]
+        hw = 0.0 if math.isnan(tt["ci95"]) else tt["ci95"]
+        print(f"  {label:<12} mu(T_task) {tt['mean']:8.2f} ± {hw:5.2f} s   "
+              f"F_ratio {fr['mean']:6.1f} %   ({tt['n']} held-out seeds)")
+    return 0
 
 
 def cmd_marl(args: argparse.Namespace) -> int:

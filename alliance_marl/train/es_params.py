@@ -252,16 +252,18 @@ def train_es(*, generations: int = 20, popsize: int = 8, seeds_per_candidate: in
     return art
 
 
-def write_curve(rows: Sequence[Mapping[str, Any]], path: str) -> None:
-    """The learning curve as CSV and, with matplotlib, PNG (same stem)."""
+def write_curve(rows: Sequence[Mapping[str, Any]], path: str,
+                columns: Sequence[str] = CURVE_COLUMNS, plot: Any = None) -> None:
+    """A learning curve as CSV (``columns``) and, with matplotlib, PNG (same stem);
+    ``plot(rows, ax)`` draws it (default: the CMA-ES curve)."""
     d = os.path.dirname(path)
     if d:
         os.makedirs(d, exist_ok=True)
     with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(CURVE_COLUMNS))
+        w = csv.DictWriter(fh, fieldnames=list(columns))
         w.writeheader()
         for r in rows:
-            w.writerow({k: r.get(k) for k in CURVE_COLUMNS})
+            w.writerow({k: r.get(k) for k in columns})
     try:
         import matplotlib
 
@@ -270,6 +272,13 @@ def write_curve(rows: Sequence[Mapping[str, Any]], path: str) -> None:
     except ImportError:
         return
     fig, ax = plt.subplots(figsize=(6, 3.5))
+    (plot or _plot_es_curve)(rows, ax)
+    fig.tight_layout()
+    fig.savefig(os.path.splitext(path)[0] + ".png", dpi=100)
+    plt.close(fig)
+
+
+def _plot_es_curve(rows: Sequence[Mapping[str, Any]], ax: Any) -> None:
     x = [r["env_steps"] for r in rows]
     ax.plot(x[1:], [r["train_mean"] for r in rows[1:]], label="training mean (generation)")
     ax.plot(x[1:], [r["train_best"] for r in rows[1:]], label="training best (generation)")
@@ -280,9 +289,6 @@ def write_curve(rows: Sequence[Mapping[str, Any]], path: str) -> None:
     ax.set_xlabel("env steps")
     ax.set_ylabel("score / μ(T_task) [s]")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(os.path.splitext(path)[0] + ".png", dpi=100)
-    plt.close(fig)
 
 
 # --------------------------------------------------------------------------- files

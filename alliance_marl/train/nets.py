@@ -91,3 +91,57 @@ class MlpActor:
             m = np.asarray(mask, dtype=bool).reshape(z.shape)
             z = np.where(m, z, -np.inf)
         return np.argmax(z, axis=-1)
+
+
+ROW_TENSORS = ("pi_enc.0", "pi_enc.2", "pi_head.0", "pi_head.2")
+"""Actor layers of :class:`~alliance_marl.train.row_policy.RowActorCritic`."""
+
+
+class RowActor:
+    """Numpy actor of ``rl-params`` version 2 (the per-row network of
+    :mod:`alliance_marl.train.row_policy`): deterministic action = the per-row
+    Gaussian mean, clipped to [-1, 1]."""
+
+    def __init__(self, layers: Mapping[str, tuple[np.ndarray, np.ndarray]], n_rows: int,
+                 n_cols: int) -> None:
+        try:
+            (w1, b1), (w2, b2), (w3, b3), (w4, b4) = (
+                (np.asarray(layers[k][0], np.float64), np.asarray(layers[k][1], np.float64))
+                for k in ROW_TENSORS)
+        except KeyError as exc:
+            raise ValueError(f"row actor: no layer {exc.args[0]!r}") from None
+        h = w1.shape[0]
+        shapes = [w1.shape, w2.shape, w3.shape, w4.shape]
+        if (w1.shape[1] != n_cols or w2.shape != (h, h) or w3.shape != (h, 2 * h)
+                or w4.shape[1] != h or any(b.shape != (w.shape[0],) for w, b in (
+                    (w1, b1), (w2, b2), (w3, b3), (w4, b4)))):
+            raise ValueError(f"row actor: layer shapes {shapes} do not fit {n_cols} columns")
+        self.W = ((w1, b1), (w2, b2), (w3, b3), (w4, b4))
+        self.n_rows, self.n_cols, self.hidden = int(n_rows), int(n_cols), int(h)
+        self.n_out = int(w4.shape[0])
+        self.in_dim = 1 + self.n_rows * self.n_cols
+        self.out_dim = self.n_rows * self.n_out
+
+    @classmethod
+    def from_state_dict(cls, arrays: Mapping[str, np.ndarray], n_rows: int,
+                        n_cols: int) -> RowActor:
+        layers = {}
+        for k in ROW_TENSORS:
+            try:
+                layers[k] = (arrays[f"{k}.weight"], arrays[f"{k}.bias"])
+            except KeyError:
+                raise ValueError(f"state dict has no {k}.weight/.bias (rl-params v2)"
+                                 ) from None
+        return cls(layers, n_rows, n_cols)
+
+    def act(self, x: np.ndarray) -> np.ndarray:
+        """Actions ``(B, n_rows * n_out)`` in [-1, 1] for inputs ``(B, in_dim)``."""
+        x = np.asarray(x, dtype=np.float64).reshape(-1, self.in_dim)
+        rows = x[:, 1:].reshape(len(x), self.n_rows, self.n_cols)
+        valid = rows[..., -1:]
+        (w1, b1), (w2, b2), (w3, b3), (w4, b4) = self.W
+        e = np.tanh(np.tanh(rows @ w1.T + b1) @ w2.T + b2)
+        ctx = (e * valid).sum(1) / np.maximum(valid.sum(1), 1.0)
+        h = np.concatenate([e, np.broadcast_to(ctx[:, None, :], e.shape)], axis=-1)
+        out = np.tanh(h @ w3.T + b3) @ w4.T + b4
+        return np.clip(out.reshape(len(x), -1), -1.0, 1.0)

@@ -1,7 +1,16 @@
 """Learned team policies from checkpoints, registered as ``rl-params`` and ``marl``.
 
-``rl-params[:PATH]`` — :class:`RLParamsPolicy`
-    ALLIANCE (the hand-set ``alliance`` policy's options and base parameters, as
+``rl-params[:PATH]`` — :class:`RLTaskParamsPolicy` for a version-2 checkpoint
+    (algo ``ppo_rows``; the shipped one), :class:`RLParamsPolicy` for a version-1 one.
+
+    Version 2 (:mod:`alliance_marl.train.task_rl`): ALLIANCE with the ``alliance-eta``
+    rule whose per-(robot, task) activation delay, φ and ψ are scaled by multipliers
+    a shared per-task network chooses for each task the robot knows, on the robot's
+    own events (a task heard or finished, a change of active set, of load, of status;
+    at least every ``max_hold`` seconds). Decentralised: each robot's copy reads its
+    own observation only.
+
+    Version 1: ALLIANCE (the hand-set ``alliance`` policy's options and base parameters, as
     recorded in the checkpoint) whose parameters are set every decision period by
     the trained parameter policy, acting on the same features as in training
     (:mod:`alliance_marl.train.features`). ``robot`` scope: each robot's copy of the
@@ -40,7 +49,7 @@ import numpy as np
 from alliance_marl.policies.base import TeamPolicy
 from alliance_marl.train.checkpoint import Checkpoint, load_checkpoint
 
-__all__ = ["RLParamsPolicy", "MarlPolicy", "FACTORIES", "default_checkpoint",
+__all__ = ["RLParamsPolicy", "RLTaskParamsPolicy", "MarlPolicy", "FACTORIES", "default_checkpoint",
            "CHECKPOINT_DIR", "SHIPPED"]
 
 CHECKPOINT_DIR = os.path.join(os.path.dirname(__file__), "checkpoints")
@@ -172,6 +181,68 @@ class RLParamsPolicy(TeamPolicy):
                 "alliance": self.team.record()}
 
 
+class RLTaskParamsPolicy(TeamPolicy):
+    """ALLIANCE with per-task parameters chosen on events (``rl-params`` version 2;
+    see the module docstring). Built from a checkpoint, or (during training) from
+    an ``actor`` (:class:`~alliance_marl.train.nets.RowActor`) and the
+    :class:`~alliance_marl.train.task_rl.EventTeam` ``options`` it was trained with."""
+
+    def __init__(self, env: Any, checkpoint: Checkpoint | None = None, *, actor: Any = None,
+                 options: Mapping[str, Any] | None = None, allow_other_env: bool = False,
+                 trace: bool = False) -> None:
+        from alliance_marl.train.task_rl import EventTeam
+
+        if checkpoint is not None:
+            if checkpoint.kind != "rl-params" or checkpoint.algo != "ppo_rows":
+                raise ValueError(f"{checkpoint.path}: a {checkpoint.kind!r} {checkpoint.algo!r} "
+                                 "checkpoint, expected 'rl-params' with algo 'ppo_rows'")
+            _check_env(checkpoint, env, allow_other_env)
+            opts = checkpoint.config.get("task_rl")
+            if not isinstance(opts, Mapping):
+                raise ValueError(f"{checkpoint.path}: config has no 'task_rl' options")
+            actor = checkpoint.actor()
+            options = opts
+        if actor is None or options is None:
+            raise ValueError("RLTaskParamsPolicy: pass a checkpoint, or actor= and options=")
+        known = ("alliance_kwargs", "max_factor", "max_hold", "base_delay", "per_metre")
+        kw = {k: options[k] for k in known if k in options}
+        if not isinstance(kw.get("alliance_kwargs", {}), Mapping):
+            raise ValueError("rl-params v2: options 'alliance_kwargs' must be a mapping")
+        self.checkpoint = checkpoint
+        self.events = EventTeam(env, trace=trace, **kw)
+        lay = self.events.layout
+        if (actor.in_dim, actor.out_dim) != (lay.size, lay.n_rows * 3):
+            where = checkpoint.path if checkpoint is not None else "actor"
+            raise ValueError(f"{where}: network {actor.in_dim} -> {actor.out_dim} does not "
+                             f"fit this env's rows ({lay.size} -> {lay.n_rows * 3}); the same "
+                             "n_task_slots and bases as in training are needed")
+        self.actor = actor
+        self.possible_agents = list(env.possible_agents)
+
+    def reset(self, seed: int | None = None) -> None:
+        self.events.reset(seed)
+
+    def act(self, observations: Mapping[str, Any]) -> dict[str, Any]:
+        ev = self.events
+        flags = ev.observe(observations)
+        if flags.any():
+            who = np.flatnonzero(flags).tolist()
+            X = ev.inputs(observations, flags, who)
+            acts = self.actor.act(X[who])
+            for i, a in zip(who, acts, strict=True):
+                ev.apply(i, a)
+        return ev.act(observations)
+
+    def record(self) -> dict[str, Any]:
+        rec = {"policy": "rl-params", "version": 2,
+               "options": {k: v for k, v in self.events.options.items()},
+               "decisions": self.events.decisions, "alliance": self.events.team.record()}
+        if self.checkpoint is not None:
+            rec.update(checkpoint=self.checkpoint.path,
+                       sha256=self.checkpoint.meta["sha256"], algo=self.checkpoint.algo)
+        return rec
+
+
 class MarlPolicy(TeamPolicy):
     """End-to-end shared-parameter policy (see the module docstring)."""
 
@@ -225,8 +296,10 @@ class MarlPolicy(TeamPolicy):
                 "action_repeat": self.action_repeat, "commit": self.commit}
 
 
-def _rl_params(env: Any, path: str | None = None, **kw: Any) -> RLParamsPolicy:
+def _rl_params(env: Any, path: str | None = None, **kw: Any) -> TeamPolicy:
     ck = load_checkpoint(path or default_checkpoint("rl-params", env), kind="rl-params")
+    if ck.algo == "ppo_rows":
+        return RLTaskParamsPolicy(env, ck, **kw)
     return RLParamsPolicy(env, ck, **kw)
 
 

@@ -15,6 +15,7 @@ steps actually simulated are reported separately.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -31,7 +32,7 @@ from alliance_marl.train.evaluate import (
 from alliance_marl.train.param_actions import DEFAULT_NAMES
 from alliance_marl.train.tuning_env import TRAIN_SEED_LIMIT
 
-__all__ = ["train_params", "train_marl", "held_out_seeds", "evaluate_policies",
+__all__ = ["train_params", "train_task_params", "train_marl", "held_out_seeds", "evaluate_policies",
            "make_named_policy", "baseline_spec", "require_train_extra"]
 
 
@@ -354,3 +355,207 @@ def _plain(d: Mapping[str, Any]) -> dict[str, Any]:
         else:
             out[k] = getattr(v, "__name__", str(v))
     return out
+
+
+# --------------------------------------------------------------------------- params v2
+
+TASK_CURVE_COLUMNS = ("samples", "decisions", "env_steps", "episodes", "wall_s",
+                      "mean_return", "val_T_task_mean", "val_F_ratio")
+"""Columns of the ``rl-params`` v2 learning curve (validation every ``val_every``)."""
+TASK_VAL_SEED0 = 5000
+"""First validation seed of the curve (training seeds are drawn below 10 000 and
+held-out evaluation starts at 10 000)."""
+
+
+def validate_task_actor(actor: Any, options: Mapping[str, Any], env: str,
+                        preset: str | None, overrides: Mapping[str, Any] | None,
+                        seeds: Sequence[int]) -> tuple[float, float, int]:
+    """Mean ``T_task_mean`` and ``F_ratio`` of ``actor`` (a numpy row actor) over
+    ``seeds``, and the env steps run."""
+    from alliance_marl.eval.runner import make_env
+    from alliance_marl.train.policies import RLTaskParamsPolicy
+
+    e = make_env(env, preset, dict(overrides or {}))
+    pol = RLTaskParamsPolicy(e, actor=actor, options=options)
+    tt, fr, steps = [], [], 0
+    for s in seeds:
+        pol.reset(seed=int(s))
+        obs, _ = e.reset(seed=int(s))
+        while e.agents:
+            obs, *_ = e.step(pol.act(obs))
+            steps += 1
+        m = e.unwrapped.metrics()
+        tt.append(float(m["T_task_mean"]))
+        fr.append(float(m["F_ratio"]))
+    e.close()
+    return float(np.nanmean(tt)), float(np.mean(fr)), steps
+
+
+def _row_actor(model: Any) -> Any:
+    from alliance_marl.train.nets import RowActor
+
+    n_rows, n_cols = model.policy._dims[:2]
+    sd = {k: v.detach().cpu().numpy() for k, v in model.policy.state_dict().items()}
+    return RowActor.from_state_dict(sd, n_rows, n_cols)
+
+
+def train_task_params(timesteps: int = 3000, env: str = "orchard_v0",
+                      preset: str | None = None, overrides: Mapping[str, Any] | None = None,
+                      seed: int = 0, *, reset_while_active: bool = False,
+                      alliance_kwargs: Mapping[str, Any] | None = None,
+                      max_factor: float = 4.0, max_hold: float = 30.0,
+                      max_step: float = 60.0, n_envs: int = 2, vec_mode: str = "dummy",
+                      hidden: int = 64, log_std_init: float = -1.5,
+                      algo_kwargs: Mapping[str, Any] | None = None,
+                      val_every: int = 20_000, val_seeds: int = 4,
+                      eval_seeds: int | Sequence[int] = 5,
+                      out: str | None = None, curve: str | None = None,
+                      command: str | None = None, progress: bool = True,
+                      torch_threads: int = 1) -> dict[str, Any]:
+    """Train ``rl-params`` version 2 (per-task parameters on events,
+    :mod:`alliance_marl.train.task_rl`) with PPO and the per-row network
+    (:mod:`alliance_marl.train.row_policy`); save it, its learning curve (CSV, PNG)
+    and a held-out evaluation against ``alliance-eta`` and ``alliance``.
+
+    ``reset_while_active``: ALLIANCE's reading of a teammate's first message (False:
+    only sets that are not active are reset, as ``alliance-eta``; True: the literal
+    reading). ``timesteps`` counts learner samples (one per robot per step, deciding
+    or not). Returns ``{"checkpoint", "curve", "training", "evaluation"}``.
+    """
+    require_train_extra()
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from alliance_marl.train.checkpoint import save_checkpoint
+    from alliance_marl.train.es_params import write_curve
+    from alliance_marl.train.row_policy import RowActorCritic
+    from alliance_marl.train.task_rl import RobotTaskParamEnv
+    from alliance_marl.train.vec_adapter import PettingZooVecEnv
+
+    if not (isinstance(timesteps, (int, np.integer)) and timesteps >= 1):
+        raise ValueError(f"timesteps = {timesteps!r}: expected an integer >= 1")
+    if not isinstance(reset_while_active, bool):
+        raise ValueError(f"reset_while_active = {reset_while_active!r}: expected True or False")
+    if not 0 <= seed < TRAIN_SEED_LIMIT - n_envs:
+        raise ValueError(f"seed = {seed}: expected 0 <= seed < {TRAIN_SEED_LIMIT - n_envs}")
+    if not (isinstance(val_seeds, int) and 0 <= val_seeds <= TRAIN_SEED_LIMIT - TASK_VAL_SEED0):
+        raise ValueError(f"val_seeds = {val_seeds!r}: expected a count >= 0")
+    eval_list = held_out_seeds(eval_seeds)
+    _torch_setup(torch_threads)
+    akw = {**dict(alliance_kwargs or {}), "reset_while_active": reset_while_active}
+    env_kw = {"alliance_kwargs": akw, "max_factor": max_factor, "max_hold": max_hold,
+              "max_step": max_step}
+    ov = dict(overrides or {})
+    probe = RobotTaskParamEnv(env, preset, ov, **env_kw)
+    described = probe.describe()
+    options = dict(probe.core.options)
+    lay = probe.core.layout
+    n_agents, dt = len(probe.possible_agents), probe.core.dt
+    probe.close()
+    vec = PettingZooVecEnv([lambda: RobotTaskParamEnv(env, preset, ov, **env_kw)
+                            for _ in range(n_envs)], mode=vec_mode)
+    vec.seed(seed)
+    vec = VecMonitor(vec)
+    kw = {"n_steps": 1024, "batch_size": 512, "n_epochs": 5, "gamma": 0.95,
+          "gae_lambda": 0.9, "learning_rate": 1e-4, "ent_coef": 0.0, "clip_range": 0.2,
+          "target_kl": 0.02}
+    kw.update(algo_kwargs or {})
+    rollout = kw["n_steps"] * vec.num_envs
+    if rollout % kw["batch_size"]:
+        kw["batch_size"] = max(b for b in range(8, min(kw["batch_size"], rollout) + 1)
+                               if rollout % b == 0)
+    pk = {"n_rows": lay.n_rows, "n_cols": lay.n_cols, "hidden": int(hidden),
+          "log_std_init": float(log_std_init)}
+    model = sb3.PPO(RowActorCritic, vec, policy_kwargs=pk, seed=seed, device="cpu",
+                    verbose=0, **kw)
+    _quiet_logger(model)
+    val_list = list(range(TASK_VAL_SEED0, TASK_VAL_SEED0 + val_seeds))
+    rows: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    progress_cb = _Progress(int(timesteps), "train params v2", 10.0, progress)
+    curve_path = curve or os.path.splitext(out or f"rl-params-v2-{env}-s{seed}.npz")[0] + \
+        "-curve.csv"
+
+    def point() -> None:
+        steps = _env_steps(vec)
+        decisions = int(sum(vec.unwrapped.get_attr(
+            "decisions", indices=[c * n_agents for c in range(n_envs)])))
+        vt = vf = float("nan")
+        if val_list:
+            vt, vf, _ = validate_task_actor(_row_actor(model), options, env, preset, ov,
+                                            val_list)
+        rets = progress_cb.returns[-10 * n_agents:]
+        rows.append({"samples": int(model.num_timesteps), "decisions": decisions,
+                     "env_steps": steps, "episodes": len(progress_cb.returns) // n_agents,
+                     "wall_s": round(time.perf_counter() - t0, 1),
+                     "mean_return": float(np.mean(rets)) if rets else float("nan"),
+                     "val_T_task_mean": vt, "val_F_ratio": vf})
+        if progress:
+            print(f"[train params v2] validation at {model.num_timesteps} samples, {steps} env "
+                  f"steps: mu(T_task) {vt:.2f} s, F_ratio {vf:.1f} %", file=sys.stderr,
+                  flush=True)
+
+    class _Val(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.next = val_every
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if self.num_timesteps >= self.next:
+                self.next += val_every
+                point()
+                write_curve(rows, curve_path, TASK_CURVE_COLUMNS, _plot_task_curve)
+
+    point()
+    model.learn(total_timesteps=int(timesteps), callback=[progress_cb, _Val()])
+    wall = time.perf_counter() - t0
+    point()
+    write_curve(rows, curve_path, TASK_CURVE_COLUMNS, _plot_task_curve)
+    env_steps = _env_steps(vec)
+    vec.close()
+    training = {"algo": "ppo_rows", "seed": seed, "timesteps": int(timesteps),
+                "learner_samples": int(model.num_timesteps),
+                "episodes": len(progress_cb.returns) // n_agents, "env_steps": env_steps,
+                "wall_time_s": round(wall, 2), "sim_time_s": round(env_steps * dt, 1),
+                "n_envs": n_envs, "vec_mode": vec_mode, "n_agents": n_agents,
+                "reset_while_active": reset_while_active, "algo_kwargs": _plain(kw),
+                "policy_kwargs": _plain(pk), "torch_threads": torch_threads,
+                "val_seeds": val_list, "curve": rows, "command": command,
+                "final_returns": progress_cb.returns[-10:]}
+    config = {"env_id": env, "preset": described["preset"], "overrides": described["overrides"],
+              "env_config": described["env_config"], "version": 2, "task_rl": options,
+              "layout": described["layout"], "max_step": max_step,
+              "reward": described["reward"],
+              "train": {k: training[k] for k in ("algo", "seed", "timesteps", "n_envs",
+                                                  "vec_mode", "reset_while_active")}}
+    path = out or f"rl-params-v2-{env}-s{seed}.npz"
+    path = save_checkpoint(path, model, "rl-params", config, training)
+    evaluation = {}
+    if eval_list:
+        evaluation = evaluate_policies({"rl-params": f"rl-params:{path}",
+                                        "alliance-eta": "alliance-eta",
+                                        "alliance": "alliance"}, env, described["preset"],
+                                       ov, eval_list, progress=progress)
+        path = save_checkpoint(path, model, "rl-params", config, training, evaluation)
+    return {"checkpoint": path, "curve": curve_path, "training": training,
+            "evaluation": evaluation}
+
+
+def _plot_task_curve(rows: Sequence[Mapping[str, Any]], ax: Any) -> None:
+    x = [r["env_steps"] for r in rows]
+    ax.plot(x, [r["val_T_task_mean"] for r in rows], "o-", label="validation μ(T_task) [s]")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("μ(T_task) [s]")
+    r = [(a, row["mean_return"]) for a, row in zip(x, rows, strict=True)
+         if row["mean_return"] == row["mean_return"]]
+    if r:
+        ax2 = ax.twinx()
+        ax2.plot(*zip(*r, strict=True), "s--", color="tab:orange",
+                 label="training return (last 10 episodes)")
+        ax2.set_ylabel("return")
+        ax2.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper right")
