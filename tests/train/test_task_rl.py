@@ -127,6 +127,15 @@ def test_held_multipliers_and_their_errors():
         RobotTaskParamEnv("orchard_v0", "small", SMALL, max_hold=0.0)
 
 
+def test_probe_rules_zero_is_alliance_eta():
+    from alliance_marl.train.task_rl_probe import RULES, probe
+
+    assert {"zero", "delay/4", "phi*4", "psi/4"} <= set(RULES)
+    got = probe(["zero"], [5000])["zero"][0]
+    want = run_episode("alliance-eta", "orchard_v0", None, seed=5000)["T_task_mean"]
+    assert got == want
+
+
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
@@ -195,3 +204,4 @@ def test_tiny_training_run_writes_a_curve_and_a_loadable_checkpoint(tmp_path):
                                atol=1e-5)
     if os.path.exists(tmp_path / "v2-curve.png"):
         assert os.path.getsize(tmp_path / "v2-curve.png") > 1000
+
