@@ -14,6 +14,8 @@
     alliance-marl train marl --timesteps N --env NAME --seed S [S ...] [--out PATH]
                              [--action-repeat K] ...
     alliance-marl train tune --trials N [--tune-seeds 0 1 2] [--out best.json] ...
+    alliance-marl train l-alliance-curve [--preset P] [--estimator class|regression]
+                                         [--missions 0 1 2 3 5 8] [--out curve.csv]
     alliance-marl train info PATH
 
 Several seeds are separate training runs, distributed with
@@ -175,6 +177,20 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     e.add_argument("--curve", default=None, help="learning-curve CSV (default: beside --out)")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_es)
+
+    c = ts.add_parser("l-alliance-curve", help="L-ALLIANCE's learning curve: validation "
+                      "mu(T_task) against learning missions (no torch needed)")
+    c.add_argument("--preset", default="hetero-speed-capacity", help="orchard preset")
+    c.add_argument("--set", action="append", metavar="KEY=VALUE")
+    c.add_argument("--estimator", choices=["class", "regression"], default="class")
+    c.add_argument("--no-categories", action="store_true",
+                   help="streaming ordering (every task shortest first)")
+    c.add_argument("--missions", type=int, nargs="+", default=[0, 1, 2, 3, 5, 8])
+    c.add_argument("--val-seeds", type=int, default=4, help="validation seeds (from 5000)")
+    c.add_argument("--learn-seed", type=int, default=1000)
+    c.add_argument("--out", default="l-alliance-curve.csv")
+    c.add_argument("--quiet", action="store_true")
+    c.set_defaults(func=cmd_l_alliance_curve)
 
     i = ts.add_parser("info", help="print a checkpoint's metadata")
     i.add_argument("path")
@@ -341,6 +357,20 @@ def cmd_es(args: argparse.Namespace) -> int:
     print(f"wrote {args.out}: {tr['episodes']} episodes, {tr['env_steps']} env steps, "
           f"{tr['wall_time_s']:.0f} s; validation mu(T_task) {first['val_T_task_mean']:.2f} "
           f"s at the start, {last['val_T_task_mean']:.2f} s at the end")
+    return 0
+
+
+def cmd_l_alliance_curve(args: argparse.Namespace) -> int:
+    from alliance_marl.train.l_alliance_curve import l_alliance_curve
+
+    kw: dict[str, Any] = {"estimator": args.estimator}
+    if args.no_categories:
+        kw["categories"] = False
+    rows = l_alliance_curve(args.preset, args.missions, args.val_seeds, args.learn_seed,
+                            _parse_set(args.set), args.out, not args.quiet, **kw)
+    print(f"wrote {args.out}: " + ", ".join(
+        f"{r['missions']} missions {r['val_T_task_mean']:.2f} s" for r in rows)
+        + f" (alliance {rows[0]['alliance_T_task_mean']:.2f} s on the same seeds)")
     return 0
 
 
