@@ -18,12 +18,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from typing import Any
 
+_NUMBER = re.compile(r"[+-]?((\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|inf(inity)?)",
+                     re.IGNORECASE)
+
 
 def parse_set(items: list[str]) -> dict[str, Any]:
-    """``key=value`` pairs; values are parsed as YAML scalars/lists (safe_load)."""
+    """``key=value`` pairs; values are parsed as YAML scalars/lists (safe_load), except
+    that a number YAML 1.1 reads as text (``1e-3``, ``inf``, ``-Infinity``) is a float."""
     import yaml
 
     out: dict[str, Any] = {}
@@ -31,8 +36,22 @@ def parse_set(items: list[str]) -> dict[str, Any]:
         if "=" not in item:
             raise SystemExit(f"--set {item!r}: expected key=value")
         k, v = item.split("=", 1)
-        out[k.strip()] = yaml.safe_load(v)
+        val = yaml.safe_load(v)
+        if isinstance(val, str) and _NUMBER.fullmatch(val.strip()):
+            val = float(val)
+        out[k.strip()] = val
     return out
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
+    return n
 
 
 def _jsonable(m: dict[str, Any]) -> dict[str, Any]:
@@ -91,9 +110,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def add_sweep_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 10)")
+    p.add_argument("--seeds", type=positive_int, default=None,
+                   help="seeds per cell (default 10)")
     p.add_argument("--out", default="results", help="results folder")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="local worker processes (default: one per CPU)")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     p.add_argument("--latex", action="store_true", help="also write tables.tex")

@@ -1,0 +1,32 @@
+"""The main CLI's input parsing: numbers in --set, counts that must be positive."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from alliance_marl.cli import main as cli_main
+from alliance_marl.cli import parse_set
+
+
+def test_set_reads_numbers_yaml_leaves_as_text():
+    got = parse_set(["jitter=1e-3", "comm_range=inf", "x=-Infinity", "n=3", "f=1.5e3",
+                     "l=[1, 2]", "name=abc", "flag=true", "y=2.5"])
+    assert got["jitter"] == 0.001 and got["f"] == 1500.0 and got["y"] == 2.5
+    assert math.isinf(got["comm_range"]) and got["comm_range"] > 0
+    assert math.isinf(got["x"]) and got["x"] < 0
+    assert got["n"] == 3 and isinstance(got["n"], int)
+    assert got["l"] == [1, 2] and got["name"] == "abc" and got["flag"] is True
+    with pytest.raises(SystemExit, match="key=value"):
+        parse_set(["novalue"])
+
+
+@pytest.mark.parametrize("flag", ["--seeds", "--workers"])
+@pytest.mark.parametrize("value", ["0", "-2", "two"])
+def test_counts_below_one_are_refused_before_anything_runs(tmp_path, capsys, flag, value):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["compare", "--out", str(tmp_path / "r"), flag, value])
+    assert exc.value.code == 2
+    assert "expected an integer >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
