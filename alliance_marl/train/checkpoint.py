@@ -11,11 +11,19 @@ File layout (a numpy ``.npz`` zip):
   ``spaces`` (observation and action space descriptions),
   ``config`` (the resolved env / tuning / training config), ``package_version``,
   ``training`` (wall time [s], env steps, learner steps, seed, ...), ``evaluation``,
-  ``tensors`` (name → shape) and ``sha256`` of the tensors.
+  ``tensors`` (name → shape), ``sha256`` of the tensors and ``meta_sha256``: the
+  SHA-256 of the canonical JSON of every other metadata entry (sorted keys, compact
+  separators), which includes the tensors' digest. Together they cover the whole
+  file: editing one setting (a scope, a decision period, a bound) is detected like
+  editing a weight. They detect edits and corruption; they are not a signature.
 - ``sb3/<name>``: every tensor of the SB3 policy's ``state_dict`` as float32.
 
-Loading uses ``numpy.load(allow_pickle=False)``; the metadata is JSON; tensor names,
-shapes, dtypes and the checksum are validated. A corrupted, truncated or foreign
+Loading first reads the zip directory and refuses a file whose entries would
+decompress to more than :data:`MAX_BYTES` (before decompressing anything), then uses
+``numpy.load(allow_pickle=False)``; the metadata is JSON; tensor names, shapes,
+dtypes and both checksums are validated. Format version 1 (no metadata checksum) is
+refused; :func:`migrate` rewrites such a file as version 2 after checking its
+tensors, for files whose metadata the user trusts. A corrupted, truncated or foreign
 file raises :class:`CheckpointError` with the path and what is wrong. Inference needs
 only numpy (:meth:`Checkpoint.actor`); :func:`load_sb3_model` rebuilds the SB3
 model (torch, ``weights_only``-style: tensors are made from the arrays) to continue
@@ -38,11 +46,14 @@ from gymnasium import spaces
 from alliance_marl.train.nets import ACTOR_PREFIX, MlpActor, RowActor
 
 __all__ = ["CheckpointError", "Checkpoint", "save_checkpoint", "load_checkpoint",
-           "load_sb3_model", "update_metadata", "describe_space", "space_from_description",
-           "FORMAT"]
+           "load_sb3_model", "update_metadata", "migrate", "describe_space",
+           "space_from_description", "FORMAT", "MAX_BYTES"]
 
 FORMAT = "alliance_marl.checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+MAX_BYTES = 64 * 2**20
+"""Largest decompressed size of a checkpoint's entries [bytes] (the shipped ones are
+below 1 MB)."""
 KINDS = ("rl-params", "marl")
 ROWS = "ppo_rows"
 ALGOS = (*ACTOR_PREFIX, ROWS)
@@ -84,6 +95,20 @@ def _digest(arrays: Mapping[str, np.ndarray]) -> str:
         h.update(str(a.shape).encode())
         h.update(a.tobytes())
     return h.hexdigest()
+
+
+def _meta_digest(meta: Mapping[str, Any]) -> str:
+    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _write(p: str, meta: dict[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
+    meta = {**meta, "meta_sha256": _meta_digest(meta)}
+    blob = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+    tmp = p + ".tmp.npz"
+    np.savez_compressed(tmp, **{META_KEY: blob}, **{PREFIX + k: a for k, a in arrays.items()})
+    os.replace(tmp, p)
 
 
 def _algo_name(model: Any) -> str:
@@ -145,10 +170,7 @@ def save_checkpoint(path: str | os.PathLike, model: Any, kind: str,
     if not p.endswith(".npz"):
         p += ".npz"
     os.makedirs(os.path.dirname(os.path.abspath(p)), exist_ok=True)
-    blob = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
-    tmp = p + ".tmp.npz"
-    np.savez_compressed(tmp, **{META_KEY: blob}, **{PREFIX + k: a for k, a in arrays.items()})
-    os.replace(tmp, p)
+    _write(p, meta, arrays)
     return p
 
 
@@ -232,8 +254,25 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None) -> Checkpo
     """Load and validate a checkpoint (optionally of ``kind``); raises
     :class:`CheckpointError` for anything but a sound alliance_marl checkpoint."""
     p = os.fspath(path)
+    meta, arrays = _read(p)
+    _validate(p, meta, arrays, kind)
+    return Checkpoint(p, meta, arrays)
+
+
+def _read(p: str) -> tuple[Any, dict[str, np.ndarray]]:
+    """The metadata (parsed JSON) and tensors of a checkpoint file, unvalidated."""
     if not os.path.isfile(p):
         raise FileNotFoundError(f"checkpoint {p!r} does not exist")
+    try:
+        with zipfile.ZipFile(p) as zf:
+            total = sum(i.file_size for i in zf.infolist())
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise CheckpointError(f"{p}: not a readable alliance_marl checkpoint (corrupted, "
+                              f"truncated or foreign file): {type(exc).__name__}: {exc}"
+                              ) from None
+    if total > MAX_BYTES:
+        raise CheckpointError(f"{p}: its entries decompress to {total} bytes, more than "
+                              f"the {MAX_BYTES} a checkpoint may hold; refused unread")
     try:
         with np.load(p, allow_pickle=False) as z:
             files = list(z.files)
@@ -254,17 +293,24 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None) -> Checkpo
         meta = json.loads(raw.tobytes().decode("utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
         raise CheckpointError(f"{p}: metadata is not valid JSON: {exc}") from None
-    _validate(p, meta, arrays, kind)
-    return Checkpoint(p, meta, arrays)
+    return meta, arrays
 
 
 def _validate(p: str, meta: Any, arrays: dict[str, np.ndarray], kind: str | None) -> None:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         fmt = meta.get("format") if isinstance(meta, dict) else None
         raise CheckpointError(f"{p}: format {fmt!r}, expected {FORMAT!r} (a foreign file?)")
+    if meta.get("format_version") == 1:
+        raise CheckpointError(f"{p}: format_version 1 has no metadata checksum, so edits "
+                              "to its settings cannot be detected; if you trust the file, "
+                              "rewrite it as version 2 with `alliance-marl train migrate "
+                              f"{p}`")
     if meta.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{p}: format_version {meta.get('format_version')!r}; this "
                               f"package reads version {FORMAT_VERSION}")
+    if meta.get("meta_sha256") != _meta_digest(meta):
+        raise CheckpointError(f"{p}: metadata checksum mismatch (its settings were edited "
+                              "or corrupted)")
     missing = [k for k in ("kind", "algo", "activation", "spaces", "config", "tensors",
                            "sha256") if k not in meta]
     if missing:
@@ -300,12 +346,26 @@ def update_metadata(path: str | os.PathLike, updates: Mapping[str, Any]) -> str:
     if bad:
         raise ValueError(f"update_metadata: {sorted(bad)} cannot be changed")
     meta = {**ck.meta, **_json_safe(dict(updates))}
-    blob = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
     p = os.fspath(path)
-    tmp = p + ".tmp.npz"
-    np.savez_compressed(tmp, **{META_KEY: blob},
-                        **{PREFIX + k: a for k, a in ck.arrays.items()})
-    os.replace(tmp, p)
+    _write(p, meta, ck.arrays)
+    return p
+
+
+def migrate(path: str | os.PathLike) -> str:
+    """Rewrite a format-1 checkpoint as format 2 (adds the metadata checksum). The
+    tensors and their digest are checked first; the metadata is taken as it is, so
+    migrate only files you trust. A format-2 file is left unchanged."""
+    p = os.fspath(path)
+    meta, arrays = _read(p)
+    if isinstance(meta, dict) and meta.get("format_version") == FORMAT_VERSION:
+        _validate(p, meta, arrays, None)
+        return p
+    if not isinstance(meta, dict) or meta.get("format_version") != 1:
+        raise CheckpointError(f"{p}: not a format-1 alliance_marl checkpoint")
+    _validate(p, {**meta, "format_version": FORMAT_VERSION,
+                  "meta_sha256": _meta_digest({**meta, "format_version": FORMAT_VERSION})},
+              arrays, None)
+    _write(p, {**meta, "format_version": FORMAT_VERSION}, arrays)
     return p
 
 

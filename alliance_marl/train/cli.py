@@ -16,6 +16,7 @@
     alliance-marl train tune --trials N [--tune-seeds 0 1 2] [--out best.json] ...
     alliance-marl train l-alliance-curve [--preset P] [--estimator class|regression]
                                          [--missions 0 1 2 3 5 8] [--out curve.csv]
+    alliance-marl train migrate PATH [PATH ...]
     alliance-marl train info PATH
 
 Several seeds are separate training runs, distributed with
@@ -191,6 +192,11 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     c.add_argument("--out", default="l-alliance-curve.csv")
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=cmd_l_alliance_curve)
+
+    g = ts.add_parser("migrate", help="rewrite a format-1 checkpoint as format 2 (adds the "
+                      "metadata checksum; only for files you trust)")
+    g.add_argument("paths", nargs="+")
+    g.set_defaults(func=cmd_migrate)
 
     i = ts.add_parser("info", help="print a checkpoint's metadata")
     i.add_argument("path")
@@ -372,6 +378,20 @@ def cmd_l_alliance_curve(args: argparse.Namespace) -> int:
         f"{r['missions']} missions {r['val_T_task_mean']:.2f} s" for r in rows)
         + f" (alliance {rows[0]['alliance_T_task_mean']:.2f} s on the same seeds)")
     return 0
+
+
+def cmd_migrate(args: argparse.Namespace) -> int:
+    from alliance_marl.train.checkpoint import CheckpointError, migrate
+
+    rc = 0
+    for p in args.paths:
+        try:
+            migrate(p)
+            print(f"{p}: format 2")
+        except (CheckpointError, FileNotFoundError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            rc = 2
+    return rc
 
 
 def cmd_info(args: argparse.Namespace) -> int:

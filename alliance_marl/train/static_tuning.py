@@ -140,11 +140,18 @@ def _json_default(x: Any) -> Any:
 
 def load_tuned(path: str) -> dict[str, Any]:
     """Read a tuned-constants JSON file (plain JSON; nothing is executed)."""
-    with open(path, encoding="utf-8") as fh:
-        data = json.load(fh)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a tuned-constants file (not JSON text: "
+                         f"{type(exc).__name__})") from None
     if not isinstance(data, dict) or data.get("kind") != "tuned-constants":
         raise ValueError(f"{path}: not a tuned-constants file (kind = "
                          f"{data.get('kind') if isinstance(data, dict) else None!r})")
+    if not isinstance(data.get("alliance_kwargs"), dict):
+        raise ValueError(f"{path}: tuned-constants file without an 'alliance_kwargs' "
+                         "mapping (the parameters to run ALLIANCE with)")
     return data
 
 

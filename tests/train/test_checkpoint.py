@@ -163,3 +163,87 @@ def test_update_metadata_keeps_tensors(tmp_path):
     assert after.meta["sha256"] == before.meta["sha256"]
     with pytest.raises(ValueError, match="cannot be changed"):
         update_metadata(path, {"sha256": "x"})
+
+
+def _rewrite_meta(src, dst, change):
+    with np.load(src, allow_pickle=False) as z:
+        entries = {k: z[k] for k in z.files}
+    meta = json.loads(entries["__meta__"].tobytes().decode())
+    change(meta)
+    entries["__meta__"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    np.savez(dst, **entries)
+    return dst
+
+
+@pytest.mark.parametrize("edit", [
+    lambda m: m["config"].update(scope="team"),
+    lambda m: m["config"].update(decision_period=0),
+    lambda m: m.update(activation="relu"),
+    lambda m: m["training"].update(wall_time_s=1.0),
+])
+def test_edited_metadata_fails_its_checksum(tmp_path, edit):
+    path = _saved(tmp_path)
+    bad = _rewrite_meta(path, tmp_path / "edited.npz", edit)
+    with pytest.raises(CheckpointError, match="metadata checksum mismatch"):
+        load_checkpoint(bad)
+    # update_metadata is the supported way: it rewrites the checksum
+    from alliance_marl.train.checkpoint import update_metadata
+
+    update_metadata(path, {"evaluation": {"note": "re-evaluated"}})
+    assert load_checkpoint(path).meta["evaluation"] == {"note": "re-evaluated"}
+
+
+def test_format_1_is_refused_until_migrated(tmp_path):
+    from alliance_marl.train.checkpoint import migrate
+    from alliance_marl.train.cli import main as train_main
+
+    path = _saved(tmp_path)
+
+    def to_v1(m):
+        m["format_version"] = 1
+        del m["meta_sha256"]
+
+    old = _rewrite_meta(path, tmp_path / "old.npz", to_v1)
+    with pytest.raises(CheckpointError, match="train migrate"):
+        load_checkpoint(old)
+    assert train_main(["migrate", str(old)]) == 0
+    ck = load_checkpoint(old)
+    assert ck.meta["format_version"] == 2 and ck.meta["sha256"] == load_checkpoint(path).meta[
+        "sha256"]
+    assert migrate(old) == str(old)  # already format 2: unchanged
+
+    def to_v1_tampered(m):
+        to_v1(m)
+        m["sha256"] = "0" * 64
+
+    bad = _rewrite_meta(path, tmp_path / "bad.npz", to_v1_tampered)
+    with pytest.raises(CheckpointError, match="checksum"):
+        migrate(bad)  # the tensors are still checked
+
+
+def test_a_compression_bomb_is_refused_before_it_is_decompressed(tmp_path, monkeypatch):
+    import alliance_marl.train.checkpoint as ckmod
+
+    bomb = tmp_path / "bomb.npz"
+    np.savez_compressed(bomb, __meta__=np.zeros(10, np.uint8),
+                        **{"sb3/w": np.zeros(2 * 2**20, np.float32)})  # 8 MB of zeros
+    assert os.path.getsize(bomb) < 100_000
+    monkeypatch.setattr(ckmod, "MAX_BYTES", 2**20)
+    read = []
+    monkeypatch.setattr(ckmod.np, "load", lambda *a, **k: read.append(a) or 1 / 0)
+    with pytest.raises(CheckpointError, match="decompress to .* refused unread"):
+        load_checkpoint(bomb)
+    assert not read
+
+
+def test_tuned_files_without_kwargs_or_text_are_clear_errors(tmp_path):
+    from alliance_marl.train.static_tuning import tuned_alliance_kwargs
+
+    no_kw = tmp_path / "t.json"
+    no_kw.write_text(json.dumps({"kind": "tuned-constants"}))
+    with pytest.raises(ValueError, match="alliance_kwargs"):
+        tuned_alliance_kwargs(str(no_kw))
+    binary = tmp_path / "b.json"
+    binary.write_bytes(bytes(range(256)))
+    with pytest.raises(ValueError, match="not JSON text"):
+        tuned_alliance_kwargs(str(binary))
