@@ -65,11 +65,26 @@ def _check_real(section: str, name: str, value: Any, *, lo: float | None = None,
         _fail(section, name, value, f"a number <= {hi}")
 
 
-def _check_int(section: str, name: str, value: Any, *, lo: int | None = None) -> None:
+SIZE_LIMITS: dict[str, int] = {
+    "inbox_size": 4096, "n_task_slots": 1024, "n_rays": 1024, "n_robots": 256,
+    "n_rows": 1000, "trees_per_row": 1000, "n_pickers": 10_000,
+    "baskets_per_picker": 10_000, "schedule": 100_000, "n_tasks": 100_000,
+}
+"""Upper bounds of the sizes a config may ask for: observation arrays, buffers and
+loops scale with them, so an absurd value would exhaust memory or time instead of
+failing."""
+
+
+def _check_int(section: str, name: str, value: Any, *, lo: int | None = None,
+               hi: int | None = None) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         _fail(section, name, value, "an integer")
+    hi = SIZE_LIMITS.get(name) if hi is None else hi
     if lo is not None and value < lo:
         _fail(section, name, value, f"an integer >= {lo}")
+    if hi is not None and value > hi:
+        _fail(section, name, value,
+              f"an integer between {lo if lo is not None else '-inf'} and {hi}")
 
 
 def _check_kernels(section: str, value: Any) -> None:
@@ -467,8 +482,17 @@ class OrchardConfig:
         if self.amount_max > cap.min():
             _fail(s, "amount_max", self.amount_max,
                   f"<= the smallest robot capacity {cap.min()} (a basket loads whole)")
+        if not isinstance(self.schedule, tuple):
+            _fail(s, "schedule", self.schedule, "a list of (time, x, y, amount)")
+        if len(self.schedule) > SIZE_LIMITS["schedule"]:
+            _fail(s, "schedule", f"<{len(self.schedule)} items>",
+                  f"at most {SIZE_LIMITS['schedule']} items")
+        for i, item in enumerate(self.schedule):
+            if not isinstance(item, tuple) or len(item) != 4:
+                _fail(s, f"schedule[{i}]", item, "(time, x, y, amount)")
         biggest = max([self.amount_max] + [int(it[3]) for it in self.schedule
-                                           if len(it) == 4 and isinstance(it[3], int)])
+                                           if isinstance(it[3], (int, np.integer))
+                                           and not isinstance(it[3], bool)])
         # below its threshold a robot may not return, so it must fit any basket
         stuck = np.flatnonzero(thr > cap - biggest + 1)
         if stuck.size:
@@ -486,6 +510,8 @@ class OrchardConfig:
                 _fail(s, f"schedule[{i}]", item, "(time, x, y, amount)")
             t, x, y, a = item
             _check_real(s, f"schedule[{i}].time", t, lo=0.0)
+            _check_real(s, f"schedule[{i}].x", x)
+            _check_real(s, f"schedule[{i}].y", y)
             if not (0 <= x <= w and 0 <= y <= h):
                 _fail(s, f"schedule[{i}]", item, f"a position inside [0, {w}] x [0, {h}]")
             _check_int(s, f"schedule[{i}].amount", a, lo=1)

@@ -118,3 +118,29 @@ def test_per_robot_fields_for_heterogeneous_teams():
     obs, _ = env.reset(seed=0)
     assert [obs[a]["self"][6] for a in env.agents] == [30, 40, 50]
     assert [round(float(obs[a]["self"][14]), 3) for a in env.agents] == [1.0, 0.5, 0.8]
+
+
+@pytest.mark.parametrize("overrides, field", [
+    ({"radio": {"inbox_size": 10**8}}, "radio.inbox_size"),
+    ({"n_task_slots": 10**7}, "orchard.n_task_slots"),
+    ({"n_robots": 10**6}, "orchard.n_robots"),
+    ({"schedule": 5}, "orchard.schedule"),
+    ({"schedule": [5]}, r"orchard.schedule\[0\]"),
+    ({"schedule": [[1.0, "a", 2.0, 3]]}, r"orchard.schedule\[0\].x"),
+    ({"schedule": [[1.0, 2.0, 3.0]]}, r"orchard.schedule\[0\]"),
+])
+def test_sizes_are_bounded_and_malformed_schedules_are_config_errors(overrides, field):
+    from alliance_marl.envs import orchard_v0
+    from alliance_marl.envs.config import ConfigError
+
+    with pytest.raises(ConfigError, match=field):
+        orchard_v0.parallel_env(**overrides)
+
+
+def test_timed_task_sizes_are_bounded():
+    from alliance_marl.envs import timed_tasks_v0
+    from alliance_marl.envs.config import SIZE_LIMITS, ConfigError
+
+    with pytest.raises(ConfigError, match="n_tasks"):
+        timed_tasks_v0.parallel_env(n_tasks=SIZE_LIMITS["n_tasks"] + 1)
+    timed_tasks_v0.parallel_env(n_tasks=50)  # ordinary sizes still pass
