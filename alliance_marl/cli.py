@@ -74,14 +74,39 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_and_report(names: list[Any], args: argparse.Namespace) -> int:
-    from alliance_marl.eval.report import run_experiments
+    from alliance_marl.eval.report import JOURNAL, OutputExists, run_experiments
+    from alliance_marl.eval.sweep import Interrupted, JobsFailed
 
-    res = run_experiments(names, seeds=args.seeds, out=args.out, workers=args.workers,
-                          backend=args.backend, address=args.address,
-                          policies=args.policies, make_plots=not args.no_plots,
-                          latex=args.latex)
+    journal = f"{args.out}/{JOURNAL}"
+    try:
+        res = run_experiments(names, seeds=args.seeds, out=args.out, workers=args.workers,
+                              backend=args.backend, address=args.address,
+                              policies=args.policies, make_plots=not args.no_plots,
+                              latex=args.latex, resume=args.resume,
+                              overwrite=args.overwrite)
+    except OutputExists as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except Interrupted as exc:
+        n = sum(r is not None for r in exc.rows)
+        print(f"\ninterrupted ({exc}): {n} of {len(exc.rows)} episodes are kept in "
+              f"{journal}; run the same command with --resume to finish", file=sys.stderr)
+        return 128 + exc.signum
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: the finished episodes are kept in {journal}; run the same "
+              "command with --resume to finish", file=sys.stderr)
+        return 130
+    except JobsFailed as exc:
+        n = sum(r is not None for r in exc.rows)
+        print(f"error: {exc}\n{n} finished episodes are kept in {journal}; failed jobs "
+              f"(index: reason):", file=sys.stderr)
+        for i, why in exc.failures.items():
+            print(f"  {i}: {why.strip().splitlines()[-1] if why.strip() else why}",
+                  file=sys.stderr)
+        return 1
+    extra = f", {res['resumed']} from the journal" if res.get("resumed") else ""
     print(f"wrote {args.out}/results.csv and {args.out}/tables.md "
-          f"({len(res['rows'])} episodes, {res['wall_time']:.1f} s)")
+          f"({len(res['rows'])} episodes{extra}, {res['wall_time']:.1f} s)")
     return 0
 
 
@@ -118,6 +143,11 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     p.add_argument("--latex", action="store_true", help="also write tables.tex")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true",
+                   help="keep the episodes already in OUT/episodes.jsonl, run the rest")
+    g.add_argument("--overwrite", action="store_true",
+                   help="replace the results already in OUT")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 

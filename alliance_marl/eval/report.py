@@ -7,12 +7,24 @@
 ``DIR/*.png``        the plots;
 ``DIR/run.yaml``     package version, the kernels ``auto`` resolved to, seeds, experiment
                      definitions, policy options and the resolved env config of every
-                     condition.
+                     condition;
+``DIR/episodes.jsonl``  the journal: one line ``{"key", "row"}`` per finished episode,
+                     appended, flushed and fsync'd as each one finishes (job key:
+                     :func:`~alliance_marl.eval.sweep.job_key`).
+
+Durability: nothing finished is lost. ``results.csv``, the tables and ``run.yaml`` are
+built from the journal in job order and written atomically (a temporary file, then a
+rename). ``resume=True`` keeps the journal's rows whose key matches a job of this run
+and runs only the others, so an interrupted run that is resumed writes the same
+``results.csv`` and ``tables.md`` as an uninterrupted one, apart from wall times. A
+folder that already holds results is refused unless ``resume`` or ``overwrite`` is
+given (:class:`OutputExists`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import time
 from collections.abc import Sequence
@@ -22,9 +34,83 @@ from alliance_marl import __version__
 from alliance_marl.eval import plots, tables
 from alliance_marl.eval.experiments import Experiment, resolve
 from alliance_marl.eval.runner import make_env, make_team_policy
-from alliance_marl.eval.sweep import run_jobs
+from alliance_marl.eval.sweep import job_key, run_jobs
 
 PLOT_METRICS = ("T_mission", "T_task_mean")
+JOURNAL = "episodes.jsonl"
+OUTPUTS = ("results.csv", "tables.md", "tables.tex", "run.yaml", JOURNAL)
+"""Files a run writes (besides its plots)."""
+
+
+class OutputExists(FileExistsError):
+    """The output folder already holds results and neither resume nor overwrite was
+    asked for."""
+
+
+class Journal:
+    """The append-only episode journal of a results folder (see the module docstring)."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def read(self) -> dict[str, dict[str, Any]]:
+        """``{key: row}`` of the complete lines (a line cut short by a kill is
+        ignored)."""
+        out: dict[str, dict[str, Any]] = {}
+        if not os.path.exists(self.path):
+            return out
+        with open(self.path, encoding="utf-8") as fh:
+            for line in fh:
+                if not line.endswith("\n"):
+                    break
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if isinstance(rec, dict) and isinstance(rec.get("row"), dict):
+                    out[str(rec.get("key"))] = rec["row"]
+        return out
+
+    def open(self, truncate: bool) -> None:
+        if not truncate and os.path.exists(self.path):
+            self._trim()
+        self._fh = open(self.path, "w" if truncate else "a", encoding="utf-8")
+
+    def _trim(self) -> None:
+        """Drop a last line cut short by a kill, so appends start on a new line."""
+        with open(self.path, "rb+") as fh:
+            data = fh.read()
+            if data and not data.endswith(b"\n"):
+                fh.truncate(data.rfind(b"\n") + 1)
+
+    def append(self, key: str, row: dict[str, Any]) -> None:
+        self._fh.write(json.dumps({"key": key, "row": row}, default=_plain) + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        fh = getattr(self, "_fh", None)
+        if fh is not None:
+            fh.close()
+
+
+def atomic_write(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename."""
+    tmp = f"{path}.tmp.{os.getpid()}"
+    with open(tmp, "w", encoding="utf-8", newline="") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _check_out(out: str, resume: bool, overwrite: bool) -> None:
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other")
+    held = [f for f in OUTPUTS if os.path.exists(os.path.join(out, f))]
+    if held and not (resume or overwrite):
+        raise OutputExists(f"{out} already holds results ({', '.join(held)}); pass --resume "
+                           "to finish that run or --overwrite to replace it")
 
 
 def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None = None,
@@ -32,20 +118,38 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
                     workers: int | None = None, backend: str = "local",
                     address: str | None = None, policies: Sequence[str] | None = None,
                     make_plots: bool = True, latex: bool = False,
-                    quiet: bool = False) -> dict[str, Any]:
+                    quiet: bool = False, resume: bool = False,
+                    overwrite: bool = False) -> dict[str, Any]:
     """Run the named experiments (names, groups, or :class:`Experiment` objects); returns
-    ``{"rows", "records", "wall_time", "out"}``."""
+    ``{"rows", "records", "wall_time", "out", "resumed"}`` (see the module docstring for
+    ``resume`` and ``overwrite``)."""
     exps = resolve(list(names) if not isinstance(names, str) else names)
-    os.makedirs(out, exist_ok=True)
+    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int)
+                              or seeds < 1):
+        raise ValueError(f"seeds = {seeds!r}: expected an integer >= 1")
     jobs = [j for e in exps for j in e.jobs(seeds, tuple(policies) if policies else None)]
+    if not jobs:
+        raise ValueError("this selection of experiments, policies and seeds has no episode "
+                         "to run")
+    _check_out(out, resume, overwrite)
+    os.makedirs(out, exist_ok=True)
     if make_plots:
         _mark_timeline_jobs(jobs)
+    keys = [job_key(j) for j in jobs]
+    journal = Journal(os.path.join(out, JOURNAL))
+    known = journal.read() if resume else {}
+    skip = {i: known[k] for i, k in enumerate(keys) if k in known}
+    journal.open(truncate=not resume)
     t0 = time.perf_counter()
-    rows = run_jobs(jobs, workers=workers, backend=backend, address=address)
+    try:
+        rows = run_jobs(jobs, workers=workers, backend=backend, address=address,
+                        on_row=lambda i, row: journal.append(keys[i], row), skip=skip)
+    finally:
+        journal.close()
     wall = time.perf_counter() - t0
     timelines = {(r["condition"], r.get("work_model")): (r["seed"], r.pop("completion_times"))
                  for r in rows if "completion_times" in r}
-    tables.write_csv(rows, os.path.join(out, "results.csv"))
+    tables.write_csv(rows, os.path.join(out, "results.csv"))  # atomic (tables.write_csv)
     md = [f"# Results (alliance_marl {__version__})", "",
           f"{len(rows)} episodes in {wall:.1f} s wall time; means ± 95 % CI over seeds.", ""]
     tex = []
@@ -71,15 +175,14 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
                                 title=f"{e.name}: {m}")
         if make_plots and e.name == "thesis-3" and timelines:
             _timeline(timelines, os.path.join(out, "thesis-3_timeline.png"))
-    with open(os.path.join(out, "tables.md"), "w", encoding="utf-8") as fh:
-        fh.write("\n".join(md))
+    atomic_write(os.path.join(out, "tables.md"), "\n".join(md))
     if latex:
-        with open(os.path.join(out, "tables.tex"), "w", encoding="utf-8") as fh:
-            fh.write("\n".join(tex))
+        atomic_write(os.path.join(out, "tables.tex"), "\n".join(tex))
     _write_run_yaml(out, exps, jobs, seeds, wall)
     if not quiet:
         print("\n".join(md))
-    return {"rows": rows, "records": all_records, "wall_time": wall, "out": out}
+    return {"rows": rows, "records": all_records, "wall_time": wall, "out": out,
+            "resumed": len(skip)}
 
 
 def _notes(e: Experiment, recs: list[dict[str, Any]]) -> list[str]:
@@ -170,8 +273,7 @@ def _write_run_yaml(out: str, exps: Sequence[Experiment], jobs: list[dict[str, A
         "experiments": [_plain(dataclasses.asdict(e)) for e in exps],
         "policies": policy_records, "configs": configs,
     }
-    with open(os.path.join(out, "run.yaml"), "w", encoding="utf-8") as fh:
-        yaml.safe_dump(doc, fh, sort_keys=False)
+    atomic_write(os.path.join(out, "run.yaml"), yaml.safe_dump(doc, sort_keys=False))
 
 
 def _plain(v: Any) -> Any:

@@ -39,13 +39,18 @@ def swept_columns(rows: Sequence[dict[str, Any]]) -> list[str]:
 
 
 def write_csv(rows: Sequence[dict[str, Any]], path: str) -> None:
+    """Rows to CSV (the union of their keys, first-seen order), atomically: a
+    temporary file, then a rename."""
+    from alliance_marl.eval.report import atomic_write
+
     keys: list[str] = []
     for r in rows:
         keys.extend(k for k in r if k not in keys)
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys, restval="")
-        w.writeheader()
-        w.writerows(rows)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, restval="")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write(path, buf.getvalue())
 
 
 def aggregate(rows: Sequence[dict[str, Any]], metrics: Iterable[str] | None = None
