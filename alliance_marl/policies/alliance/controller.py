@@ -26,7 +26,13 @@ Task mode returns the target ``int``; velocity mode returns
 ``(B_DX, B_DY)`` of its base, stopping within ``stop_fraction`` of the pickup or
 base radius.
 
-The controller reads nothing but the observation dict it is given.
+The controller reads nothing but the observation dict it is given. Malformed inputs get
+one behaviour on both paths: a time that is not finite and >= 0, or a task or sender
+id that is not an integer in ``[0, MAX_ID]``, raises :class:`ObservationError` naming
+the robot and the field. The Python step checks them as it reads them (task ids when
+the slot list changes, inbox rows as they are heard); the compiled step's own input
+check (:mod:`.kernel`) refuses the same values, and the observation then goes to the
+Python step, which raises. Neither path sizes an array from an unchecked value.
 
 **Compiled step.** With ``kernels="auto"`` (the default) or ``"numba"``, a task-mode
 controller without return-to-base sets (the timed-task env) runs steps 1 to 5 as one
@@ -43,6 +49,7 @@ continues from the same state. :attr:`AllianceController.compiled` tells which c
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -71,6 +78,7 @@ from alliance_marl.envs.obs_layout import (
     TYPE_RETURN,
     TYPE_TIMED,
 )
+from alliance_marl.policies.alliance import kernel as K
 from alliance_marl.policies.alliance.behaviours import (
     Arbiter,
     Behaviour,
@@ -83,7 +91,36 @@ from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import AllianceParams, TaskKey
 from alliance_marl.policies.alliance.task_params import TaskParamProvider
 
-__all__ = ["AllianceController", "BUSY_PHASES", "KERNEL_CHOICES"]
+__all__ = ["AllianceController", "BUSY_PHASES", "KERNEL_CHOICES", "ObservationError",
+           "MAX_ID"]
+
+MAX_ID = K.MAX_ID
+"""Largest task or robot id an observation may carry (2**24; the compiled step sizes
+its per-task and per-robot arrays by the largest id it has seen)."""
+
+
+class ObservationError(ValueError):
+    """An observation given to an ALLIANCE controller is malformed."""
+
+
+def _check_id(index: int, field: str, v: float) -> None:
+    if not (0.0 <= v <= MAX_ID and v.is_integer()):
+        raise ObservationError(f"robot {index}: observation {field} {v!r}: expected an "
+                               f"integer in [0, {MAX_ID}]")
+
+
+def _bad_time(index: int, field: str, t: float) -> None:
+    raise ObservationError(f"robot {index}: observation {field} = {t!r}: expected a "
+                           "finite time >= 0 [s]")
+
+
+def _check_row(index: int, task: float, sender: float, t: float) -> None:
+    """One inbox row's ids and time (plain floats; NaN fails every comparison)."""
+    _check_id(index, "'inbox' task id", task)
+    _check_id(index, "'inbox' sender id", sender)
+    if not 0.0 <= t < math.inf:
+        _bad_time(index, "'inbox' time", t)
+
 
 KERNEL_CHOICES = ("auto", "numba", "python")
 
@@ -221,7 +258,10 @@ class AllianceController:
             self._to_python()  # the kernel changed nothing: the Python code takes over
         mot = self._mot
         snap = self._snap
-        t = snap(obs["time"].item())
+        t = obs["time"].item()
+        if not 0.0 <= t < math.inf:
+            _bad_time(self.index, "'time'", t)
+        t = snap(t)
         tasks = obs["tasks"]
         sig = self._signature(tasks)
         if sig != self._sig:
@@ -235,6 +275,10 @@ class AllianceController:
             # the envs fill the inbox from row 0; slicing a prefix is cheaper than gathering
             msgs = inbox[:n_msg] if rows[-1] == n_msg - 1 else inbox[rows]
             for row in msgs.tolist():
+                if not (0.0 <= row[I_TASK] <= MAX_ID and 0.0 <= row[I_SENDER] <= MAX_ID
+                        and row[I_TASK].is_integer() and row[I_SENDER].is_integer()
+                        and 0.0 <= row[I_TIME] < math.inf):
+                    _check_row(self.index, row[I_TASK], row[I_SENDER], row[I_TIME])
                 typ = int(row[I_TYPE])
                 key = (TYPE_RETURN if typ == TYPE_RETURN else st, int(row[I_TASK]))
                 mot.hear(t, int(row[I_SENDER]), key, int(row[I_KIND]), snap(row[I_TIME]))
@@ -292,10 +336,12 @@ class AllianceController:
         return tasks[:, T_VALID:T_ID + 1].tobytes()
 
     def _new_sets(self, tasks: np.ndarray, sig: bytes) -> None:
-        self._sig = sig
         valid = tasks[:, T_VALID].tolist()
         ids = tasks[:, T_ID].tolist()
         slots = [k for k, v in enumerate(valid) if v > 0.5]
+        for k in slots:
+            _check_id(self.index, "'tasks' id", ids[k])
+        self._sig = sig
         st = self.slot_type
         keys = tuple((st, int(ids[k])) for k in slots) + self._base_keys
         self._targets = [1 + k for k in slots] + self._base_targets

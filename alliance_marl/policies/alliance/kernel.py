@@ -88,7 +88,8 @@ N_PAR = 14
 PICK = -1  # a random tie-break is needed: candidates in cand[:sc[SC_NCAND]]
 GROW_TASKS = -2  # a task id >= the task capacity of kr / ks
 GROW_ROBOTS = -3  # a sender index >= the teammate capacity of kr
-BAD_INPUT = -4  # a return-to-base message, or a negative id
+BAD_INPUT = -4  # a return-to-base message, a negative, huge or fractional id, a bad time
+MAX_ID = 2**24  # the controller's bound on observed ids (controller.MAX_ID)
 
 
 def new_state(n_sets: int, n_tasks: int, n_robots: int, n_events: int):
@@ -230,18 +231,27 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
             or tasks.shape[1] <= T_ID or inbox.shape[1] <= I_KIND
             or selfv.shape[0] <= max(S_STATUS, S_PHASE)):
         return BAD_INPUT
+    if not (time[0] >= 0.0 and time[0] < np.inf):
+        return BAD_INPUT
     for s in range(n_slots):
         if tasks[s, T_VALID] > 0.5:
-            j = int(tasks[s, T_ID])
-            if j < 0:
+            v = tasks[s, T_ID]
+            if not (v >= 0.0 and v <= MAX_ID):  # NaN fails both
+                return BAD_INPUT
+            j = int(v)
+            if j != v:
                 return BAD_INPUT
             if j >= n_task:
                 return GROW_TASKS
     n_rows = inbox.shape[0]
     for r in range(n_rows):
         if inbox[r, I_VALID] != 0:
-            j, k = int(inbox[r, I_TASK]), int(inbox[r, I_SENDER])
-            if j < 0 or k < 0 or int(inbox[r, I_TYPE]) == TYPE_RETURN:
+            vj, vk, vt = inbox[r, I_TASK], inbox[r, I_SENDER], inbox[r, I_TIME]
+            if not (vj >= 0.0 and vj <= MAX_ID and vk >= 0.0 and vk <= MAX_ID
+                    and vt >= 0.0 and vt < np.inf):
+                return BAD_INPUT
+            j, k = int(vj), int(vk)
+            if j != vj or k != vk or int(inbox[r, I_TYPE]) == TYPE_RETURN:
                 return BAD_INPUT
             if j >= n_task:
                 return GROW_TASKS
