@@ -34,6 +34,9 @@ __all__ = ["ParamSpec", "TUNABLE", "DEFAULT_NAMES"]
 
 TUNABLE = ("phi", "delta_slow", "delta_fast", "psi", "lam", "return_fast")
 """Names a parameter policy may control."""
+MAX_FACTOR = 1000.0
+"""Largest multiplier range a parameter policy may use (its actions span
+``[1 / max_factor, max_factor]``)."""
 DEFAULT_NAMES = ("phi", "delta_slow", "delta_fast", "psi")
 """Controlled by default (SPEC §7): φ, δ_slow, δ_fast, ψ."""
 
@@ -66,9 +69,9 @@ class ParamSpec:
         else:
             fac = dict.fromkeys(names, float(max_factor))
         for n, f in fac.items():
-            if not (math.isfinite(f) and f > 1.0):
-                raise ValueError(f"ParamSpec: max_factor[{n}] = {f!r}: expected a finite "
-                                 "number > 1")
+            if not (math.isfinite(f) and 1.0 < f <= MAX_FACTOR):
+                raise ValueError(f"ParamSpec: max_factor[{n}] = {f!r}: expected a number "
+                                 f"in (1, {MAX_FACTOR:g}]")
         self.max_factor = fac
         base = dict(base or {})
         unknown = set(base) - set(DEFAULTS)

@@ -103,9 +103,12 @@ class HeldTaskParams:
 
     def __init__(self, base: LinearTaskParams, phi: float, psi: float,
                  max_factor: float = 4.0) -> None:
-        if not (isinstance(max_factor, (int, float)) and math.isfinite(max_factor)
-                and max_factor > 1.0):
-            raise ValueError(f"max_factor = {max_factor!r}: expected a finite number > 1")
+        from alliance_marl.train.param_actions import MAX_FACTOR
+
+        if not (isinstance(max_factor, (int, float)) and not isinstance(max_factor, bool)
+                and 1.0 < max_factor <= MAX_FACTOR):
+            raise ValueError(f"max_factor = {max_factor!r}: expected a number in "
+                             f"(1, {MAX_FACTOR:g}]")
         if tuple(base.outputs) != ("delay",):
             raise ValueError("HeldTaskParams: the base function must give 'delay' only")
         self.base = base
@@ -196,8 +199,9 @@ class EventTeam:
         from alliance_marl.policies.registry import ETA_OPTIONS
 
         kw = {**ETA_OPTIONS, **dict(alliance_kwargs or {})}
-        if not (isinstance(max_hold, (int, float)) and max_hold > 0):
-            raise ValueError(f"max_hold = {max_hold!r}: expected a time > 0 [s]")
+        if not (isinstance(max_hold, (int, float)) and not isinstance(max_hold, bool)
+                and 0 < max_hold <= 3600):
+            raise ValueError(f"max_hold = {max_hold!r}: expected a time in (0, 3600] [s]")
         self.agents = list(env.possible_agents)
         phi = float(kw.get("phi", DEFAULTS["phi"]))
         psi = float(kw.get("psi", DEFAULTS["psi"]))
