@@ -43,6 +43,17 @@ def parse_set(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def workers_arg(text: str) -> int | None:
+    """argparse type of ``--workers``: an integer >= 1, or ``auto`` (one per CPU)."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        return positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1 or 'auto'"
+                                         ) from None
+
+
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
     try:
@@ -138,8 +149,9 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=positive_int, default=None,
                    help="seeds per cell (default 10)")
     p.add_argument("--out", default="results", help="results folder")
-    p.add_argument("--workers", type=positive_int, default=None,
-                   help="local worker processes (default: one per CPU)")
+    p.add_argument("--workers", type=workers_arg, default=None,
+                   help="local worker processes: a count >= 1, or auto (the default: one "
+                   "per CPU)")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     p.add_argument("--latex", action="store_true", help="also write tables.tex")

@@ -30,3 +30,9 @@ def test_counts_below_one_are_refused_before_anything_runs(tmp_path, capsys, fla
     assert exc.value.code == 2
     assert "expected an integer >= 1" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_workers_accepts_auto():
+    from alliance_marl.cli import workers_arg
+
+    assert workers_arg("auto") is None and workers_arg("3") == 3
