@@ -22,13 +22,14 @@ import re
 import sys
 from typing import Any
 
-_NUMBER = re.compile(r"[+-]?((\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|inf(inity)?)",
+_NUMBER = re.compile(r"[+-]?((\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|inf(inity)?|nan)",
                      re.IGNORECASE)
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:
     """``key=value`` pairs; values are parsed as YAML scalars/lists (safe_load), except
-    that a number YAML 1.1 reads as text (``1e-3``, ``inf``, ``-Infinity``) is a float."""
+    that a number YAML 1.1 reads as text (``1e-3``, ``inf``, ``-Infinity``, ``nan``) is a
+    float; the config then refuses a non-finite value where its field needs one."""
     import yaml
 
     out: dict[str, Any] = {}

@@ -20,6 +20,12 @@ def test_set_reads_numbers_yaml_leaves_as_text():
     assert got["l"] == [1, 2] and got["name"] == "abc" and got["flag"] is True
     with pytest.raises(SystemExit, match="key=value"):
         parse_set(["novalue"])
+    assert math.isnan(parse_set(["x=nan"])["x"])
+    from alliance_marl.envs import orchard_v0
+    from alliance_marl.envs.config import ConfigError
+
+    with pytest.raises(ConfigError, match="loss_prob = nan: expected a finite number"):
+        orchard_v0.parallel_env(**parse_set(["loss_prob=nan"]))
 
 
 @pytest.mark.parametrize("flag", ["--seeds", "--workers"])
