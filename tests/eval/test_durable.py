@@ -166,3 +166,48 @@ def test_cli_sigint_keeps_rows_and_resume_finishes(tmp_path):
     assert r2.returncode == 0
     assert _csv(out / "results.csv") == _csv(ref / "results.csv")
     assert _tables(out / "tables.md") == _tables(ref / "tables.md")
+
+
+def _descendants(pid):
+    kids: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            kids.setdefault(ppid, []).append(int(d))
+    out, todo = [], [(pid, 0)]
+    while todo:
+        p, depth = todo.pop()
+        for c in kids.get(p, []):
+            out.append((c, depth + 1))
+            todo.append((c, depth + 1))
+    return out
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the workers")
+def test_cli_run_survives_a_killed_worker(tmp_path):
+    out, ref = tmp_path / "r", tmp_path / "ref"
+    cmd = [sys.executable, "-m", "alliance_marl.cli", "compare", "--conditions", "no-faults",
+           "--policies", "alliance", "greedy", "--seeds", "4", "--workers", "2",
+           "--no-plots", "--out"]
+    p = subprocess.Popen(cmd + [str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    deadline, victim = time.time() + 120, None
+    while time.time() < deadline and victim is None and p.poll() is None:
+        # the workers are the fork server's children (depth 2), once a row is written
+        rows = len(open(out / JOURNAL).readlines()) if (out / JOURNAL).exists() else 0
+        deep = [c for c, d in _descendants(p.pid) if d == 2]
+        if rows >= 1 and deep:
+            victim = deep[0]
+            os.kill(victim, signal.SIGKILL)
+        time.sleep(0.05)
+    stdout, stderr = p.communicate(timeout=300)
+    if victim is None:
+        pytest.skip("the run ended before a worker could be killed")
+    assert p.returncode == 0, stderr
+    r = subprocess.run(cmd + [str(ref)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0
+    assert _csv(out / "results.csv") == _csv(ref / "results.csv")
