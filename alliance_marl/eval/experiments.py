@@ -274,7 +274,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
         "ALLIANCE, its distance rule, L-ALLIANCE, tuned constants, the learned policies "
         "(shipped artefacts) and the baselines on held-out seeds.",
         policies=("alliance", "alliance-eta", "es-params", "l-alliance", "tuned",
-                  "rl-params", "marl", *BASELINES),
+                  "rl-params", "rl-params-literal", "marl", *BASELINES),
         conditions=COMPARE_CONDITIONS, seed0=HELD_OUT_SEED0,
         policy_kwargs={"l-alliance": L_ALLIANCE_LEARNING}),
     Experiment(

@@ -91,7 +91,7 @@ from alliance_marl.policies.baselines import register_baselines  # noqa: E402
 
 register_baselines(register_policy)
 
-LEARNED_POLICIES = ("rl-params", "marl", "tuned", "es-params")
+LEARNED_POLICIES = ("rl-params", "rl-params-literal", "marl", "tuned", "es-params")
 """Registered lazily: :mod:`alliance_marl.train.policies` (which builds on this
 package) is imported when one of them is first made."""
 

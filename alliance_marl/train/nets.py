@@ -122,6 +122,11 @@ class RowActor:
         self.in_dim = 1 + self.n_rows * self.n_cols
         self.out_dim = self.n_rows * self.n_out
 
+    def with_rows(self, n_rows: int) -> RowActor:
+        """The same network for ``n_rows`` rows (its weights do not depend on the row
+        count: it runs on envs with more or fewer task slots or bases)."""
+        return RowActor(dict(zip(ROW_TENSORS, self.W, strict=True)), n_rows, self.n_cols)
+
     @classmethod
     def from_state_dict(cls, arrays: Mapping[str, np.ndarray], n_rows: int,
                         n_cols: int) -> RowActor:

@@ -8,7 +8,11 @@
     a shared per-task network chooses for each task the robot knows, on the robot's
     own events (a task heard or finished, a change of active set, of load, of status;
     at least every ``max_hold`` seconds). Decentralised: each robot's copy reads its
-    own observation only.
+    own observation only. The network is applied row by row, so it runs on orchards
+    with any number of task slots and bases.
+
+``rl-params-literal[:PATH]`` — the same, trained and run under ALLIANCE's literal
+    reading of a teammate's first message (``reset_while_active=True``).
 
     Version 1: ALLIANCE (the hand-set ``alliance`` policy's options and base parameters, as
     recorded in the checkpoint) whose parameters are set every decision period by
@@ -55,6 +59,7 @@ __all__ = ["RLParamsPolicy", "RLTaskParamsPolicy", "MarlPolicy", "FACTORIES", "d
 CHECKPOINT_DIR = os.path.join(os.path.dirname(__file__), "checkpoints")
 SHIPPED = {
     ("rl-params", "orchard_v0"): "rl-params-orchard.npz",
+    ("rl-params-literal", "orchard_v0"): "rl-params-literal-orchard.npz",
     ("marl", "orchard_v0"): "marl-orchard.npz",
     ("tuned", "orchard_v0"): "tuned-constants-orchard.json",
     ("es-params", "orchard_v0"): "es-params-orchard.json",
@@ -105,12 +110,20 @@ class RLParamsPolicy(TeamPolicy):
         _check_env(checkpoint, env, allow_other_env)
         tun = checkpoint.config["tuning"]
         self.checkpoint = checkpoint
-        self.scope = tun["scope"]
+        self.scope = tun.get("scope")
+        if self.scope not in ("team", "robot"):
+            raise ValueError(f"{checkpoint.path}: scope = {self.scope!r}: expected 'team' or "
+                             "'robot'")
         self.spec = ParamSpec.from_dict(tun["spec"])
         self.actor = checkpoint.actor()
         cfg = env.unwrapped.config
         self.dt = float(cfg.dt)
-        self.period_steps = max(1, int(round(float(tun["decision_period"]) / self.dt)))
+        period = tun.get("decision_period")
+        if isinstance(period, bool) or not isinstance(period, (int, float)) or not (
+                self.dt <= period <= 3600.0):
+            raise ValueError(f"{checkpoint.path}: decision_period = {period!r}: expected a "
+                             f"time in [{self.dt}, 3600] [s]")
+        self.period_steps = max(1, int(round(float(period) / self.dt)))
         self.n_bases = int(getattr(cfg, "n_bases", 0) or 0)
         kw = {**tun["alliance_kwargs"], **{k: v for k, v in self.spec.base.items()
                                             if v is not None}}
@@ -211,11 +224,13 @@ class RLTaskParamsPolicy(TeamPolicy):
         self.checkpoint = checkpoint
         self.events = EventTeam(env, trace=trace, **kw)
         lay = self.events.layout
+        if hasattr(actor, "with_rows") and getattr(actor, "n_cols", None) == lay.n_cols:
+            actor = actor.with_rows(lay.n_rows)  # per-row weights: any slot count
         if (actor.in_dim, actor.out_dim) != (lay.size, lay.n_rows * 3):
             where = checkpoint.path if checkpoint is not None else "actor"
             raise ValueError(f"{where}: network {actor.in_dim} -> {actor.out_dim} does not "
-                             f"fit this env's rows ({lay.size} -> {lay.n_rows * 3}); the same "
-                             "n_task_slots and bases as in training are needed")
+                             f"fit this env's rows ({lay.size} -> {lay.n_rows * 3}): the "
+                             f"rows need {lay.n_cols} columns")
         self.actor = actor
         self.possible_agents = list(env.possible_agents)
 
@@ -263,7 +278,11 @@ class MarlPolicy(TeamPolicy):
                              f"{self.actor.out_dim} does not fit this env's features "
                              f"({lay['size']}) and targets ({lay['n_targets']}); same "
                              "n_task_slots and bases as in training are needed")
-        self.action_repeat = int(checkpoint.config["marl"]["action_repeat"])
+        rep = checkpoint.config["marl"].get("action_repeat")
+        if isinstance(rep, bool) or not isinstance(rep, int) or not 1 <= rep <= 10_000:
+            raise ValueError(f"{checkpoint.path}: action_repeat = {rep!r}: expected an "
+                             "integer in [1, 10000]")
+        self.action_repeat = rep
         self.commit = bool(checkpoint.config["marl"].get("commit", False))
         self.possible_agents = list(env.possible_agents)
         self.encoders = {a: MarlEncoder(robot_index(a, i), env)
@@ -303,6 +322,12 @@ def _rl_params(env: Any, path: str | None = None, **kw: Any) -> TeamPolicy:
     return RLParamsPolicy(env, ck, **kw)
 
 
+def _rl_params_literal(env: Any, path: str | None = None, **kw: Any) -> TeamPolicy:
+    """``rl-params`` version 2 trained under ALLIANCE's literal reading
+    (``reset_while_active=True``); by default the shipped file."""
+    return _rl_params(env, path or default_checkpoint("rl-params-literal", env), **kw)
+
+
 def _marl(env: Any, path: str | None = None, **kw: Any) -> MarlPolicy:
     ck = load_checkpoint(path or default_checkpoint("marl", env), kind="marl")
     return MarlPolicy(env, ck, **kw)
@@ -337,8 +362,9 @@ def _es_params(env: Any, path: str | None = None, function: Mapping[str, Any] | 
                                    **{**akw, **kw})
 
 
-FACTORIES: dict[str, Callable[..., TeamPolicy]] = {"rl-params": _rl_params, "marl": _marl,
-                                                   "tuned": _tuned, "es-params": _es_params}
+FACTORIES: dict[str, Callable[..., TeamPolicy]] = {
+    "rl-params": _rl_params, "rl-params-literal": _rl_params_literal, "marl": _marl,
+    "tuned": _tuned, "es-params": _es_params}
 """``factory(env, path=None, **kw)`` by registry name; the registry
 (:data:`alliance_marl.policies.registry.LEARNED_POLICIES`) calls them lazily and passes
 ``path`` for names written ``rl-params:PATH`` / ``marl:PATH`` / ``tuned:PATH``."""

@@ -504,7 +504,8 @@ def train_task_params(timesteps: int = 3000, env: str = "orchard_v0",
         def _on_step(self) -> bool:
             return True
 
-        def _on_rollout_end(self) -> None:
+        def _on_rollout_start(self) -> None:
+            # before collecting: the policy has been updated on every earlier sample
             if self.num_timesteps >= self.next:
                 self.next += val_every
                 point()

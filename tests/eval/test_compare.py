@@ -15,7 +15,8 @@ from alliance_marl.train.tuning_env import TRAIN_SEED_LIMIT
 def test_compare_covers_every_policy_and_condition():
     e = EXPERIMENTS["compare"]
     assert set(e.policies) == {"alliance", "alliance-eta", "es-params", "l-alliance", "tuned",
-                               "rl-params", "marl", "greedy", "hungarian-oracle",
+                               "rl-params", "rl-params-literal", "marl", "greedy",
+                               "hungarian-oracle",
                                "auction-centralised", "random"}
     assert [c.name for c in e.conditions] == ["no-faults", "loss-30", "one-fails",
                                               "slow-robot", "central-fails"]

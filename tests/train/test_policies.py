@@ -120,7 +120,8 @@ def test_wrong_env_and_kind_are_clear_errors(tmp_path):
 def test_register_names():
     from alliance_marl.policies.registry import LEARNED_POLICIES, list_policies
 
-    assert set(FACTORIES) == {"rl-params", "marl", "tuned", "es-params"} == set(LEARNED_POLICIES)
+    assert set(FACTORIES) == {"rl-params", "rl-params-literal", "marl", "tuned",
+                              "es-params"} == set(LEARNED_POLICIES)
     assert set(LEARNED_POLICIES) <= set(list_policies())
 
 
@@ -152,7 +153,33 @@ def test_registry_dispatches_name_and_path():
     from alliance_marl.policies.registry import list_policies, make_policy
 
     assert {"rl-params", "marl", "tuned"} <= set(list_policies())
+    from alliance_marl.train.policies import RLTaskParamsPolicy
+
     path = os.path.join(CHECKPOINT_DIR, SHIPPED[("rl-params", "orchard_v0")])
     env = make_env("orchard_v0", "default")
-    assert isinstance(make_policy(f"rl-params:{path}", env), RLParamsPolicy)
+    # the shipped file is version 2; a version-1 checkpoint still loads as such
+    assert isinstance(make_policy(f"rl-params:{path}", env), RLTaskParamsPolicy)
+    v1 = os.path.join(CHECKPOINT_DIR, "rl-params-v1-orchard.npz")
+    assert isinstance(make_policy(f"rl-params:{v1}", env), RLParamsPolicy)
     assert isinstance(make_policy("marl", env), MarlPolicy)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: t.update(decision_period=0), "decision_period"),
+    (lambda t: t.update(scope="everyone"), "scope"),
+    (lambda t: t["spec"]["max_factor"].update(phi=1e308), "max_factor"),
+])
+def test_checkpoint_settings_are_validated_like_training_flags(tmp_path, edit, message):
+    """Settings changed through update_metadata (checksums rewritten) are still checked
+    against the training bounds when the policy is built."""
+    import copy
+
+    from alliance_marl.train.checkpoint import update_metadata
+
+    path, _ = _ppo_checkpoint(tmp_path, "robot")
+    config = copy.deepcopy(load_checkpoint(path).config)
+    edit(config["tuning"])
+    update_metadata(path, {"config": config})
+    with pytest.raises(ValueError, match=message):
+        RLParamsPolicy(make_env("timed_tasks_v0", "thesis-1", TINY_TIMED),
+                       load_checkpoint(path))

@@ -205,3 +205,16 @@ def test_tiny_training_run_writes_a_curve_and_a_loadable_checkpoint(tmp_path):
     if os.path.exists(tmp_path / "v2-curve.png"):
         assert os.path.getsize(tmp_path / "v2-curve.png") > 1000
 
+
+
+def test_the_row_network_runs_on_other_slot_counts():
+    from alliance_marl.train.policies import RLTaskParamsPolicy
+
+    big = RobotTaskParamEnv("orchard_v0", "default", SMALL)
+    actor = _random_actor(big.core.layout)
+    e = make_env("orchard_v0", "small", SMALL)
+    small_rows = RobotTaskParamEnv("orchard_v0", "small", SMALL).core.layout.n_rows
+    assert small_rows != big.core.layout.n_rows
+    pol = RLTaskParamsPolicy(e, actor=actor, options=big.core.options)
+    assert pol.actor.n_rows == small_rows
+    assert run_episode(pol, env=e, seed=3)["F_ratio"] >= 0
