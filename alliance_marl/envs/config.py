@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -72,7 +73,62 @@ SIZE_LIMITS: dict[str, int] = {
 }
 """Upper bounds of the sizes a config may ask for: observation arrays, buffers and
 loops scale with them, so an absurd value would exhaust memory or time instead of
-failing."""
+failing. On top, a whole orchard config is refused when :func:`estimate_bytes` is
+above :data:`MAX_CONFIG_MB` (raised with ``$ALLIANCE_MARL_MAX_CONFIG_MB``)."""
+
+
+MEMORY_ENV = "ALLIANCE_MARL_MAX_CONFIG_MB"
+"""Environment variable raising (or lowering) :data:`MAX_CONFIG_MB`."""
+MAX_CONFIG_MB = 2048
+"""Largest estimated memory of an orchard config [MiB] (:func:`estimate_bytes`)."""
+
+
+def max_config_bytes() -> int:
+    """The memory limit of a config [bytes]: :data:`MAX_CONFIG_MB`, or
+    ``$ALLIANCE_MARL_MAX_CONFIG_MB``."""
+    raw = os.environ.get(MEMORY_ENV)
+    if raw is None:
+        return MAX_CONFIG_MB * 2**20
+    try:
+        mb = float(raw)
+    except ValueError:
+        raise ConfigError(f"${MEMORY_ENV} = {raw!r}: expected a number of MiB") from None
+    if not mb > 0:
+        raise ConfigError(f"${MEMORY_ENV} = {raw!r}: expected a number of MiB > 0")
+    return int(mb * 2**20)
+
+
+def check_memory(section: str, terms: dict[str, float]) -> None:
+    """Refuse a config whose estimated memory (``terms`` [bytes] by what allocates
+    it) is above :func:`max_config_bytes`."""
+    need, limit = sum(terms.values()), max_config_bytes()
+    if need > limit:
+        parts = ", ".join(f"{k} {v / 2**20:.1f}" for k, v in terms.items())
+        raise ConfigError(f"{section}: this config needs about {need / 2**20:.0f} MiB "
+                          f"(estimate in MiB: {parts}), above the limit of "
+                          f"{limit / 2**20:.0f} MiB; shrink it, or raise the limit with "
+                          f"the environment variable {MEMORY_ENV}")
+
+
+def estimate_bytes(cfg: Any) -> int:
+    """An upper estimate of what an orchard config makes the env and an ALLIANCE team
+    allocate [bytes]: per-step observations (float32), the radio's in-flight
+    messages and per-link states, the task table, and the per-task, per-robot arrays
+    of the robots' controllers. Used to refuse a config before it is built."""
+    return int(sum(_memory(cfg).values()))
+
+
+def _memory(cfg: Any) -> dict[str, float]:
+    n = int(cfg.n_robots)
+    slots, inbox, rays = int(cfg.n_task_slots), int(cfg.radio.inbox_size), int(cfg.n_rays)
+    bases = len(cfg.bases) if cfg.bases else 1
+    tasks = int(cfg.n_pickers) * int(cfg.baskets_per_picker) + len(cfg.schedule)
+    nodes = n + int(cfg.n_pickers)
+    obs = 16 + rays + 8 * slots + 3 * bases + 7 * inbox + 2 + slots + bases
+    return {"observations": 4.0 * n * obs * 2,  # this step's and the previous one
+            "radio": 8.0 * 8 * nodes * n * 4 + 8.0 * nodes * nodes,
+            "tasks": 8.0 * 24 * tasks,
+            "controllers": 8.0 * 4 * n * n * max(tasks, slots)}
 
 
 def _check_int(section: str, name: str, value: Any, *, lo: int | None = None,
@@ -531,6 +587,7 @@ class OrchardConfig:
         if self.n_pickers > self.n_alleys * self.trees_per_row and not self.schedule:
             _fail(s, "n_pickers", self.n_pickers,
                   f"<= alleys x trees_per_row = {self.n_alleys * self.trees_per_row}")
+        check_memory(s, _memory(self))
 
     # ------------------------------------------------------------------ derived
     @property

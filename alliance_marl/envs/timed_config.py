@@ -42,6 +42,7 @@ from alliance_marl.envs.config import (
     _check_real,
     _fail,
     _nested_tuple,
+    check_memory,
     from_dict,
 )
 
@@ -202,6 +203,10 @@ class TimedTasksConfig:
         _check_kernels(s, self.kernels)
         if self.n_task_slots is not None:
             _check_int(s, "n_task_slots", self.n_task_slots, lo=1)
+        slots = self.n_tasks if self.n_task_slots is None else self.n_task_slots
+        check_memory(s, {"observations": 4.0 * 2 * n * (8 * slots + 7 * 4 * n + 32),
+                         "tasks": 8.0 * 16 * self.n_tasks,
+                         "controllers": 8.0 * 4 * n * n * self.n_tasks})
         _check_real(s, "broadcast_period_min", self.broadcast_period_min, lo=0.0, lo_open=True)
         _check_real(s, "broadcast_period_max", self.broadcast_period_max,
                     lo=self.broadcast_period_min)

@@ -144,3 +144,34 @@ def test_timed_task_sizes_are_bounded():
     with pytest.raises(ConfigError, match="n_tasks"):
         timed_tasks_v0.parallel_env(n_tasks=SIZE_LIMITS["n_tasks"] + 1)
     timed_tasks_v0.parallel_env(n_tasks=50)  # ordinary sizes still pass
+
+
+@pytest.mark.parametrize("name", ["inbox_size", "n_task_slots", "n_rays", "n_robots",
+                                  "n_rows", "trees_per_row", "n_pickers",
+                                  "baskets_per_picker"])
+def test_every_size_field_is_bounded(name):
+    from alliance_marl.envs.config import SIZE_LIMITS
+
+    over = SIZE_LIMITS[name] + 1
+    ov = {"radio": {"inbox_size": over}} if name == "inbox_size" else {name: over}
+    with pytest.raises(ConfigError, match=f"{name} = {over}: expected an integer between"):
+        orchard_v0.parallel_env(**ov)
+
+
+def test_the_memory_estimate_refuses_big_configs_and_its_limit_can_be_raised(monkeypatch):
+    from alliance_marl.envs.config import MEMORY_ENV, estimate_bytes
+
+    big = {"n_robots": 200, "n_pickers": 5000, "baskets_per_picker": 100,
+           "n_rows": 500, "trees_per_row": 500}
+    with pytest.raises(ConfigError, match=r"needs about \d+ MiB .*controllers .*" + MEMORY_ENV):
+        OrchardConfig(**big)
+    small = orchard_v0.parallel_env("small").unwrapped.config
+    assert estimate_bytes(small) < 2**20
+    monkeypatch.setenv(MEMORY_ENV, "0.01")
+    with pytest.raises(ConfigError, match="above the limit of 0 MiB"):
+        OrchardConfig(n_robots=2)
+    monkeypatch.setenv(MEMORY_ENV, "lots")
+    with pytest.raises(ConfigError, match=MEMORY_ENV):
+        OrchardConfig(n_robots=2)
+    monkeypatch.setenv(MEMORY_ENV, str(10**9))  # raised: the big config is accepted
+    OrchardConfig(**big)
