@@ -265,14 +265,19 @@ def _read(p: str) -> tuple[Any, dict[str, np.ndarray]]:
         raise FileNotFoundError(f"checkpoint {p!r} does not exist")
     try:
         with zipfile.ZipFile(p) as zf:
-            total = sum(i.file_size for i in zf.infolist())
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+            infos = zf.infolist()
+            total = sum(i.file_size for i in infos)
+            if total > MAX_BYTES:
+                raise CheckpointError(f"{p}: its entries decompress to {total} bytes, more "
+                                      f"than the {MAX_BYTES} a checkpoint may hold; refused "
+                                      "unread")
+            _check_members(p, zf, infos)
+    except CheckpointError:
+        raise
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
         raise CheckpointError(f"{p}: not a readable alliance_marl checkpoint (corrupted, "
                               f"truncated or foreign file): {type(exc).__name__}: {exc}"
                               ) from None
-    if total > MAX_BYTES:
-        raise CheckpointError(f"{p}: its entries decompress to {total} bytes, more than "
-                              f"the {MAX_BYTES} a checkpoint may hold; refused unread")
     try:
         with np.load(p, allow_pickle=False) as z:
             files = list(z.files)
@@ -294,6 +299,44 @@ def _read(p: str) -> tuple[Any, dict[str, np.ndarray]]:
     except (ValueError, UnicodeDecodeError) as exc:
         raise CheckpointError(f"{p}: metadata is not valid JSON: {exc}") from None
     return meta, arrays
+
+
+NPY_HEADER = 1024
+"""Bytes allowed for a ``.npy`` member's header, above its declared data."""
+
+
+def _check_members(p: str, zf: zipfile.ZipFile, infos: list[zipfile.ZipInfo]) -> None:
+    """Each tensor member no larger than the shape the metadata declares for it (read
+    from the zip directory and the small metadata member, before any tensor is
+    decompressed)."""
+    meta_name = META_KEY + ".npy"
+    names = {i.filename: i for i in infos}
+    if meta_name not in names:
+        return  # not ours: load_checkpoint says so
+    if names[meta_name].file_size > 4 * 2**20:
+        raise CheckpointError(f"{p}: metadata entry of {names[meta_name].file_size} bytes; "
+                              "refused unread")
+    try:
+        raw = np.load(zf.open(meta_name), allow_pickle=False)
+        declared = json.loads(raw.tobytes().decode("utf-8")).get("tensors", {})
+    except (ValueError, UnicodeDecodeError, AttributeError):
+        return  # load_checkpoint reports the bad metadata
+    if not isinstance(declared, dict):
+        return
+    for name, info in names.items():
+        if name == meta_name:
+            continue
+        key = name[len(PREFIX):-len(".npy")] if name.startswith(PREFIX) and \
+            name.endswith(".npy") else None
+        shape = declared.get(key) if key is not None else None
+        if not isinstance(shape, list) or not all(isinstance(d, int) and d >= 0
+                                                  for d in shape):
+            raise CheckpointError(f"{p}: entry {name!r} is not a tensor the metadata declares")
+        allowed = 4 * int(np.prod(shape)) + NPY_HEADER
+        if info.file_size > allowed:
+            raise CheckpointError(f"{p}: entry {name!r} decompresses to {info.file_size} "
+                                  f"bytes; its declared shape {shape} allows {allowed}; "
+                                  "refused unread")
 
 
 def _validate(p: str, meta: Any, arrays: dict[str, np.ndarray], kind: str | None) -> None:

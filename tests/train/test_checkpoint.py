@@ -247,3 +247,20 @@ def test_tuned_files_without_kwargs_or_text_are_clear_errors(tmp_path):
     binary.write_bytes(bytes(range(256)))
     with pytest.raises(ValueError, match="not JSON text"):
         tuned_alliance_kwargs(str(binary))
+
+
+def test_a_member_larger_than_its_declared_shape_is_refused_unread(tmp_path):
+    path = _saved(tmp_path)
+    with np.load(path, allow_pickle=False) as z:
+        entries = {k: z[k] for k in z.files}
+    key = next(k for k in entries if k.startswith("sb3/action_net.weight"))
+    entries[key] = np.zeros(10**6, np.float32)  # 4 MB of zeros: a small compressed file
+    big = tmp_path / "big.npz"
+    np.savez_compressed(big, **entries)
+    with pytest.raises(CheckpointError, match="declared shape .* refused unread"):
+        load_checkpoint(big)
+    entries = {k: v for k, v in entries.items() if k != key}
+    entries["sb3/extra"] = np.zeros(3, np.float32)
+    np.savez(tmp_path / "extra.npz", **entries)
+    with pytest.raises(CheckpointError, match="not a tensor the metadata declares"):
+        load_checkpoint(tmp_path / "extra.npz")
