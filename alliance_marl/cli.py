@@ -96,7 +96,7 @@ def _run_and_report(names: list[Any], args: argparse.Namespace) -> int:
                               policies=args.policies, make_plots=not args.no_plots,
                               latex=args.latex, resume=args.resume,
                               overwrite=args.overwrite)
-    except OutputExists as exc:
+    except (OutputExists, ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except Interrupted as exc:

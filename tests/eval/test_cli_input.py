@@ -42,3 +42,24 @@ def test_workers_accepts_auto():
     from alliance_marl.cli import workers_arg
 
     assert workers_arg("auto") is None and workers_arg("3") == 3
+
+
+def test_an_unanswering_ray_address_fails_fast(tmp_path, capsys):
+    import time
+
+    from alliance_marl.eval.sweep import _check_address
+
+    t0 = time.perf_counter()
+    with pytest.raises(ConnectionError, match="no Ray head at 127.0.0.1:1"):
+        _check_address("127.0.0.1:1")
+    assert time.perf_counter() - t0 < 15
+    _check_address("auto")  # left to Ray
+    with pytest.raises(ValueError, match="host:port"):
+        _check_address("nonsense")
+    ray = pytest.importorskip("ray")
+    if ray.is_initialized():  # an earlier test's local Ray: the address is not used
+        return
+    rc = cli_main(["compare", "--seeds", "1", "--preset", "small", "--conditions",
+                   "no-faults", "--policies", "greedy", "--backend", "ray", "--address",
+                   "127.0.0.1:1", "--out", str(tmp_path / "r"), "--no-plots"])
+    assert rc == 2 and "no Ray head" in capsys.readouterr().err
