@@ -1,11 +1,11 @@
 """Stress run: random configs, policies, actions and observations on tiny orchards.
 
-Every registered policy that runs on any orchard (the learned ones need the shipped
-env's shapes) plays random small configs — team size, loss, latency, faults of every
-kind, capacities — on both kernel paths of the env and of ALLIANCE. Asserted: nothing
-raises but the package's own error types, apples are conserved, no task completes
-twice, and both paths give the same metrics. Malformed actions and observations must
-raise ``ValueError`` subclasses naming the agent.
+Every registered policy that runs on any orchard plays random small configs (team
+size, loss, latency, faults of every kind, capacities) on both kernel paths of the
+env and of ALLIANCE. Asserted: nothing raises but the package's own error types,
+apples are conserved, no task completes twice, and both paths give the same metrics.
+Malformed actions and observations must raise ``ValueError`` subclasses naming the
+agent.
 
 The CI budget is ``STRESS_EXAMPLES`` (default 12) examples per test; run longer with
 ``STRESS_EXAMPLES=500 pytest -m stress``.
@@ -30,8 +30,10 @@ from alliance_marl.policies.registry import make_policy
 pytestmark = pytest.mark.stress
 EXAMPLES = int(os.environ.get("STRESS_EXAMPLES", "12"))
 POLICIES = ("alliance", "alliance-eta", "l-alliance", "greedy", "random", "hungarian-oracle",
-            "auction-centralised")
-ALLIANCE_LIKE = ("alliance", "alliance-eta", "l-alliance")
+            "auction-centralised", "es-params", "tuned", "rl-params", "rl-params-literal")
+"""Every registered policy except ``marl`` and version-1 ``rl-params`` files, whose
+networks take the default orchard's fixed-size feature vector."""
+ALLIANCE_LIKE = ("alliance", "alliance-eta", "l-alliance", "es-params", "tuned")
 KINDS = ("fail", "radio", "stall", "slow", "join")
 
 
@@ -170,3 +172,11 @@ def test_fuzzed_observations_give_one_outcome_on_both_alliance_paths(field, valu
             assert "robot 0" in str(exc)
             outcomes.append(("error", str(exc)))
     assert len(set(outcomes)) == 1, outcomes
+
+
+def test_the_stress_list_covers_the_registry():
+    from alliance_marl.policies.registry import list_policies
+
+    left_out = set(list_policies()) - set(POLICIES)
+    # aliases of listed policies, and the two fixed-shape learned ones
+    assert left_out <= {"hungarian", "auction", "marl"}, left_out
