@@ -143,7 +143,13 @@ def alliance_table(robots: list[int], steps: int, seed: int, repeat: int = 3,
         for n in robots:
             for pol in policies:
                 ctrl = "python" if kernels == "numpy" else kernels
-                runs = [time_alliance(make(n), steps, seed, ctrl, pol) for _ in range(repeat)]
+                try:
+                    runs = [time_alliance(make(n), steps, seed, ctrl, pol)
+                            for _ in range(repeat)]
+                except ValueError as exc:  # e.g. no shipped artefact for this env
+                    print(f"{name:>28} {pol:>14} {n:>6} {'n/a':>12} {'':>21}  "
+                          f"({str(exc).splitlines()[0][:60]})")
+                    continue
                 rtf, us = max(runs, key=lambda r: r[0])
                 print(f"{name:>28} {pol:>14} {n:>6} {rtf:>12,.0f} {us:>21,.1f}")
 

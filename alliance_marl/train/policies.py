@@ -202,7 +202,7 @@ class RLTaskParamsPolicy(TeamPolicy):
 
     def __init__(self, env: Any, checkpoint: Checkpoint | None = None, *, actor: Any = None,
                  options: Mapping[str, Any] | None = None, allow_other_env: bool = False,
-                 trace: bool = False) -> None:
+                 trace: bool = False, kernels: str = "auto") -> None:
         from alliance_marl.train.task_rl import EventTeam
 
         if checkpoint is not None:
@@ -222,7 +222,7 @@ class RLTaskParamsPolicy(TeamPolicy):
         if not isinstance(kw.get("alliance_kwargs", {}), Mapping):
             raise ValueError("rl-params v2: options 'alliance_kwargs' must be a mapping")
         self.checkpoint = checkpoint
-        self.events = EventTeam(env, trace=trace, **kw)
+        self.events = EventTeam(env, trace=trace, kernels=kernels, **kw)
         lay = self.events.layout
         if hasattr(actor, "with_rows") and getattr(actor, "n_cols", None) == lay.n_cols:
             actor = actor.with_rows(lay.n_rows)  # per-row weights: any slot count

@@ -192,7 +192,8 @@ class EventTeam:
                  max_hold: float = TASK_RL_DEFAULTS["max_hold"],
                  base_delay: float = TASK_RL_DEFAULTS["base_delay"],
                  per_metre: float = TASK_RL_DEFAULTS["per_metre"],
-                 bounds: TaskParamBounds | None = None, trace: bool = False) -> None:
+                 bounds: TaskParamBounds | None = None, trace: bool = False,
+                 kernels: str = "auto") -> None:
         from alliance_marl.policies.alliance.params import DEFAULTS
         from alliance_marl.policies.alliance.policy import AlliancePolicy
         from alliance_marl.policies.alliance.task_params import eta_rule
@@ -208,7 +209,7 @@ class EventTeam:
         self.fns = [HeldTaskParams(eta_rule(base_delay, per_metre), phi, psi, max_factor)
                     for _ in self.agents]
         self.team = AlliancePolicy.from_env(env, task_params=self.fns, task_bounds=bounds,
-                                            trace=trace, **kw)
+                                            trace=trace, kernels=kernels, **kw)
         cfg = env.unwrapped.config
         self.dt = float(cfg.dt)
         n_bases = int(getattr(cfg, "n_bases", 0) or 0)
