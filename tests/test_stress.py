@@ -132,6 +132,12 @@ def test_malformed_actions_are_value_errors_naming_the_agent(action):
 FIELDS = ("time", "task_id", "inbox_task", "inbox_sender", "inbox_time")
 
 
+def _f32(v: float) -> np.float32:
+    """``v`` as the float32 an observation holds (finite values beyond its range
+    saturate instead of warning)."""
+    return np.float32(min(max(v, -3e38), 3e38)) if math.isfinite(v) else np.float32(v)
+
+
 @settings(max_examples=EXAMPLES * 2, deadline=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(field=st.sampled_from(FIELDS),
@@ -155,17 +161,16 @@ def test_fuzzed_observations_give_one_outcome_on_both_alliance_paths(field, valu
         o = {k: {kk: vv.copy() for kk, vv in v.items()} for k, v in obs.items()}
         x = o[a]
         if field == "time":
-            x["time"][0] = value
+            x["time"][0] = _f32(value)
         elif field == "task_id":
             x["tasks"][0, L.T_VALID] = 1.0
-            x["tasks"][0, L.T_ID] = np.float32(min(max(value, -3e38), 3e38)) \
-                if math.isfinite(value) else value
+            x["tasks"][0, L.T_ID] = _f32(value)
         else:
             x["inbox"][0, L.I_VALID] = 1.0
             x["inbox"][0, [L.I_TASK, L.I_SENDER, L.I_TIME]] = 0.0
             col = {"inbox_task": L.I_TASK, "inbox_sender": L.I_SENDER,
                    "inbox_time": L.I_TIME}[field]
-            x["inbox"][0, col] = value
+            x["inbox"][0, col] = _f32(value)
         try:
             outcomes.append(("ok", pol.act(o)[a]))
         except ObservationError as exc:
@@ -175,8 +180,14 @@ def test_fuzzed_observations_give_one_outcome_on_both_alliance_paths(field, valu
 
 
 def test_the_stress_list_covers_the_registry():
-    from alliance_marl.policies.registry import list_policies
+    import json
+    import subprocess
+    import sys
 
-    left_out = set(list_policies()) - set(POLICIES)
-    # aliases of listed policies, and the two fixed-shape learned ones
+    # a fresh interpreter: other tests register policies of their own
+    out = subprocess.run([sys.executable, "-c", "import json; from alliance_marl.policies."
+                          "registry import list_policies; print(json.dumps(list_policies()))"],
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    left_out = set(json.loads(out)) - set(POLICIES)
+    # aliases of listed policies, and the fixed-shape learned one
     assert left_out <= {"hungarian", "auction", "marl"}, left_out

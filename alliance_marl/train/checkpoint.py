@@ -259,6 +259,14 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None) -> Checkpo
     return Checkpoint(p, meta, arrays)
 
 
+_READ_ERRORS = (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError)
+
+
+def _unreadable(p: str, exc: BaseException) -> CheckpointError:
+    return CheckpointError(f"{p}: not a readable alliance_marl checkpoint (corrupted, "
+                           f"truncated or foreign file): {type(exc).__name__}: {exc}")
+
+
 def _read(p: str) -> tuple[Any, dict[str, np.ndarray]]:
     """The metadata (parsed JSON) and tensors of a checkpoint file, unvalidated."""
     if not os.path.isfile(p):
@@ -274,10 +282,8 @@ def _read(p: str) -> tuple[Any, dict[str, np.ndarray]]:
             _check_members(p, zf, infos)
     except CheckpointError:
         raise
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
-        raise CheckpointError(f"{p}: not a readable alliance_marl checkpoint (corrupted, "
-                              f"truncated or foreign file): {type(exc).__name__}: {exc}"
-                              ) from None
+    except _READ_ERRORS as exc:
+        raise _unreadable(p, exc) from None
     try:
         with np.load(p, allow_pickle=False) as z:
             files = list(z.files)
@@ -288,10 +294,8 @@ def _read(p: str) -> tuple[Any, dict[str, np.ndarray]]:
             arrays = {k[len(PREFIX):]: z[k] for k in files if k.startswith(PREFIX)}
     except CheckpointError:
         raise
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
-        raise CheckpointError(f"{p}: not a readable alliance_marl checkpoint (corrupted, "
-                              f"truncated or foreign file): {type(exc).__name__}: {exc}"
-                              ) from None
+    except _READ_ERRORS as exc:
+        raise _unreadable(p, exc) from None
     try:
         if raw.dtype != np.uint8 or raw.ndim != 1:
             raise ValueError(f"metadata entry has dtype {raw.dtype}, shape {raw.shape}")
