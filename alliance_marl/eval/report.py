@@ -133,6 +133,10 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
                          "to run")
     _check_out(out, resume, overwrite)
     os.makedirs(out, exist_ok=True)
+    if overwrite:  # the old tables must not outlive an interrupted replacement run
+        for f in OUTPUTS:
+            if os.path.exists(os.path.join(out, f)):
+                os.remove(os.path.join(out, f))
     if make_plots:
         _mark_timeline_jobs(jobs)
     keys = [job_key(j) for j in jobs]

@@ -50,8 +50,10 @@ def test_journal_resume_and_clobber_refusal(tmp_path):
     assert _csv(part / "results.csv") == _csv(full / "results.csv")
     assert _tables(part / "tables.md") == _tables(full / "tables.md")
     assert len(Journal(str(part / JOURNAL)).read()) == 12
+    (full / "tables.tex").write_text("stale")
     res = run_experiments([TINY], out=str(full), workers=1, make_plots=False, quiet=True,
                           overwrite=True)
+    assert not (full / "tables.tex").exists()  # the old run's outputs are gone
     assert res["resumed"] == 0 and len(open(full / JOURNAL).read().splitlines()) == 12
     with pytest.raises(ValueError, match="seeds"):
         run_experiments([TINY], seeds=0, out=str(tmp_path / "z"), quiet=True)
