@@ -210,7 +210,22 @@ def main(argv: list[str] | None = None) -> int:
 
         return bench_main(argv[1:])
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except _user_errors() as exc:  # bad input: one line, not a traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """The package's errors about its input (names, configs, files)."""
+    from alliance_marl.envs.config import ConfigError, UnknownName
+    from alliance_marl.policies.alliance.controller import ObservationError
+    from alliance_marl.policies.l_alliance.persistence import StatsFormatError
+    from alliance_marl.train.checkpoint import CheckpointError
+
+    return (UnknownName, ConfigError, ObservationError, StatsFormatError, CheckpointError,
+            FileNotFoundError)
 
 
 if __name__ == "__main__":

@@ -42,6 +42,22 @@ __all__ = [
 ]
 
 
+def did_you_mean(name: str, choices: Any) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``choices``, or ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+class UnknownName(KeyError, ValueError):
+    """An unknown preset or policy name (a ``KeyError`` and a ``ValueError``, as these
+    were before); ``str()`` is the plain message."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
 class ConfigError(ValueError):
     """A configuration value or key is invalid. The message names the field."""
 
@@ -692,7 +708,8 @@ def with_overrides(cfg: Any, **overrides: Any) -> Any:
             per_section.setdefault(nested[k], {})[k] = v
         else:
             raise ConfigError(
-                f"unknown config key {k!r} for {type(cfg).__name__}; valid keys: "
+                f"unknown config key {k!r} for {type(cfg).__name__}"
+                f"{did_you_mean(k, top | set(nested))}; valid keys: "
                 f"{sorted(top | set(nested))}")
     for sec, kv in per_section.items():
         base = direct.get(sec, getattr(cfg, sec))

@@ -179,6 +179,8 @@ class OrchardEnv(ParallelEnv):
     # ------------------------------------------------------------------ step
     def step(self, actions: dict[str, Any]):
         if not self.agents:
+            if getattr(self, "_rng", None) is None:
+                raise RuntimeError("step() called before reset(); call reset() first")
             raise RuntimeError("step() called after the episode ended; call reset()")
         wd, n = self.world, self.world.n
         a_idx = [0] * n

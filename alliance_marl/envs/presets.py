@@ -41,8 +41,11 @@ def orchard_preset(name: str) -> OrchardConfig:
     try:
         return ORCHARD_PRESETS[name]
     except KeyError:
-        raise KeyError(f"unknown orchard preset {name!r}; available: "
-                       f"{sorted(ORCHARD_PRESETS)}") from None
+        from alliance_marl.envs.config import UnknownName, did_you_mean
+
+        raise UnknownName(f"unknown orchard preset {name!r}"
+                          f"{did_you_mean(name, ORCHARD_PRESETS)}; available: "
+                          f"{sorted(ORCHARD_PRESETS)}") from None
 
 
 def replace(cfg: OrchardConfig, **kw) -> OrchardConfig:

@@ -291,5 +291,8 @@ def timed_preset(name: str) -> TimedTasksConfig:
     try:
         return TIMED_PRESETS[name]
     except KeyError:
-        raise KeyError(f"unknown timed_tasks preset {name!r}; available: "
-                       f"{sorted(TIMED_PRESETS)}") from None
+        from alliance_marl.envs.config import UnknownName, did_you_mean
+
+        raise UnknownName(f"unknown timed_tasks preset {name!r}"
+                          f"{did_you_mean(name, TIMED_PRESETS)}; available: "
+                          f"{sorted(TIMED_PRESETS)}") from None

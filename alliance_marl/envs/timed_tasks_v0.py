@@ -185,6 +185,8 @@ class TimedTasksEnv(ParallelEnv):
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
+            if getattr(self, "_rng", None) is None:
+                raise RuntimeError("step() called before reset(); call reset() first")
             raise RuntimeError("step() called after the episode ended; call reset()")
         wd = self.world
         tid = [-1] * wd.n

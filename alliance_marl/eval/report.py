@@ -104,6 +104,21 @@ def atomic_write(path: str, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _check_names(jobs: list[dict[str, Any]]) -> None:
+    """Every policy name and env config of ``jobs`` is valid, before anything runs
+    (an unknown name is an error here, not in every worker)."""
+    from alliance_marl.policies.registry import check_policy_name
+
+    for name in dict.fromkeys(j.get("policy_name", j["policy"]) for j in jobs):
+        check_policy_name(name)
+    seen = set()
+    for j in jobs:
+        key = (j["env_id"], j["preset"], repr(sorted(j["overrides"].items())))
+        if key not in seen:
+            seen.add(key)
+            make_env(j["env_id"], j["preset"], j["overrides"]).close()
+
+
 def _check_out(out: str, resume: bool, overwrite: bool) -> None:
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other")
@@ -131,6 +146,7 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
     if not jobs:
         raise ValueError("this selection of experiments, policies and seeds has no episode "
                          "to run")
+    _check_names(jobs)
     _check_out(out, resume, overwrite)
     os.makedirs(out, exist_ok=True)
     if overwrite:  # the old tables must not outlive an interrupted replacement run

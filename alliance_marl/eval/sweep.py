@@ -88,28 +88,53 @@ def job_key(job: Mapping[str, Any]) -> str:
                                                   "seed")) + "/" + h
 
 
+PROGRESS_EVERY = 30.0
+"""Seconds between plain progress lines when stderr is not a terminal."""
+
+
 def _progress(total: int, desc: str):
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return _Ticker(total, desc)
-    return tqdm(total=total, desc=desc, file=sys.stderr, leave=False,
-                disable=not sys.stderr.isatty())
+    """tqdm on a terminal; otherwise (a log file, CI) a plain line every
+    :data:`PROGRESS_EVERY` seconds, so long runs are not silent."""
+    if sys.stderr.isatty():
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            pass
+        else:
+            return tqdm(total=total, desc=desc, file=sys.stderr, leave=False)
+    return _Ticker(total, desc)
 
 
 class _Ticker:
-    """Minimal progress report when tqdm is absent."""
+    """Progress without tqdm: ``\r`` updates on a terminal, else timed lines."""
 
-    def __init__(self, total: int, desc: str) -> None:
-        self.total, self.n, self.desc = total, 0, desc
+    def __init__(self, total: int, desc: str, every: float = PROGRESS_EVERY) -> None:
+        self.total, self.n, self.desc, self.every = total, 0, desc, every
+        self.tty = sys.stderr.isatty()
+        self.t0 = self.last = time.monotonic()
+        self.start_n: int | None = None
 
     def update(self, k: int = 1) -> None:
         self.n += k
-        if sys.stderr.isatty():
+        if self.start_n is None:  # run_jobs's first update counts the rows already known
+            self.start_n = self.n
+            return
+        if self.tty:
             print(f"\r{self.desc}: {self.n}/{self.total}", end="", file=sys.stderr)
+            return
+        now = time.monotonic()
+        if now - self.last >= self.every or (self.n == self.total and self.n):
+            self.last = now
+            el = now - self.t0
+            done = self.n - (self.start_n or 0)
+            left = (self.total - self.n) * el / done if done else float("nan")
+            eta = f", about {left:.0f} s left" if left == left and self.n < self.total \
+                else ""
+            print(f"[{self.desc}] {self.n}/{self.total} ({100 * self.n / max(self.total, 1):.0f}"
+                  f" %), {el:.0f} s{eta}", file=sys.stderr, flush=True)
 
     def close(self) -> None:
-        if sys.stderr.isatty():
+        if self.tty:
             print(file=sys.stderr)
 
 

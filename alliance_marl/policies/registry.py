@@ -29,14 +29,25 @@ def register_policy(name: str, factory: Callable[..., TeamPolicy], *,
 def make_policy(name: str, env: Any, **kw: Any) -> TeamPolicy:
     """Build the policy registered as ``name`` for ``env``. ``NAME:PATH`` (e.g.
     ``rl-params:ckpt.npz``) passes ``path=PATH`` to the factory of ``NAME``."""
-    base, sep, path = name.partition(":")
-    if base not in _FACTORIES:
-        raise ValueError(f"unknown policy {name!r}; registered: {list_policies()}")
-    if sep:
-        if not path:
-            raise ValueError(f"policy {name!r}: expected NAME:PATH with a path after ':'")
-        kw = {**kw, "path": path}
+    base = check_policy_name(name)
+    if ":" in name:
+        kw = {**kw, "path": name.partition(":")[2]}
     return _FACTORIES[base](env, **kw)
+
+
+def check_policy_name(name: str) -> str:
+    """The registered base name of ``name`` (``NAME`` or ``NAME:PATH``); raises
+    :class:`~alliance_marl.envs.config.UnknownName` for an unknown one (with the
+    closest registered name) and ``ValueError`` for ``NAME:`` without a path."""
+    from alliance_marl.envs.config import UnknownName, did_you_mean
+
+    base, sep, path = str(name).partition(":")
+    if base not in _FACTORIES:
+        raise UnknownName(f"unknown policy {name!r}{did_you_mean(base, _FACTORIES)}; "
+                          f"registered: {list_policies()}")
+    if sep and not path:
+        raise ValueError(f"policy {name!r}: expected NAME:PATH with a path after ':'")
+    return base
 
 
 def list_policies() -> list[str]:

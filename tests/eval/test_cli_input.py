@@ -63,3 +63,33 @@ def test_an_unanswering_ray_address_fails_fast(tmp_path, capsys):
                    "no-faults", "--policies", "greedy", "--backend", "ray", "--address",
                    "127.0.0.1:1", "--out", str(tmp_path / "r"), "--no-plots"])
     assert rc == 2 and "no Ray head" in capsys.readouterr().err
+
+
+def test_names_get_a_suggestion_and_no_traceback(tmp_path, capsys):
+    rc = cli_main(["compare", "--policies", "alliancee", "--seeds", "1", "--out",
+                   str(tmp_path / "r"), "--no-plots"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "did you mean 'alliance'?" in err and "Traceback" not in err
+    assert not (tmp_path / "r").exists()  # refused before anything ran
+    assert cli_main(["run", "--preset", "defualt"]) == 2
+    assert "did you mean 'default'?" in capsys.readouterr().err
+    assert cli_main(["run", "--preset", "small", "--set", "n_robot=3"]) == 2
+    assert "did you mean 'n_robots'?" in capsys.readouterr().err
+
+
+def test_step_before_reset_says_so():
+    from alliance_marl.envs import orchard_v0, timed_tasks_v0
+
+    for mod in (orchard_v0, timed_tasks_v0):
+        with pytest.raises(RuntimeError, match="before reset"):
+            mod.parallel_env().step({})
+
+
+def test_progress_lines_when_stderr_is_not_a_terminal(capsys, monkeypatch):
+    from alliance_marl.eval import sweep
+
+    monkeypatch.setattr(sweep, "PROGRESS_EVERY", 0.0)
+    rows = sweep.run_jobs([{"x": i} for i in range(3)], workers=1, fn=dict)
+    assert rows == [{"x": 0}, {"x": 1}, {"x": 2}]
+    err = capsys.readouterr().err
+    assert "[episodes] 3/3 (100 %)" in err
