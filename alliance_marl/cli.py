@@ -74,6 +74,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from alliance_marl.eval.runner import run_episode
 
     overrides = parse_set(args.set or [])
+    _check_record(args.record)
     row = run_episode(args.policy, env_id=args.env, preset=args.preset, seed=args.seed,
                       overrides=overrides, record=args.record)
     if args.json:
@@ -164,9 +165,50 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 
+def _names_epilog() -> str:
+    """The names the commands take, for ``--help``."""
+    import textwrap
+
+    from alliance_marl.envs.presets import ORCHARD_PRESETS
+    from alliance_marl.envs.timed_config import TIMED_PRESETS
+    from alliance_marl.eval.experiments import EXPERIMENTS, GROUPS
+    from alliance_marl.policies.registry import list_policies
+
+    def line(label: str, names: Any) -> str:
+        return textwrap.fill(", ".join(names), width=88, initial_indent=f"  {label}: ",
+                             subsequent_indent="    ", break_on_hyphens=False)
+
+    return "\n".join(["names:", line("policies (--policy, --policies)", list_policies()),
+                      line("orchard_v0 presets", sorted(ORCHARD_PRESETS)),
+                      line("timed_tasks_v0 presets", sorted(TIMED_PRESETS)),
+                      line("experiments", list(EXPERIMENTS)),
+                      line("experiment groups", list(GROUPS))])
+
+
+def _check_record(path: str | None) -> None:
+    """Fail before the episode when its recording cannot be written."""
+    if not path:
+        return
+    why = None
+    try:
+        import imageio.v2  # noqa: F401
+    except ImportError:
+        why = "--record needs imageio: pip install 'alliance_marl[render]'"
+    if why is None and not path.endswith(".gif"):
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError:
+            why = (f"--record {path}: writing video needs the ffmpeg plugin (pip install "
+                   "imageio-ffmpeg); or record a .gif")
+    if why:
+        print(f"error: {why}", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="alliance-marl", description="ALLIANCE multi-robot task "
-                                "allocation in a PettingZoo orchard.")
+                                "allocation in a PettingZoo orchard.", epilog=_names_epilog(),
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run one episode and print its metrics")
     r.add_argument("--env", default="orchard_v0", help="orchard_v0 or timed_tasks_v0")

@@ -93,3 +93,24 @@ def test_progress_lines_when_stderr_is_not_a_terminal(capsys, monkeypatch):
     assert rows == [{"x": 0}, {"x": 1}, {"x": 2}]
     err = capsys.readouterr().err
     assert "[episodes] 3/3 (100 %)" in err
+
+
+def test_help_names_presets_policies_and_experiments(capsys):
+    with pytest.raises(SystemExit):
+        cli_main(["--help"])
+    out = capsys.readouterr().out
+    for name in ("rl-params-literal", "hetero-speed-capacity", "thesis-3-fail", "compare"):
+        assert name in out
+
+
+def test_record_fails_before_the_episode_without_a_video_writer(tmp_path, capsys):
+    try:
+        import imageio_ffmpeg  # noqa: F401
+        pytest.skip("the ffmpeg plugin is installed")
+    except ImportError:
+        pass
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["run", "--preset", "small", "--record", str(tmp_path / "ep.mp4")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "ffmpeg" in err or "imageio" in err
