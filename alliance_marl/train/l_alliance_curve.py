@@ -30,16 +30,6 @@ COLUMNS = ("missions", "env_steps", "val_T_task_mean", "val_F_ratio",
 VAL_SEED0 = 5000
 
 
-def _episode(pol: Any, env: Any, seed: int) -> tuple[dict[str, Any], int]:
-    pol.reset(seed=seed)
-    obs, _ = env.reset(seed=seed)
-    steps = 0
-    while env.agents:
-        obs, *_ = env.step(pol.act(obs))
-        steps += 1
-    return dict(env.unwrapped.metrics()), steps
-
-
 def l_alliance_curve(preset: str = "hetero-speed-capacity",
                      missions: Sequence[int] = (0, 1, 2, 3, 5, 8), val_seeds: int = 4,
                      learn_seed: int = 1000, overrides: Mapping[str, Any] | None = None,
@@ -47,9 +37,8 @@ def l_alliance_curve(preset: str = "hetero-speed-capacity",
                      **kw: Any) -> list[dict[str, Any]]:
     """The curve rows (see the module docstring); ``kw``: L-ALLIANCE options (e.g.
     ``estimator="regression"``). Written to ``out`` (CSV and PNG) if given."""
-    from alliance_marl.eval.runner import make_env
+    from alliance_marl.eval.runner import make_env, run_episode
     from alliance_marl.policies.l_alliance.policy import L_ALLIANCE_PRESET, LAlliancePolicy
-    from alliance_marl.policies.registry import make_policy
 
     ms = sorted({int(m) for m in missions})
     if not ms or ms[0] < 0:
@@ -59,25 +48,23 @@ def l_alliance_curve(preset: str = "hetero-speed-capacity",
     kw = {**L_ALLIANCE_PRESET, **kw}
     ov = dict(overrides or {})
     seeds = list(range(VAL_SEED0, VAL_SEED0 + val_seeds))
-    ref = []
-    for s in seeds:
-        e = make_env("orchard_v0", preset, ov)
-        ref.append(_episode(make_policy("alliance", e), e, s)[0]["T_task_mean"])
-        e.close()
-    env = make_env("orchard_v0", preset, ov)
-    learner = LAlliancePolicy.from_env(env, **kw)
+    def env():
+        return make_env("orchard_v0", preset, ov)
+
+    ref = [run_episode("alliance", env=env(), seed=s)["T_task_mean"] for s in seeds]
+    learner = LAlliancePolicy.from_env(env(), **kw)
     done = steps = 0
     rows: list[dict[str, Any]] = []
     for n in ms:
-        while done < n:
-            steps += _episode(learner, env, learn_seed + done)[1]
+        while done < n:  # one team learns over missions learn_seed, learn_seed + 1, ...
+            steps += run_episode(learner, env=env(), seed=learn_seed + done)["steps"]
             done += 1
         stats = learner.stats()
         tt, fr = [], []
         for s in seeds:
-            e = make_env("orchard_v0", preset, ov)
-            m, _ = _episode(LAlliancePolicy.from_env(e, stats=copy.deepcopy(stats), **kw), e, s)
-            e.close()
+            e = env()
+            m = run_episode(LAlliancePolicy.from_env(e, stats=copy.deepcopy(stats), **kw),
+                            env=e, seed=s)
             tt.append(m["T_task_mean"])
             fr.append(m["F_ratio"])
         rows.append({"missions": n, "env_steps": steps,
@@ -87,7 +74,6 @@ def l_alliance_curve(preset: str = "hetero-speed-capacity",
             print(f"[l-alliance curve] {n} missions ({steps} env steps): validation "
                   f"mu(T_task) {rows[-1]['val_T_task_mean']:.2f} s (alliance "
                   f"{rows[-1]['alliance_T_task_mean']:.2f} s)", file=sys.stderr, flush=True)
-    env.close()
     if out:
         from alliance_marl.train.es_params import write_curve
 

@@ -182,7 +182,6 @@ def train_params(algo: str = "ppo", timesteps: int = 2000, env: str = "orchard_v
     ``out``: checkpoint path (default ``rl-params-<env>-<scope>-<algo>-s<seed>.npz``).
     """
     require_train_extra()
-    from alliance_marl.train.checkpoint import save_checkpoint
     from alliance_marl.train.tuning_env import TuningCore
 
     if algo not in ("ppo", "sac"):
@@ -241,16 +240,10 @@ def train_params(algo: str = "ppo", timesteps: int = 2000, env: str = "orchard_v
               "overrides": described["overrides"], "tuning": described,
               "train": {k: training[k] for k in ("algo", "scope", "seed", "timesteps",
                                                   "n_envs", "vec_mode")}}
-    path = out or f"rl-params-{env}-{scope}-{algo}-s{seed}.npz"
-    path = save_checkpoint(path, model, "rl-params", config, training)
-    evaluation = {}
-    if eval_list:
-        evaluation = evaluate_policies({"rl-params": f"rl-params:{path}",
-                                        "alliance": baseline_spec(tuning)}, env,
-                                       described["preset"],
-                                       {**dict(overrides or {}), **dict(eval_overrides or {})},
-                                       eval_list, progress=progress)
-        path = save_checkpoint(path, model, "rl-params", config, training, evaluation)
+    path, evaluation = _save_and_evaluate(
+        out or f"rl-params-{env}-{scope}-{algo}-s{seed}.npz", model, "rl-params", config,
+        training, {"alliance": baseline_spec(tuning)}, env, described["preset"],
+        {**dict(overrides or {}), **dict(eval_overrides or {})}, eval_list, progress)
     return {"checkpoint": path, "training": training, "evaluation": evaluation}
 
 
@@ -287,7 +280,6 @@ def train_marl(timesteps: int = 20_000, env: str = "orchard_v0", preset: str | N
     from sb3_contrib import MaskablePPO
 
     from alliance_marl.envs.config import to_dict
-    from alliance_marl.train.checkpoint import save_checkpoint
     from alliance_marl.train.marl_env import MarlEnv
     from alliance_marl.train.tuning_env import _jsonable
 
@@ -331,18 +323,32 @@ def train_marl(timesteps: int = 20_000, env: str = "orchard_v0", preset: str | N
                 "final_returns": cb.returns[-10:]}
     config["train"] = {k: training[k] for k in ("algo", "seed", "timesteps", "n_envs",
                                                  "vec_mode")}
-    path = out or f"marl-{env}-s{seed}.npz"
-    path = save_checkpoint(path, model, "marl", config, training)
-    evaluation = {}
-    if eval_list:
-        evaluation = evaluate_policies([f"marl:{path}", "alliance"], env, probe.preset,
-                                       {**dict(overrides or {}), **dict(eval_overrides or {})},
-                                       eval_list, progress=progress)
-        path = save_checkpoint(path, model, "marl", config, training, evaluation)
+    path, evaluation = _save_and_evaluate(
+        out or f"marl-{env}-s{seed}.npz", model, "marl", config, training,
+        {"alliance": "alliance"}, env, probe.preset,
+        {**dict(overrides or {}), **dict(eval_overrides or {})}, eval_list, progress)
     return {"checkpoint": path, "training": training, "evaluation": evaluation}
 
 
 # --------------------------------------------------------------------------- helpers
+
+
+def _save_and_evaluate(path: str, model: Any, kind: str, config: Mapping[str, Any],
+                       training: Mapping[str, Any], others: Mapping[str, Any], env: str,
+                       preset: str | None, overrides: Mapping[str, Any],
+                       eval_list: Sequence[int], progress: bool) -> tuple[str, dict]:
+    """Save the checkpoint; with held-out seeds, evaluate the saved file (label
+    ``kind``) beside ``others`` ({label: spec}) and save again with the evaluation.
+    Returns ``(path, evaluation)``."""
+    from alliance_marl.train.checkpoint import save_checkpoint
+
+    path = save_checkpoint(path, model, kind, config, training)
+    evaluation: dict[str, Any] = {}
+    if eval_list:
+        evaluation = evaluate_policies({kind: f"{kind}:{path}", **others}, env, preset,
+                                       overrides, eval_list, progress=progress)
+        path = save_checkpoint(path, model, kind, config, training, evaluation)
+    return path, evaluation
 
 
 def _plain(d: Mapping[str, Any]) -> dict[str, Any]:
@@ -372,23 +378,16 @@ def validate_task_actor(actor: Any, options: Mapping[str, Any], env: str,
                         seeds: Sequence[int]) -> tuple[float, float, int]:
     """Mean ``T_task_mean`` and ``F_ratio`` of ``actor`` (a numpy row actor) over
     ``seeds``, and the env steps run."""
-    from alliance_marl.eval.runner import make_env
+    from alliance_marl.eval.runner import make_env, run_episode
     from alliance_marl.train.policies import RLTaskParamsPolicy
 
-    e = make_env(env, preset, dict(overrides or {}))
-    pol = RLTaskParamsPolicy(e, actor=actor, options=options)
-    tt, fr, steps = [], [], 0
+    rows = []
     for s in seeds:
-        pol.reset(seed=int(s))
-        obs, _ = e.reset(seed=int(s))
-        while e.agents:
-            obs, *_ = e.step(pol.act(obs))
-            steps += 1
-        m = e.unwrapped.metrics()
-        tt.append(float(m["T_task_mean"]))
-        fr.append(float(m["F_ratio"]))
-    e.close()
-    return float(np.nanmean(tt)), float(np.mean(fr)), steps
+        e = make_env(env, preset, dict(overrides or {}))
+        rows.append(run_episode(RLTaskParamsPolicy(e, actor=actor, options=options), env=e,
+                                seed=int(s)))
+    return (float(np.nanmean([r["T_task_mean"] for r in rows])),
+            float(np.mean([r["F_ratio"] for r in rows])), int(sum(r["steps"] for r in rows)))
 
 
 def _row_actor(model: Any) -> Any:
@@ -427,7 +426,6 @@ def train_task_params(timesteps: int = 3000, env: str = "orchard_v0",
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from alliance_marl.train.checkpoint import save_checkpoint
     from alliance_marl.train.es_params import write_curve
     from alliance_marl.train.row_policy import RowActorCritic
     from alliance_marl.train.task_rl import RobotTaskParamEnv
@@ -474,8 +472,8 @@ def train_task_params(timesteps: int = 3000, env: str = "orchard_v0",
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     progress_cb = _Progress(int(timesteps), "train params v2", 10.0, progress)
-    curve_path = curve or os.path.splitext(out or f"rl-params-v2-{env}-s{seed}.npz")[0] + \
-        "-curve.csv"
+    path = out or f"rl-params-v2-{env}-s{seed}.npz"
+    curve_path = curve or os.path.splitext(path)[0] + "-curve.csv"
 
     def point() -> None:
         steps = _env_steps(vec)
@@ -533,15 +531,10 @@ def train_task_params(timesteps: int = 3000, env: str = "orchard_v0",
               "reward": described["reward"],
               "train": {k: training[k] for k in ("algo", "seed", "timesteps", "n_envs",
                                                   "vec_mode", "reset_while_active")}}
-    path = out or f"rl-params-v2-{env}-s{seed}.npz"
-    path = save_checkpoint(path, model, "rl-params", config, training)
-    evaluation = {}
-    if eval_list:
-        evaluation = evaluate_policies({"rl-params": f"rl-params:{path}",
-                                        "alliance-eta": "alliance-eta",
-                                        "alliance": "alliance"}, env, described["preset"],
-                                       ov, eval_list, progress=progress)
-        path = save_checkpoint(path, model, "rl-params", config, training, evaluation)
+    path, evaluation = _save_and_evaluate(
+        path, model, "rl-params", config, training,
+        {"alliance-eta": "alliance-eta", "alliance": "alliance"}, env, described["preset"],
+        ov, eval_list, progress)
     return {"checkpoint": path, "curve": curve_path, "training": training,
             "evaluation": evaluation}
 
