@@ -275,10 +275,7 @@ class AllianceController:
             # the envs fill the inbox from row 0; slicing a prefix is cheaper than gathering
             msgs = inbox[:n_msg] if rows[-1] == n_msg - 1 else inbox[rows]
             for row in msgs.tolist():
-                if not (0.0 <= row[I_TASK] <= MAX_ID and 0.0 <= row[I_SENDER] <= MAX_ID
-                        and row[I_TASK].is_integer() and row[I_SENDER].is_integer()
-                        and 0.0 <= row[I_TIME] < math.inf):
-                    _check_row(self.index, row[I_TASK], row[I_SENDER], row[I_TIME])
+                _check_row(self.index, row[I_TASK], row[I_SENDER], row[I_TIME])
                 typ = int(row[I_TYPE])
                 key = (TYPE_RETURN if typ == TYPE_RETURN else st, int(row[I_TASK]))
                 mot.hear(t, int(row[I_SENDER]), key, int(row[I_KIND]), snap(row[I_TIME]))
