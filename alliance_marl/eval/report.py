@@ -104,19 +104,27 @@ def atomic_write(path: str, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _check_names(jobs: list[dict[str, Any]]) -> None:
+def _env_key(job: dict[str, Any]) -> tuple:
+    return job["env_id"], job["preset"], repr(sorted(job["overrides"].items()))
+
+
+def _check_names(jobs: list[dict[str, Any]]) -> dict[tuple, dict[str, Any]]:
     """Every policy name and env config of ``jobs`` is valid, before anything runs
-    (an unknown name is an error here, not in every worker)."""
+    (an unknown name is an error here, not in every worker). Returns the resolved
+    config of each env (by :func:`_env_key`), for ``run.yaml``."""
+    from alliance_marl.envs.config import to_dict
     from alliance_marl.policies.registry import check_policy_name
 
     for name in dict.fromkeys(j.get("policy_name", j["policy"]) for j in jobs):
         check_policy_name(name)
-    seen = set()
+    configs: dict[tuple, dict[str, Any]] = {}
     for j in jobs:
-        key = (j["env_id"], j["preset"], repr(sorted(j["overrides"].items())))
-        if key not in seen:
-            seen.add(key)
-            make_env(j["env_id"], j["preset"], j["overrides"]).close()
+        key = _env_key(j)
+        if key not in configs:
+            env = make_env(j["env_id"], j["preset"], j["overrides"])
+            configs[key] = to_dict(env.unwrapped.config)
+            env.close()
+    return configs
 
 
 def _check_out(out: str, resume: bool, overwrite: bool) -> None:
@@ -146,7 +154,7 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
     if not jobs:
         raise ValueError("this selection of experiments, policies and seeds has no episode "
                          "to run")
-    _check_names(jobs)
+    env_configs = _check_names(jobs)
     _check_out(out, resume, overwrite)
     os.makedirs(out, exist_ok=True)
     if overwrite:  # the old tables must not outlive an interrupted replacement run
@@ -198,7 +206,7 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
     atomic_write(os.path.join(out, "tables.md"), "\n".join(md))
     if latex:
         atomic_write(os.path.join(out, "tables.tex"), "\n".join(tex))
-    _write_run_yaml(out, exps, jobs, seeds, wall)
+    _write_run_yaml(out, exps, jobs, seeds, wall, env_configs)
     if not quiet:
         print("\n".join(md))
     return {"rows": rows, "records": all_records, "wall_time": wall, "out": out,
@@ -255,25 +263,21 @@ def _timeline(timelines: dict[tuple[str, Any], tuple[int, list[float]]], path: s
 
 
 def _write_run_yaml(out: str, exps: Sequence[Experiment], jobs: list[dict[str, Any]],
-                    seeds: int | None, wall: float) -> None:
+                    seeds: int | None, wall: float,
+                    env_configs: dict[tuple, dict[str, Any]]) -> None:
     import yaml
-
-    from alliance_marl.envs.config import to_dict
 
     configs = []
     seen = set()
     for j in jobs:
-        key = (j["experiment"], j["condition"], j["env_id"], j["preset"],
-               repr(sorted(j["overrides"].items())))
+        key = (j["experiment"], j["condition"], *_env_key(j))
         if key in seen:
             continue
         seen.add(key)
-        env = make_env(j["env_id"], j["preset"], j["overrides"])
         configs.append({"experiment": j["experiment"], "condition": j["condition"],
                         "env": j["env_id"], "preset": j["preset"],
                         "overrides": _plain(j["overrides"]),
-                        "config": to_dict(env.unwrapped.config)})
-        env.close()
+                        "config": env_configs[_env_key(j)]})
     policy_records = {}
     for e in exps:
         ran = {j["policy"]: j.get("policy_name", j["policy"]) for j in jobs
