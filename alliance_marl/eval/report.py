@@ -1,14 +1,19 @@
 """Run experiments and write a results folder.
 
-``DIR/results.csv``  one row per episode: experiment, condition, policy, seed, the swept
+``DIR/results.csv``
+                     one row per episode: experiment, condition, policy, seed, the swept
                      variables, then every metrics key;
-``DIR/tables.md``    per experiment, means ± 95 % CI (thesis figures and ratios beside
+``DIR/tables.md``
+                     per experiment, means ± 95 % CI (thesis figures and ratios beside
                      ours for the thesis experiments), plus ``tables.tex`` if asked;
-``DIR/*.png``        the plots;
-``DIR/run.yaml``     package version, the kernels ``auto`` resolved to, seeds, experiment
+``DIR/*.png``
+                     the plots;
+``DIR/run.yaml``
+                     package version, the kernels ``auto`` resolved to, seeds, experiment
                      definitions, policy options and the resolved env config of every
                      condition;
-``DIR/episodes.jsonl``  the journal: one line ``{"key", "row"}`` per finished episode,
+``DIR/episodes.jsonl``
+                     the journal: one line ``{"key", "row"}`` per finished episode,
                      appended, flushed and fsync'd as each one finishes (job key:
                      :func:`~alliance_marl.eval.sweep.job_key`).
 

@@ -7,16 +7,16 @@ config), so results do not change with ``dt`` except by quantisation.
 
 Each time-varying parameter is either a number or a callable:
 
-=============  ==============================  =========================================
-name           callable signature              meaning
-=============  ==============================  =========================================
-``phi``        ``phi(k, key, t) -> s``         how long teammate k's claim on a task
-                                               slows this robot down
-``delta_slow`` ``delta_slow(k, key, t) -> /s`` impatience rate while k works on it
-``delta_fast`` ``delta_fast(key, t) -> /s``    impatience rate while nobody does
-``psi``        ``psi(key, t) -> s``            active time before yielding to a teammate
-``lam``        ``lam(key, t) -> s``            active time before giving up
-=============  ==============================  =========================================
+==============  ================================  =========================================
+name            callable signature                meaning
+==============  ================================  =========================================
+``phi``         ``phi(k, key, t) -> s``           how long teammate k's claim on a task
+                                                  slows this robot down
+``delta_slow``  ``delta_slow(k, key, t) -> /s``   impatience rate while k works on it
+``delta_fast``  ``delta_fast(key, t) -> /s``      impatience rate while nobody does
+``psi``         ``psi(key, t) -> s``              active time before yielding to a teammate
+``lam``         ``lam(key, t) -> s``              active time before giving up
+==============  ================================  =========================================
 
 ``k`` is a teammate's robot index, ``key`` a task key ``(task type, id)`` (``id`` is
 the base index for return tasks, see :data:`TaskKey`), ``t`` the sim time [s].

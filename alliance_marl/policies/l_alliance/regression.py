@@ -14,7 +14,7 @@ observation when it activates the task (:mod:`alliance_marl.policies.alliance.ta
 The fit uses the robot's last ``regression_window`` finished own attempts (activation
 to finish; acquiesced, given-up and other unfinished attempts are left out) and is
 refitted whenever one finishes. Its prediction plus the residual standard deviation
-is the expected time ``tt(i, j)`` ("mean + one standard deviation", as in Parker):
+is the expected time ``tt(i, j)`` ("mean + one standard deviation", as in Parker)::
 
     phi_ij      = tt(i, j)                   (the same for every teammate)
     psi_ij      = tt(i, j)
