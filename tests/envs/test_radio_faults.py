@@ -111,7 +111,25 @@ def test_receiver_radio_failure_drops_delivery():
     radio.send(0, 0.0, np.array([0]), xy[:1], np.array([0]), rd.COLLECTION, rd.ACTIVATED, xy)
     rcv, _ = radio.collect(1, np.array([True, False, True]))
     assert sorted(rcv.tolist()) == [0, 2]
-    assert radio.counts["messages_lost"] == 1
+    assert radio.counts["messages_receiver_down"] == 1  # not radio loss
+    assert radio.counts["messages_lost"] == 0
+    assert radio.counts["messages_delivered"] == 2
+
+
+def test_a_failed_robot_is_counted_apart_from_radio_loss():
+    """In a lossless orchard where one robot fails, messages to it are 'receiver down',
+    never 'lost'; with loss configured too, both counters grow."""
+    from alliance_marl.eval.runner import run_episode
+
+    def run(loss):
+        return run_episode("alliance", preset="small", seed=3, overrides={
+            "loss_prob": loss, "faults": ({"kind": "fail", "robot": 1, "at": 20.0},)})
+
+    m = run(0.0)
+    assert m["faults"] >= 1 and m["messages_receiver_down"] > 0
+    assert m["messages_lost"] == 0 and m["announcements_lost"] == 0
+    m = run(0.3)
+    assert m["messages_lost"] > 0 and m["messages_receiver_down"] > 0
 
 
 def test_sequence_numbers_count_per_sender():

@@ -18,8 +18,11 @@ Keys of :func:`episode_metrics` (all floats or ints):
   touching), ``collisions_tree``, ``collisions_robot``, ``collisions_picker``.
 - ``distance_total``, ``distance_mean`` travelled per robot [m]; ``idle_share``
   fraction of deployed robot-time without a target.
-- ``messages_sent`` (robot broadcasts), ``messages_delivered``, ``messages_lost``,
-  ``messages_out_of_range`` (per receiver link), ``messages_dropped_inbox``, and the
+- ``messages_sent`` (robot broadcasts) and, per receiver link,
+  ``messages_delivered``, ``messages_lost`` (dropped by the lossy channel only),
+  ``messages_out_of_range`` (receiver beyond ``comm_range`` at send time) and
+  ``messages_receiver_down`` (the receiver's radio was off at delivery time: failed,
+  radio fault, or not deployed); ``messages_dropped_inbox`` (inbox overflow); and the
   same ``announcements_*`` for pickers' task announcements.
 - ``invalid_actions`` (masked-out targets, treated as idle), ``faults`` (records),
   ``recovery_time_mean`` (fault → an orphaned task taken up by another robot [s],

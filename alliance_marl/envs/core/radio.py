@@ -10,12 +10,18 @@ messages). Each (message, receiver) delivery is independently subject to:
    closed form); a sender never loses its own copy;
 3. delay: ``latency + U(0, jitter)``, quantised up to whole env steps, at least one
    (a message sent during step k is in the inbox of step k+1 at the earliest);
-4. the receiver's radio must work at delivery time (failed robots and radio faults
-   drop the delivery, counted as lost).
+4. the receiver's radio must work at delivery time: a delivery to a failed robot, a
+   robot with a radio fault or one not deployed (yet, or any more) is dropped and
+   counted in ``*_receiver_down``, apart from radio loss (``*_lost``).
 
 Nodes: robots are ``0 .. n_robots-1``; announcement sources (pickers, scripted task
 drops) are ``n_robots + source``. Counters are per delivery link, except ``sent``
-which counts broadcasts. Robot messages and task announcements are counted apart.
+which counts broadcasts. Robot messages and task announcements are counted apart:
+
+- ``lost``: dropped by the channel (Bernoulli or Gilbert–Elliott loss);
+- ``out_of_range``: the receiver was beyond ``comm_range`` at send time;
+- ``receiver_down``: the receiver's radio did not work at delivery time;
+- ``delivered``: put in the receiver's inbox (the sender's own copies included).
 """
 
 from __future__ import annotations
@@ -56,8 +62,9 @@ class Radio:
         """step -> batches of (receivers, messages, announcement deliveries among them)."""
         self.counts = {k: 0 for k in (
             "messages_sent", "messages_delivered", "messages_lost", "messages_out_of_range",
-            "announcements_sent", "announcements_delivered", "announcements_lost",
-            "announcements_out_of_range")}
+            "messages_receiver_down", "announcements_sent", "announcements_delivered",
+            "announcements_lost", "announcements_out_of_range",
+            "announcements_receiver_down")}
         self._ge = cfg.loss_model == "gilbert_elliott"
         if self._ge:
             shape = (self.n_nodes, n_robots) if cfg.ge_per_link else (1, 1)
@@ -221,7 +228,7 @@ class Radio:
         """Deliveries due at ``step``: ``(receiver (D,), msgs (D, N_FIELDS))``.
 
         Deliveries to robots whose radio does not work (``rx_ok`` False) are dropped
-        and counted as lost; ``rx_ok`` None: every radio works.
+        and counted in ``*_receiver_down``; ``rx_ok`` None: every radio works.
         """
         batches = self.pending.pop(step, None)
         if not batches:
@@ -236,8 +243,8 @@ class Radio:
         if alive is not None and not alive.all():
             dead = ~alive
             lost_ann = int(np.count_nonzero(msgs[dead, F_SENDER] >= self.n_robots))
-            self.counts["announcements_lost"] += lost_ann
-            self.counts["messages_lost"] += int(np.count_nonzero(dead)) - lost_ann
+            self.counts["announcements_receiver_down"] += lost_ann
+            self.counts["messages_receiver_down"] += int(np.count_nonzero(dead)) - lost_ann
             n_ann -= lost_ann
             rcv, msgs = rcv[alive], msgs[alive]
         self.counts["announcements_delivered"] += n_ann
