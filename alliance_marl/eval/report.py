@@ -4,8 +4,11 @@
                      one row per episode: experiment, condition, policy, seed, the swept
                      variables, then every metrics key;
 ``DIR/tables.md``
-                     per experiment, means ± 95 % CI (thesis figures and ratios beside
-                     ours for the thesis experiments), plus ``tables.tex`` if asked;
+                     per experiment, means ± 95 % CI: first a compact table (F_ratio,
+                     T_mission, μ(T_task), p95, the paired Δ against ``alliance``, and
+                     the thesis's figures with the ratios ours / thesis), the notes,
+                     then the table of all metrics and the paired table; plus
+                     ``tables.tex`` (the full tables) if asked;
 ``DIR/*.png``
                      the plots;
 ``DIR/run.yaml``
@@ -191,11 +194,12 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
         rs = [r for r in rows if r["experiment"] == e.name]
         recs = tables.aggregate(rs)
         all_records[e.name] = recs
-        md += [tables.markdown(recs, title=f"{e.name}: {e.description}"), ""]
         pr = tables.paired(rs)  # empty unless alliance and other policies ran
+        md += [tables.markdown_compact(recs, pr, title=f"{e.name}: {e.description}"), ""]
+        md += _notes(e, recs)
+        md += [tables.markdown(recs, title=f"{e.name}: all metrics"), ""]
         if pr:
             md += [tables.markdown_paired(pr, title=f"{e.name}: paired against alliance"), ""]
-        md += _notes(e, recs)
         if latex:
             tex += [f"% {e.name}", tables.latex(recs)]
         if make_plots and e.x:

@@ -1,8 +1,19 @@
 """Metric tables: aggregate result rows over seeds (mean ± 95 % CI) and write Markdown,
-CSV and LaTeX. Columns come in a fixed order: F_ratio, T_mission, μ(T_task),
-σ(T_task), p95, then the orchard metrics. For the thesis experiments each row also
-carries the thesis's published figure and the ratio ours / thesis. :func:`paired` gives
-per-seed differences against a reference policy (``alliance``) on the same seeds."""
+CSV and LaTeX.
+
+- :func:`markdown_compact` is the table to read first: F_ratio, T_mission, μ(T_task),
+  p95 and, when the reference policy ran, the paired Δ μ(T_task) against it; for the
+  thesis experiments also the thesis's figures and the ratios ours / thesis.
+- :func:`markdown` is the full table: F_ratio, T_mission, μ(T_task), σ(T_task), p95,
+  then the env's own metrics (:data:`ORCHARD_COLUMNS` or :data:`TIMED_COLUMNS`).
+- :func:`paired` gives per-seed differences against a reference policy (``alliance``)
+  on the same seeds; :func:`markdown_paired` prints them.
+
+The CSV keeps every metric of every episode. The full table leaves out
+``picker_wait_mean``: it equals μ(T_task) whenever every task completes, and differs
+only when F_ratio < 100 % (it also counts the waiting of tasks still open). The paired
+table keeps ``picker_wait_total``, the same waiting summed over tasks, because a policy
+that leaves tasks open is charged for them there and not in μ(T_task)."""
 
 from __future__ import annotations
 
@@ -16,14 +27,20 @@ from alliance_marl.eval.experiments import thesis_reference
 from alliance_marl.eval.stats import mean_ci
 
 METRIC_COLUMNS = ["F_ratio", "T_mission", "T_task_mean", "T_task_std", "T_task_p95"]
-ORCHARD_COLUMNS = ["picker_wait_mean", "apples_delivered", "apples_stranded", "collisions",
-                   "distance_mean", "idle_share", "messages_sent", "messages_lost",
+COMPACT_COLUMNS = ["F_ratio", "T_mission", "T_task_mean", "T_task_p95"]
+ORCHARD_COLUMNS = ["apples_delivered", "apples_stranded", "collisions", "distance_mean",
+                   "idle_share", "messages_sent", "messages_lost", "messages_receiver_down",
                    "tasks_completed_twice", "recovery_time_mean"]
 TIMED_COLUMNS = ["activations", "work_switches", "redundant_finishes", "work_wasted",
-                 "first_work_delay", "messages_sent", "messages_lost", "tasks_completed_twice",
-                 "recovery_time_mean"]
+                 "first_work_delay", "messages_sent", "messages_lost",
+                 "messages_receiver_down", "tasks_completed_twice", "recovery_time_mean"]
 HEADERS = {"F_ratio": "F_ratio %", "T_mission": "T_mission s", "T_task_mean": "μ(T_task) s",
-           "T_task_std": "σ(T_task) s", "T_task_p95": "p95 s"}
+           "T_task_std": "σ(T_task) s", "T_task_p95": "p95 s",
+           "messages_lost": "messages lost (radio)",
+           "messages_receiver_down": "messages to down receivers"}
+# (our metric, its position in the thesis reference tuple, header stem)
+THESIS_COLUMNS = (("T_mission", 0, "T_mission"), ("T_task_mean", 1, "μ(T_task)"),
+                  ("T_task_std", 2, "σ(T_task)"))
 KEY_COLUMNS = ["experiment", "condition", "policy", "seed"]
 NON_VARS = set(KEY_COLUMNS)
 
@@ -115,22 +132,18 @@ def markdown_paired(records: Sequence[dict[str, Any]], reference: str = "allianc
     """A Markdown table of :func:`paired` records (negative = lower than the reference)."""
     if not records:
         return ""
-    swept = [k for k in records[0] if k not in ("condition", "policy", "seeds", "wins")
-             and not isinstance(records[0][k], tuple)]
+    swept = _swept(records, ("condition", "policy", "seeds", "wins"))
     metrics = [k for k in records[0] if isinstance(records[0][k], tuple)]
     head = (["condition", "policy", *swept, "seeds"]
             + [f"Δ {HEADERS.get(m, m)}" for m in metrics]
             + [f"seeds lower on {HEADERS.get(metrics[0], metrics[0]).removesuffix(' s')}"])
-    lines = [f"### {title}", ""] if title else []
-    lines += [f"Paired per-seed differences against `{reference}` (mean ± 95 % CI; "
-              "negative = lower).", ""]
-    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    body = []
     for r in records:
         cells = [str(r["condition"]), str(r["policy"])] + [str(r[c]) for c in swept]
         cells += [str(r["seeds"])] + [_fmt(r[m][0], r[m][1]) for m in metrics]
-        cells.append(f"{r['wins']}/{r['seeds']}")
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        body.append(cells + [f"{r['wins']}/{r['seeds']}"])
+    return _table(head, body, title, f"Paired per-seed differences against `{reference}` "
+                  "(mean ± 95 % CI; negative = lower).")
 
 
 def _fmt(mean: float, ci: float, digits: int = 2) -> str:
@@ -141,34 +154,85 @@ def _fmt(mean: float, ci: float, digits: int = 2) -> str:
     return f"{mean:.{digits}f} ± {ci:.{digits}f}"
 
 
-def markdown(records: Sequence[dict[str, Any]], title: str | None = None) -> str:
-    """A Markdown table (means ± 95 % CI half-widths)."""
+def _swept(records: Sequence[dict[str, Any]], fixed: Iterable[str]) -> list[str]:
+    fixed = set(fixed)
+    return [k for k in records[0] if k not in fixed and not isinstance(records[0][k], tuple)]
+
+
+def _thesis_cells(r: dict[str, Any], stems: Sequence[tuple[str, int, str]]) -> list[str]:
+    """``thesis figure, ours / thesis`` per metric of ``stems`` ("" when unpublished)."""
+    ref = r["reference"]
+    cells = []
+    for m, i, _ in stems:
+        ours = r[m][0]
+        if ref and not math.isnan(ours):
+            cells += [f"{ref[i]:.3f}", f"{ours / ref[i]:.2f}"]
+        else:
+            cells += ["", ""]
+    return cells
+
+
+def _thesis_head(stems: Sequence[tuple[str, int, str]]) -> list[str]:
+    return [h for _, _, s in stems for h in (f"thesis {s} s", f"{s} ours / thesis")]
+
+
+def _table(head: Sequence[str], body: Iterable[Sequence[str]], title: str | None,
+           intro: str | None = None) -> str:
+    lines = [f"### {title}", ""] if title else []
+    if intro:
+        lines += [intro, ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(cells) + " |" for cells in body]
+    return "\n".join(lines) + "\n"
+
+
+def markdown_compact(records: Sequence[dict[str, Any]],
+                     paired_records: Sequence[dict[str, Any]] = (),
+                     reference: str = "alliance", title: str | None = None) -> str:
+    """The short table: F_ratio, T_mission, μ(T_task), p95 (means ± 95 % CI), then the
+    paired Δ μ(T_task) against ``reference`` from ``paired_records`` (:func:`paired`)
+    when there are any, then the thesis's T_mission and μ(T_task) with the ratios
+    ours / thesis when the experiment has published figures."""
     if not records:
         return ""
-    swept = [k for k in records[0] if k not in ("experiment", "condition", "policy", "seeds",
-                                                  "reference") and not isinstance(
-        records[0][k], tuple)]
-    metrics = [k for k in records[0] if isinstance(records[0][k], tuple) and k != "reference"]
-    has_ref = any(r["reference"] for r in records)
+    swept = _swept(records, ("experiment", "condition", "policy", "seeds", "reference"))
+    metrics = [m for m in COMPACT_COLUMNS if m in records[0]]
+    stems = THESIS_COLUMNS[:2] if any(r["reference"] for r in records) else ()
+    delta = {(p["condition"], p["policy"], *[p.get(c) for c in swept]): p
+             for p in paired_records if "T_task_mean" in p}
     head = ["condition", "policy", *swept, "seeds"] + [HEADERS.get(m, m) for m in metrics]
-    if has_ref:
-        head += ["thesis T_mission", "ratio", "thesis μ", "ratio", "thesis σ", "ratio"]
-    lines = []
-    if title:
-        lines += [f"### {title}", ""]
-    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    if delta:
+        head.append(f"Δ μ(T_task) s vs {reference}")
+    head += _thesis_head(stems)
+    body = []
     for r in records:
         cells = [str(r["condition"]), str(r["policy"])] + [str(r[c]) for c in swept]
-        cells.append(str(r["seeds"]))
-        cells += [_fmt(r[m][0], r[m][1]) for m in metrics]
-        if has_ref:
-            ref = r["reference"]
-            ours = [r["T_mission"][0], r["T_task_mean"][0], r["T_task_std"][0]]
-            for o, t in zip(ours, ref or (math.nan,) * 3, strict=True):
-                cells += ([f"{t:.3f}", f"{o / t:.2f}"] if ref and not math.isnan(o)
-                          else ["", ""])
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        cells += [str(r["seeds"])] + [_fmt(r[m][0], r[m][1]) for m in metrics]
+        if delta:
+            d = delta.get((r["condition"], r["policy"], *[r.get(c) for c in swept]))
+            cells.append(_fmt(*d["T_task_mean"][:2]) if d else
+                         ("(reference)" if r["policy"] == reference else ""))
+        body.append(cells + _thesis_cells(r, stems))
+    return _table(head, body, title)
+
+
+def markdown(records: Sequence[dict[str, Any]], title: str | None = None) -> str:
+    """The full table (means ± 95 % CI half-widths): every aggregated metric, then the
+    thesis's T_mission, μ(T_task) and σ(T_task) with the ratios ours / thesis when the
+    experiment has published figures."""
+    if not records:
+        return ""
+    swept = _swept(records, ("experiment", "condition", "policy", "seeds", "reference"))
+    metrics = [k for k in records[0] if isinstance(records[0][k], tuple) and k != "reference"]
+    stems = THESIS_COLUMNS if any(r["reference"] for r in records) else ()
+    head = (["condition", "policy", *swept, "seeds"] + [HEADERS.get(m, m) for m in metrics]
+            + _thesis_head(stems))
+    body = []
+    for r in records:
+        cells = [str(r["condition"]), str(r["policy"])] + [str(r[c]) for c in swept]
+        cells += [str(r["seeds"])] + [_fmt(r[m][0], r[m][1]) for m in metrics]
+        body.append(cells + _thesis_cells(r, stems))
+    return _table(head, body, title)
 
 
 def latex(records: Sequence[dict[str, Any]]) -> str:

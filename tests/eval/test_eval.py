@@ -273,3 +273,46 @@ def test_paired_differences_against_alliance():
     md = tables.markdown_paired([rec])
     assert f"| c | greedy | 3 | {m:.2f} ± {ci:.2f} |" in md and "| 2/3 |" in md
     assert tables.paired([r for r in rows if r["policy"] == "greedy"]) == []
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in line.strip().strip("|").split("|")]
+
+
+def test_compact_table_leads_with_the_key_metrics_and_the_paired_delta():
+    rows = []
+    for s, (a, g) in enumerate([(10.0, 8.0), (12.0, 13.0), (14.0, 11.0)]):
+        for pol, v in (("alliance", a), ("greedy", g)):
+            rows.append({"experiment": "x", "condition": "c", "policy": pol, "seed": s,
+                         "F_ratio": 100.0, "T_mission": 2 * v, "T_task_mean": v,
+                         "T_task_std": 1.0, "T_task_p95": v + 1, "apples_published": 5,
+                         "collisions": s})
+    recs = tables.aggregate(rows)
+    md = tables.markdown_compact(recs, tables.paired(rows))
+    head, _, ref, greedy = md.strip().splitlines()
+    assert _cells(head) == ["condition", "policy", "seeds", "F_ratio %", "T_mission s",
+                                "μ(T_task) s", "p95 s", "Δ μ(T_task) s vs alliance"]
+    m, ci, _ = mean_ci([-2.0, 1.0, -3.0])
+    assert _cells(greedy)[-1] == f"{m:.2f} ± {ci:.2f}"
+    assert _cells(ref)[-1] == "(reference)"
+    assert "collisions" not in md and "σ" not in md
+    # without the reference policy there is no Δ column
+    solo = tables.aggregate([r for r in rows if r["policy"] == "greedy"])
+    assert "Δ" not in tables.markdown_compact(solo, [])
+
+
+def test_thesis_ratio_headers_name_what_they_divide():
+    rows = run_jobs(EXPERIMENTS["thesis-3"].jobs(seeds=1), workers=1)
+    recs = tables.aggregate(rows)
+    for md, n_ratios in ((tables.markdown(recs), 3), (tables.markdown_compact(recs), 2)):
+        head = _cells(md.splitlines()[0])
+        assert len(head) == len(set(head)), head  # no two columns with the same header
+        ratios = [h for h in head if "ours / thesis" in h]
+        assert len(ratios) == n_ratios and "T_mission ours / thesis" in ratios
+        assert "picker_wait_mean" not in head
+    base = [r for r in recs if r["condition"] == "base" and r["work_model"] == "plain"][0]
+    compact = tables.markdown_compact(recs).splitlines()
+    head = _cells(compact[0])
+    line = [ln for ln in compact if ln.startswith("| base | alliance | plain |")][0]
+    ratio = float(_cells(line)[head.index("T_mission ours / thesis")])
+    assert ratio == pytest.approx(base["T_mission"][0] / base["reference"][0], abs=0.005)
