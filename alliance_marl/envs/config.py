@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from alliance_marl.envs.spaces import INVALID_ACTION_MODES
+
 __all__ = [
     "ConfigError",
     "RadioConfig",
@@ -482,6 +484,10 @@ class OrchardConfig:
     above) or ``"chase"`` (behind robot 0)."""
     render_mode: str | None = None
     """``None``, ``"rgb_array"`` or ``"human"``."""
+    invalid_action: str = "ignore"
+    """An action outside the agent's ``action_mask`` is treated as idle and marked
+    ``infos[agent]["invalid_action"] = True``; ``"warn"`` also warns once per episode,
+    ``"raise"`` raises ``InvalidActionError`` instead of stepping."""
     # ---- sections
     radio: RadioConfig = field(default_factory=RadioConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
@@ -516,6 +522,7 @@ class OrchardConfig:
         _check_choice(s, "physics", self.physics, ("kinematic", "bullet"))
         _check_kernels(s, self.kernels)
         _check_choice(s, "render_mode", self.render_mode, (None, "rgb_array", "human"))
+        _check_choice(s, "invalid_action", self.invalid_action, INVALID_ACTION_MODES)
         for name in ("physics_rate", "bullet_mass", "bullet_wheel_friction",
                      "bullet_motor_accel"):
             _check_real(s, name, getattr(self, name), lo=0.0, lo_open=True)

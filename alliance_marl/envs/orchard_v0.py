@@ -37,10 +37,19 @@ Action
     task in slot ``k`` (of the previous observation), ``1 + n_task_slots + b`` return
     to base ``b``. A built-in Bug0 navigator drives. ``velocity`` mode:
     ``{"target": Discrete(...), "twist": Box(-1, 1, (2,))}``: the target declares the
-    claim; the twist ``(v/v_max, ω/w_max)`` drives. A target masked out by
-    ``action_mask`` is treated as idle and counted in ``invalid_actions``; an action
-    outside the space, or for an unknown agent, raises ``ValueError``/``KeyError``.
-    The current target is broadcast as ACTIVATED at the robot's rate ρ_i.
+    claim; the twist ``(v/v_max, ω/w_max)`` drives. An action outside the space, or
+    for an unknown agent, raises ``ValueError``/``KeyError``. The current target is
+    broadcast as ACTIVATED at the robot's rate ρ_i.
+
+Invalid actions
+    A target masked out by the ``action_mask`` of the observation it answers is
+    treated as idle. That step, ``infos[agent]["invalid_action"]`` is ``True`` (the key
+    is absent for valid actions). The config field ``invalid_action`` says what else
+    happens: ``"ignore"`` (default) nothing; ``"warn"`` one ``InvalidActionWarning``
+    per episode; ``"raise"`` an ``InvalidActionError`` (a ``ValueError``) naming the
+    agent, its action and the allowed ones, raised before the world moves.
+    ``metrics()["invalid_actions"]`` counts the masked choices of robots that were
+    free to act (a busy, failed or absent robot's action is ignored in any case).
 
 Reward
     Team-shared by default: ``reward.task_completed`` per completed task,
@@ -83,9 +92,11 @@ from alliance_marl.envs.core.observe import fill_inbox, known_slots
 from alliance_marl.envs.core.world import OrchardWorld
 from alliance_marl.envs.presets import orchard_preset
 from alliance_marl.envs.spaces import (
+    MaskFeedback,
     TargetTwistSpace,
     check_discrete_action,
     check_twist_action,
+    flag_invalid,
     observation_space,
     time_array,
 )
@@ -152,6 +163,7 @@ class OrchardEnv(ParallelEnv):
         self._mask_template[:, 0] = 1
         self._slots_cached: _SlotCache | None = None
         self._compiled = kernels.use_compiled(cfg)
+        self._feedback = MaskFeedback(cfg.invalid_action)
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -168,6 +180,7 @@ class OrchardEnv(ParallelEnv):
             self._rng = np.random.default_rng(self._rng.integers(2**63))
         self.world.reset(self._rng)
         self._slots_cached = None
+        self._feedback.reset()
         self.agents = list(self.possible_agents)
         self._truncated = False
         obs = self._observe()
@@ -198,6 +211,7 @@ class OrchardEnv(ParallelEnv):
         # target kind and id per robot; a masked-out choice (or an empty slot) is invalid
         mask, slots, ns = self._mask, self._slots, self.n_slots
         kind, tid, valid = [L.TARGET_NONE] * n, [-1] * n, [True] * n
+        bad: list[tuple[str, int]] = []
         for i, a in enumerate(a_idx):
             ok = mask.item(i, a) != 0
             if a == 0:
@@ -208,7 +222,11 @@ class OrchardEnv(ParallelEnv):
                 ok = ok and tid[i] >= 0
             else:
                 kind[i], tid[i] = L.TARGET_BASE, a - 1 - ns
-            valid[i] = ok
+            if not ok:
+                valid[i] = False
+                bad.append((self.possible_agents[i], a))
+        if bad:
+            self._feedback.check(bad, mask, index, wd.t)
         terms = wd.step(kind, tid, twist, valid, self._pose, self._prox)
         obs = self._observe()
         w0, w1, w2, w3 = self._wl  # the weighted sum written out, in term order
@@ -229,6 +247,8 @@ class OrchardEnv(ParallelEnv):
         if wd.fault_records:
             info = {**info, "faults": [r.as_dict() for r in wd.fault_records]}
         infos = {a: info for a in self.agents}
+        if bad:
+            flag_invalid(infos, info, bad)
         if done or trunc:
             self.agents = []
         if self.render_mode == "human":

@@ -78,3 +78,62 @@ def check_twist_action(agent: str, a: Any, n: int, space: spaces.Space) -> tuple
         raise ValueError(f"action for agent {agent!r}: twist {a['twist']!r} must be 2 finite "
                          f"numbers in [-1, 1] (v/v_max, w/w_max); space {space}")
     return tgt, tw
+
+
+INVALID_ACTION_MODES = ("ignore", "warn", "raise")
+
+
+class InvalidActionError(ValueError):
+    """An action outside the agent's ``action_mask`` with ``invalid_action="raise"``."""
+
+
+class InvalidActionWarning(UserWarning):
+    """An action outside the agent's ``action_mask`` with ``invalid_action="warn"``
+    (once per episode)."""
+
+
+class MaskFeedback:
+    """What an env does with actions outside the ``action_mask`` the agent was given.
+
+    Every such action marks ``infos[agent]["invalid_action"] = True`` on that step
+    (the key is absent otherwise) and is treated as idle. ``mode`` (the config field
+    ``invalid_action``): ``"ignore"`` nothing more; ``"warn"`` one
+    :class:`InvalidActionWarning` per episode, at the first one; ``"raise"`` an
+    :class:`InvalidActionError` naming the agent, its action and the allowed ones,
+    before the world moves (the env state is unchanged, so the step can be retried).
+    """
+
+    __slots__ = ("mode", "warned")
+
+    def __init__(self, mode: str) -> None:
+        self.mode = mode
+        self.warned = False
+
+    def reset(self) -> None:
+        self.warned = False
+
+    def check(self, bad: list[tuple[str, int]], mask: np.ndarray, index: dict[str, int],
+              t: float) -> None:
+        """``bad``: ``(agent, action index)`` pairs outside the mask this step."""
+        if not bad or self.mode == "ignore":
+            return
+        agent, a = bad[0]
+        allowed = np.flatnonzero(mask[index[agent]]).tolist()
+        msg = (f"{agent}: action {a} is outside its action_mask at t={t:g} s (allowed: "
+               f"{allowed}); it is treated as idle")
+        if self.mode == "raise":
+            more = f" ({len(bad) - 1} other agent(s) too)" if len(bad) > 1 else ""
+            raise InvalidActionError(msg + more + "; invalid_action='raise'")
+        if not self.warned:
+            import warnings
+
+            self.warned = True
+            warnings.warn(msg + "; further ones this episode are not reported (see "
+                          "infos[agent]['invalid_action'])", InvalidActionWarning, stacklevel=3)
+
+
+def flag_invalid(infos: dict[str, dict], info: dict, bad: list[tuple[str, int]]) -> None:
+    """Give each agent of ``bad`` its own info dict with ``invalid_action=True``."""
+    for agent, _ in bad:
+        if agent in infos:
+            infos[agent] = {**info, "invalid_action": True}

@@ -45,6 +45,7 @@ from alliance_marl.envs.config import (
     check_memory,
     from_dict,
 )
+from alliance_marl.envs.spaces import INVALID_ACTION_MODES
 
 __all__ = ["TimedRewardConfig", "TimedTasksConfig", "TIMED_PRESETS", "timed_preset"]
 
@@ -153,6 +154,10 @@ class TimedTasksConfig:
     bit-identical observations; see :mod:`alliance_marl.envs.core.kernels`."""
     render_mode: str | None = None
     """``None`` or ``"rgb_array"`` (a Gantt chart of the mission)."""
+    invalid_action: str = "ignore"
+    """An action outside the agent's ``action_mask`` is treated as idle and marked
+    ``infos[agent]["invalid_action"] = True``; ``"warn"`` also warns once per episode,
+    ``"raise"`` raises ``InvalidActionError`` instead of stepping."""
     # ---- sections
     radio: RadioConfig = field(default_factory=RadioConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
@@ -227,6 +232,7 @@ class TimedTasksConfig:
         for c, v in zip("xy", bp, strict=True):
             _check_real(s, f"board_position.{c}", v)
         _check_choice(s, "render_mode", self.render_mode, (None, "rgb_array"))
+        _check_choice(s, "invalid_action", self.invalid_action, INVALID_ACTION_MODES)
         for i, ev in enumerate(self.faults.events):
             if ev.robot >= n:
                 _fail("faults", f"events[{i}].robot", ev.robot,

@@ -56,9 +56,12 @@ Observation (``Dict``; layout in :mod:`alliance_marl.envs.obs_layout`)
 
 Action
     ``Discrete(1 + n_task_slots)``: 0 idle, ``1 + k`` work on the task in slot ``k``
-    of the previous observation. A masked-out choice is treated as idle and counted
-    in ``invalid_actions``; an action outside the space raises ``ValueError``, an
-    unknown agent ``KeyError``. While a robot has a target it broadcasts ACTIVATED
+    of the previous observation. A masked-out choice is treated as idle, marks
+    ``infos[agent]["invalid_action"] = True`` and is counted in ``invalid_actions``
+    (for robots able to act); the config field ``invalid_action`` (``"ignore"``,
+    ``"warn"`` once per episode, ``"raise"`` before the step) is as in
+    :mod:`alliance_marl.envs.orchard_v0`. An action outside the space raises
+    ``ValueError``, an unknown agent ``KeyError``. While a robot has a target it broadcasts ACTIVATED
     (type TIMED) at its period ρ_i; it broadcasts FINISHED when it completes.
     Work semantics (``plain`` / ``thesis``): see :mod:`alliance_marl.envs.core.timed`.
     The thesis iteration counters are not in the observation (``T_PROGRESS`` keeps its
@@ -112,7 +115,13 @@ from alliance_marl.envs.config import resolve_config
 from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core.observe import fill_inbox, known_slots
 from alliance_marl.envs.core.timed import TimedWorld
-from alliance_marl.envs.spaces import check_discrete_action, observation_space, time_array
+from alliance_marl.envs.spaces import (
+    MaskFeedback,
+    check_discrete_action,
+    flag_invalid,
+    observation_space,
+    time_array,
+)
 from alliance_marl.envs.timed_config import TIMED_PRESETS, TimedTasksConfig, timed_preset
 
 __all__ = ["TimedTasksEnv", "parallel_env", "raw_env", "env", "make_config",
@@ -135,6 +144,7 @@ class TimedTasksEnv(ParallelEnv):
         self.config = config
         self.render_mode = config.render_mode
         self._compiled = kernels.use_compiled(config)
+        self._feedback = MaskFeedback(config.invalid_action)
         self.world = TimedWorld(config, compiled=self._compiled)
         n = config.n_robots
         self.possible_agents = [f"robot_{i}" for i in range(n)]
@@ -179,6 +189,7 @@ class TimedTasksEnv(ParallelEnv):
         else:  # a fresh, reproducible stream per unseeded reset
             self._rng = np.random.default_rng(self._rng.integers(2**63))
         self.world.reset(self._rng)
+        self._feedback.reset()
         self.agents = list(self.possible_agents)
         self._kv = self._sv = self._tv = self._k0v = -1
         return self._observe(), {a: {} for a in self.agents}
@@ -192,6 +203,7 @@ class TimedTasksEnv(ParallelEnv):
         tid = [-1] * wd.n
         index, space, nt = self._index, self._act_space, self.n_targets
         mask, ids = self._mask, self._slot_ids
+        bad: list[tuple[str, int]] = []
         for agent, act in actions.items():
             i = index.get(agent)
             if i is None:
@@ -201,8 +213,11 @@ class TimedTasksEnv(ParallelEnv):
             if a:
                 if mask.item(i, a):
                     tid[i] = ids.item(i, a)
-                elif wd.active.item(i):  # masked out: idle, counted
-                    wd.invalid_actions += 1
+                else:
+                    bad.append((agent, a))
+        if bad:  # masked out: idle, flagged, counted for robots able to act
+            self._feedback.check(bad, mask, index, wd.t)
+            wd.invalid_actions += sum(wd.active.item(index[a]) for a, _ in bad)
         if wd.fused:
             terms, (s, tasks, inbox, mask, self._slot_ids, dropped) = wd.step_fused(
                 np.array(tid, dtype=np.int64), self.n_slots, self.config.radio.inbox_size)
@@ -228,6 +243,8 @@ class TimedTasksEnv(ParallelEnv):
         terminations = dict.fromkeys(self.agents, bool(done))
         truncations = dict.fromkeys(self.agents, bool(trunc))
         infos = {a: info for a in self.agents}
+        if bad:
+            flag_invalid(infos, info, bad)
         if done or trunc:
             self.agents = []
         return obs, rewards, terminations, truncations, infos

@@ -139,3 +139,60 @@ def test_aec_wrapper_is_the_same_env():
     aec = parallel_to_aec(orchard_v0.parallel_env("small"))
     aec.reset(seed=0)
     assert aec.unwrapped.metadata["name"] == "orchard_v0"
+
+
+def _first_masked_action(obs):
+    """(agent, action) of some action outside its mask, or None."""
+    for a, o in obs.items():
+        off = np.flatnonzero(o["action_mask"] == 0)
+        if len(off):
+            return a, int(off[0])
+    return None
+
+
+@pytest.mark.parametrize("env_mod,preset", [("orchard_v0", "small"),
+                                            ("timed_tasks_v0", "thesis-1")])
+def test_masked_actions_are_flagged_warned_once_or_raised(env_mod, preset):
+    import warnings
+
+    from alliance_marl.envs import spaces as sp
+    from alliance_marl.envs import timed_tasks_v0
+
+    mod = {"orchard_v0": orchard_v0, "timed_tasks_v0": timed_tasks_v0}[env_mod]
+
+    def play(mode, steps=60):
+        env = mod.parallel_env(preset, invalid_action=mode)
+        obs, _ = env.reset(seed=0)
+        flagged = 0
+        for _ in range(steps):
+            bad = _first_masked_action(obs)
+            acts = {a: 0 for a in env.agents}
+            if bad:
+                acts[bad[0]] = bad[1]
+            obs, _, _, _, infos = env.step(acts)
+            flagged += sum(bool(i.get("invalid_action")) for i in infos.values())
+            if bad:
+                assert infos[bad[0]]["invalid_action"] is True
+                assert all("invalid_action" not in i for a, i in infos.items() if a != bad[0])
+        return env, flagged
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _, flagged = play("ignore")
+    assert flagged > 10
+    with pytest.warns(sp.InvalidActionWarning) as rec:
+        env, _ = play("warn")
+    assert len(rec) == 1 and "outside its action_mask" in str(rec[0].message)
+    obs, _ = env.reset(seed=1)  # a new episode warns again
+    bad = _first_masked_action(obs)
+    with pytest.warns(sp.InvalidActionWarning):
+        env.step({bad[0]: bad[1]})
+    env = mod.parallel_env(preset, invalid_action="raise")
+    obs, _ = env.reset(seed=0)
+    bad = _first_masked_action(obs)
+    t0 = env.unwrapped.metrics()["sim_time"]
+    with pytest.raises(sp.InvalidActionError, match=rf"{bad[0]}: action {bad[1]} is outside"):
+        env.step({bad[0]: bad[1]})
+    assert env.unwrapped.metrics()["sim_time"] == t0  # the world did not move
+    with pytest.raises(Exception, match="invalid_action"):
+        mod.parallel_env(preset, invalid_action="loud")
