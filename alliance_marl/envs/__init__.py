@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from alliance_marl.envs.config import ConfigError, OrchardConfig, RadioConfig
 from alliance_marl.envs.presets import ORCHARD_PRESETS
+from alliance_marl.envs.team_view import CentralisedTeamEnv as CentralisedTeamEnv
 
 
 def _register() -> None:

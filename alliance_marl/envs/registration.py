@@ -24,3 +24,12 @@ def register_presets(env_name: str, module: str, presets: Iterable[str]) -> list
                 register("aec", rid, f"{module}:raw_env", kwargs={"preset": name})
         ids.append(rid)
     return ids
+
+
+def register_gym(gym_id: str, entry_point: str, **kwargs) -> str:
+    """Register a Gymnasium id (``gymnasium.make(gym_id)``) once; returns it."""
+    import gymnasium
+
+    if gym_id not in gymnasium.registry:
+        gymnasium.register(gym_id, entry_point=entry_point, kwargs=kwargs)
+    return gym_id
