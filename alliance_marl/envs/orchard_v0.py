@@ -430,8 +430,8 @@ class OrchardEnv(ParallelEnv):
         if view == "map":
             frame = self._renderer.draw(self.world)
         else:  # pybullet camera, same frame size as the map
-            frame = self.world.backend.render_rgb(self._renderer.w, self._renderer.h,
-                                                  view=view, robot=0)
+            frame = self._renderer.compose(self.world.backend.render_rgb(
+                self._renderer.w, self._renderer.h, view=view, robot=0), self.world)
         if self.render_mode == "human":
             self._renderer.show(frame)
             return None

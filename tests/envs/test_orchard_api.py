@@ -99,14 +99,38 @@ def test_render_rgb_array():
     obs, _ = env.reset(seed=0)
     f0 = env.render()
     w, h = env.config.field_size
+    mw, mh = int(np.ceil(w * 12)), int(np.ceil(h * 12))
     assert f0.dtype == np.uint8 and f0.ndim == 3 and f0.shape[2] == 3
-    assert f0.shape[0] == int(np.ceil(h * 12)) and f0.shape[1] == int(np.ceil(w * 12))
+    rd = env.unwrapped._renderer
+    assert (rd.w, rd.h) == (mw, mh) and f0.shape == (rd.frame_h, rd.frame_w, 3)
+    assert f0.shape[1] > mw  # the panel is on the map's right
     rng = np.random.default_rng(0)
     for _ in range(50):
         obs, *_ = env.step(masked_random_actions(env, obs, rng))
     f1 = env.render()
-    assert not np.array_equal(f0, f1), "robots moved, the frame should change"
+    assert not np.array_equal(f0[:mh, :mw], f1[:mh, :mw]), "robots moved, the map changes"
+    assert not np.array_equal(f0[:, mw:], f1[:, mw:]), "the clock in the panel moved"
     assert orchard_v0.parallel_env("small").render() is None
+
+
+def test_render_panel_text_says_what_each_robot_does():
+    from alliance_marl.envs import font5x7
+    from alliance_marl.envs.render import Renderer
+
+    env = orchard_v0.parallel_env("small", render_mode="rgb_array",
+                                  faults=({"kind": "fail", "robot": 1, "at": 1.0},))
+    obs, _ = env.reset(seed=0)
+    for _ in range(20):
+        obs, *_ = env.step({a: 0 for a in env.agents})
+    wd = env.unwrapped.world
+    assert Renderer.robot_doing(wd, 1) == "failed" and Renderer.robot_doing(wd, 0) == "idle"
+    # the text drawn is the glyphs' pixels: one line of known text in a blank image
+    img = np.zeros((12, 40, 3), dtype=np.uint8)
+    font5x7.draw_text(img, 0, 0, "t=1", (255, 255, 255))
+    drawn = img[..., 0] > 0
+    assert drawn.sum() == sum(font5x7.glyph(c).sum() for c in "t=1")
+    assert np.array_equal(drawn[:9, :5], font5x7.glyph("t"))
+    assert font5x7.text_width("t=1") == 17
 
 
 def test_pickle_round_trip_continues_identically():
