@@ -61,8 +61,9 @@ Action
     (for robots able to act); the config field ``invalid_action`` (``"ignore"``,
     ``"warn"`` once per episode, ``"raise"`` before the step) is as in
     :mod:`alliance_marl.envs.orchard_v0`. An action outside the space raises
-    ``ValueError``, an unknown agent ``KeyError``. While a robot has a target it broadcasts ACTIVATED
-    (type TIMED) at its period ρ_i; it broadcasts FINISHED when it completes.
+    ``ValueError``, an unknown agent ``KeyError``. While a robot has a target it
+    broadcasts ACTIVATED (type TIMED) at its period ρ_i; it broadcasts FINISHED when it
+    completes.
     Work semantics (``plain`` / ``thesis``): see :mod:`alliance_marl.envs.core.timed`.
     The thesis iteration counters are not in the observation (``T_PROGRESS`` keeps its
     meaning); ``env.unwrapped.work_state()`` exposes them, and the mask shows the
