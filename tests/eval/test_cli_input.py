@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import pytest
 
@@ -103,14 +104,24 @@ def test_help_names_presets_policies_and_experiments(capsys):
         assert name in out
 
 
-def test_record_fails_before_the_episode_without_a_video_writer(tmp_path, capsys):
-    try:
-        import imageio_ffmpeg  # noqa: F401
-        pytest.skip("the ffmpeg plugin is installed")
-    except ImportError:
-        pass
+def test_record_fails_before_the_episode_without_a_video_writer(tmp_path, capsys,
+                                                               monkeypatch):
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if not installed
     with pytest.raises(SystemExit) as exc:
         cli_main(["run", "--preset", "small", "--record", str(tmp_path / "ep.mp4")])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "ffmpeg" in err or "imageio" in err
+    assert "ffmpeg" in err and "ep.mp4" in err
+    assert not (tmp_path / "ep.mp4").exists()
+
+
+@pytest.mark.parametrize("ext", ["gif", "mp4"])
+def test_record_writes_a_video_with_the_panel(tmp_path, ext):
+    import imageio.v2 as imageio
+
+    path = tmp_path / f"ep.{ext}"
+    cli_main(["run", "--preset", "small", "--set", "max_time=20", "--record", str(path)])
+    frames = imageio.mimread(str(path)) if ext == "gif" else None
+    assert path.stat().st_size > 1000
+    if frames is not None:
+        assert len(frames) > 10 and frames[0].shape[1] > 300  # map plus panel
