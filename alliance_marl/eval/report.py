@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -176,6 +177,11 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
     known = journal.read() if resume else {}
     skip = {i: known[k] for i, k in enumerate(keys) if k in known}
     journal.open(truncate=not resume)
+    if not quiet:
+        kept = f", {len(skip)} kept from the journal" if resume else ""
+        print(f"[episodes] {len(jobs)} in this run{kept}; each one is appended to "
+              f"{journal.path} as it finishes (rerun with --resume after an interruption)",
+              file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     try:
         rows = run_jobs(jobs, workers=workers, backend=backend, address=address,
