@@ -195,7 +195,7 @@ class OrchardEnv(ParallelEnv):
             if getattr(self, "_rng", None) is None:
                 raise RuntimeError("step() called before reset(); call reset() first")
             raise RuntimeError("step() called after the episode ended; call reset()")
-        wd, n = self.world, self.world.n
+        n = self.world.n
         a_idx = [0] * n
         twist = np.zeros((n, 2)) if self.config.action_mode == "velocity" else None
         index, space, nt = self._index, self._act_space, self.n_targets
@@ -208,10 +208,31 @@ class OrchardEnv(ParallelEnv):
                 a_idx[i] = check_discrete_action(agent, act, nt, space)
             else:
                 a_idx[i], twist[i] = check_twist_action(agent, act, nt, space)
+        arrays, rew, done, trunc, info, bad = self._advance(a_idx, twist)
+        obs = self._pack(*arrays)
+        agents = self.agents
+        rewards = dict(zip(agents, rew, strict=True))
+        terminations = dict.fromkeys(agents, done)
+        truncations = dict.fromkeys(agents, trunc)
+        infos = {a: info for a in agents}
+        if bad:
+            flag_invalid(infos, info, [(self.possible_agents[i], a) for i, a in bad])
+        if done or trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def _advance(self, a_idx: list[int], twist: np.ndarray | None):
+        """One step from checked action indices ``a_idx`` (and ``twist`` ``(R, 2)`` in
+        velocity mode): ``(observation arrays, rewards (R floats), terminated,
+        truncated, info, invalid)``, with ``invalid`` the ``(robot, action)`` pairs
+        outside the mask. Shared by :meth:`step` and the vector env."""
+        wd, n = self.world, self.world.n
         # target kind and id per robot; a masked-out choice (or an empty slot) is invalid
         mask, slots, ns = self._mask, self._slots, self.n_slots
         kind, tid, valid = [L.TARGET_NONE] * n, [-1] * n, [True] * n
-        bad: list[tuple[str, int]] = []
+        bad: list[tuple[int, int]] = []
         for i, a in enumerate(a_idx):
             ok = mask.item(i, a) != 0
             if a == 0:
@@ -224,39 +245,36 @@ class OrchardEnv(ParallelEnv):
                 kind[i], tid[i] = L.TARGET_BASE, a - 1 - ns
             if not ok:
                 valid[i] = False
-                bad.append((self.possible_agents[i], a))
+                bad.append((i, a))
         if bad:
-            self._feedback.check(bad, mask, index, wd.t)
+            self._feedback.check([(self.possible_agents[i], a) for i, a in bad], mask,
+                                 self._index, wd.t)
         terms = wd.step(kind, tid, twist, valid, self._pose, self._prox)
-        obs = self._observe()
+        arrays = self._observe_arrays()
         w0, w1, w2, w3 = self._wl  # the weighted sum written out, in term order
         team = float(terms["task_completed"] * w0 + terms["apples_delivered"] * w1
                      + terms["picker_wait"] * w2 + terms["collision"] * w3)
         if self.config.reward.shared:
-            rewards = dict.fromkeys(self.agents, team)
+            rewards = [team] * n
         else:
             pr = wd.per_robot_events
             shared_part = float(terms["picker_wait"] * w2) / n
             ind = pr[0] * self._w[0] + pr[1] * self._w[1] + pr[2] * self._w[3] + shared_part
-            rewards = {a: float(ind[i]) for a, i in index.items()}
-        done = wd.finished
+            rewards = [float(x) for x in ind]
+        done = bool(wd.finished)
         trunc = (not done) and wd.t >= self.config.max_time - 1e-9
-        terminations = dict.fromkeys(self.agents, bool(done))
-        truncations = dict.fromkeys(self.agents, bool(trunc))
         info = {"reward_terms": terms}
         if wd.fault_records:
             info = {**info, "faults": [r.as_dict() for r in wd.fault_records]}
-        infos = {a: info for a in self.agents}
-        if bad:
-            flag_invalid(infos, info, bad)
-        if done or trunc:
-            self.agents = []
-        if self.render_mode == "human":
-            self.render()
-        return obs, rewards, terminations, truncations, infos
+        return arrays, rewards, done, bool(trunc), info, bad
 
     # ------------------------------------------------------------------ observe
     def _observe(self) -> dict[str, dict[str, np.ndarray]]:
+        return self._pack(*self._observe_arrays())
+
+    def _observe_arrays(self) -> tuple:
+        """``(self, proximity, tasks, bases, inbox, action_mask, time)`` with a leading
+        robot dimension (time a scalar) for the current state."""
         wd, cfg, n = self.world, self.config, self.world.n
         pose = wd.sensed_pose()
         prox = wd.backend.proximity(wd.present)
@@ -304,10 +322,10 @@ class OrchardEnv(ParallelEnv):
         if any(can_ret):
             mask[:, 1 + self.n_slots:] = np.array(can_ret)[:, None]
         self._mask = mask
-        return self._pack(s, prox, tasks, bases, inbox, mask, t)
+        return s, prox, tasks, bases, inbox, mask, t
 
-    def _observe_compiled(self, wd, pose, prox, t, st) -> dict[str, dict[str, np.ndarray]]:
-        """:meth:`_observe` with the compiled kernel (bit-identical arrays)."""
+    def _observe_compiled(self, wd, pose, prox, t, st) -> tuple:
+        """:meth:`_observe_arrays` with the compiled kernel (bit-identical arrays)."""
         n_pub = wd.tasks.n
         s, tasks, bases, inbox, mask, self._slots, dropped = kernels.kernel("observe")(
             pose, self._self_template, wd.v_ach, wd.w_ach, wd.load, wd.phase, st, wd.busy_left,
@@ -317,7 +335,7 @@ class OrchardEnv(ParallelEnv):
             self.n_targets, wd.inbox_rcv, wd.inbox_msgs, self.config.radio.inbox_size)
         self._mask = mask
         wd.dropped_inbox += dropped
-        return self._pack(s, prox, tasks, bases, inbox, mask, t)
+        return s, prox, tasks, bases, inbox, mask, t
 
     def _pack(self, s, prox, tasks, bases, inbox, mask,
               t: float) -> dict[str, dict[str, np.ndarray]]:
