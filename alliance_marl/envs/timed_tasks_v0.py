@@ -200,58 +200,77 @@ class TimedTasksEnv(ParallelEnv):
             if getattr(self, "_rng", None) is None:
                 raise RuntimeError("step() called before reset(); call reset() first")
             raise RuntimeError("step() called after the episode ended; call reset()")
-        wd = self.world
-        tid = [-1] * wd.n
+        a_idx = [0] * self.world.n
         index, space, nt = self._index, self._act_space, self.n_targets
-        mask, ids = self._mask, self._slot_ids
-        bad: list[tuple[str, int]] = []
         for agent, act in actions.items():
             i = index.get(agent)
             if i is None:
                 raise KeyError(f"action for unknown agent {agent!r}; agents are "
                                f"{self.possible_agents}")
-            a = check_discrete_action(agent, act, nt, space)
+            a_idx[i] = check_discrete_action(agent, act, nt, space)
+        arrays, rew, done, trunc, info, bad = self._advance(a_idx, None)
+        obs = self._pack(*arrays)
+        agents = self.agents
+        rewards = dict(zip(agents, rew, strict=True))
+        terminations = dict.fromkeys(agents, done)
+        truncations = dict.fromkeys(agents, trunc)
+        infos = {a: info for a in agents}
+        if bad:
+            flag_invalid(infos, info, [(self.possible_agents[i], a) for i, a in bad])
+        if done or trunc:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def _advance(self, a_idx: list[int], twist: None = None):
+        """One step from checked action indices: ``(observation arrays, rewards (R
+        floats), terminated, truncated, info, invalid)``, with ``invalid`` the
+        ``(robot, action)`` pairs outside the mask. Shared by :meth:`step` and the
+        vector env."""
+        wd = self.world
+        tid = [-1] * wd.n
+        mask, ids = self._mask, self._slot_ids
+        bad: list[tuple[int, int]] = []
+        for i, a in enumerate(a_idx):
             if a:
                 if mask.item(i, a):
                     tid[i] = ids.item(i, a)
                 else:
-                    bad.append((agent, a))
+                    bad.append((i, a))
         if bad:  # masked out: idle, flagged, counted for robots able to act
-            self._feedback.check(bad, mask, index, wd.t)
-            wd.invalid_actions += sum(wd.active.item(index[a]) for a, _ in bad)
+            self._feedback.check([(self.possible_agents[i], a) for i, a in bad], mask,
+                                 self._index, wd.t)
+            wd.invalid_actions += sum(wd.active.item(i) for i, _ in bad)
         if wd.fused:
             terms, (s, tasks, inbox, mask, self._slot_ids, dropped) = wd.step_fused(
                 np.array(tid, dtype=np.int64), self.n_slots, self.config.radio.inbox_size)
             self._mask = mask
             wd.dropped_inbox += dropped
-            obs = self._pack(s, tasks, inbox, mask, wd.t)
+            arrays = (s, tasks, inbox, mask, wd.t)
         else:
             terms = wd.step(tid)
-            obs = self._observe()
+            arrays = self._observe_arrays()
         team = terms["task_completed"] * self._w_done + terms["task_wait"] * self._w_wait
         if self.config.reward.shared or not terms["task_completed"]:
             r = team if self.config.reward.shared else terms["task_wait"] * self._w_wait / wd.n
-            rewards = dict.fromkeys(self.agents, float(r))
+            rewards = [float(r)] * wd.n
         else:
             ind = np.full(wd.n, terms["task_wait"] * self._w_wait / wd.n)
             np.add.at(ind, wd.step_completers, self._w_done)
-            rewards = {a: float(ind[i]) for a, i in index.items()}
-        done = wd.finished
+            rewards = [float(x) for x in ind]
+        done = bool(wd.finished)
         trunc = (not done) and wd.t >= self.config.max_time - 1e-9
         info: dict[str, Any] = {"reward_terms": terms}
         if wd.fault_records_step:
             info["faults"] = [rec.as_dict() for rec in wd.fault_records_step]
-        terminations = dict.fromkeys(self.agents, bool(done))
-        truncations = dict.fromkeys(self.agents, bool(trunc))
-        infos = {a: info for a in self.agents}
-        if bad:
-            flag_invalid(infos, info, bad)
-        if done or trunc:
-            self.agents = []
-        return obs, rewards, terminations, truncations, infos
+        return arrays, rewards, done, bool(trunc), info, bad
 
     # ------------------------------------------------------------------ observe
     def _observe(self) -> dict[str, dict[str, np.ndarray]]:
+        return self._pack(*self._observe_arrays())
+
+    def _observe_arrays(self) -> tuple:
+        """``(self, tasks, inbox, action_mask, time)`` with a leading robot dimension
+        (time a scalar) for the current state."""
         wd = self.world
         if self._compiled:
             return self._observe_compiled(wd)
@@ -295,10 +314,11 @@ class TimedTasksEnv(ParallelEnv):
             wd.dropped_inbox += dropped
         else:
             inbox = np.zeros((n, self.config.radio.inbox_size, L.N_INBOX), dtype=np.float32)
-        return self._pack(s, tasks, inbox, mask, t)
+        return s, tasks, inbox, mask, t
 
-    def _observe_compiled(self, wd) -> dict[str, dict[str, np.ndarray]]:
-        """:meth:`_observe` with the compiled kernel (bit-identical arrays, no caches)."""
+    def _observe_compiled(self, wd) -> tuple:
+        """:meth:`_observe_arrays` with the compiled kernel (bit-identical arrays, no
+        caches)."""
         cfg = self.config
         s, tasks, inbox, mask, self._slot_ids, dropped = kernels.kernel("timed_observe")(
             wd.faults.status, wd.speed, wd.target, wd.active, wd.known, wd.n_published,
@@ -308,7 +328,7 @@ class TimedTasksEnv(ParallelEnv):
             cfg.radio.inbox_size)
         self._mask = mask
         wd.dropped_inbox += dropped
-        return self._pack(s, tasks, inbox, mask, wd.t)
+        return s, tasks, inbox, mask, wd.t
 
     def _pack(self, s, tasks, inbox, mask, t: float) -> dict[str, dict[str, np.ndarray]]:
         """Per-agent observation dicts: row ``i`` of each batch array for agent ``i``."""
