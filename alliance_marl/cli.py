@@ -18,30 +18,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import sys
 from typing import Any
 
-_NUMBER = re.compile(r"[+-]?((\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|inf(inity)?|nan)",
-                     re.IGNORECASE)
-
-
-def parse_set(items: list[str]) -> dict[str, Any]:
-    """``key=value`` pairs; values are parsed as YAML scalars/lists (safe_load), except
-    that a number YAML 1.1 reads as text (``1e-3``, ``inf``, ``-Infinity``, ``nan``) is a
-    float; the config then refuses a non-finite value where its field needs one."""
-    import yaml
-
-    out: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            raise SystemExit(f"--set {item!r}: expected key=value")
-        k, v = item.split("=", 1)
-        val = yaml.safe_load(v)
-        if isinstance(val, str) and _NUMBER.fullmatch(val.strip()):
-            val = float(val)
-        out[k.strip()] = val
-    return out
+from alliance_marl.cli_args import parse_set  # also the old import path
 
 
 def workers_arg(text: str) -> int | None:

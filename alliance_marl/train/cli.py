@@ -38,7 +38,7 @@ __all__ = ["add_train_parser", "run_train_job"]
 
 
 def _parse_set(items: list[str] | None) -> dict[str, Any]:
-    from alliance_marl.cli import parse_set
+    from alliance_marl.cli_args import parse_set
 
     return parse_set(items or [])
 

@@ -3,7 +3,9 @@
 A backend owns the robots' bodies: it integrates commanded ``(v, ω)``, prevents and
 reports collisions with trees, robots and pickers, and casts the proximity rays.
 Everything else (tasks, loads, radio, faults, metrics) is shared core code.
-Backends are chosen by ``OrchardConfig.physics`` through :func:`make_backend`.
+Backends are chosen by ``OrchardConfig.physics`` through
+:func:`alliance_marl.envs.backends.factory.make_backend`; this module imports no
+backend, so the backends can import it.
 """
 
 from __future__ import annotations
@@ -57,16 +59,3 @@ def ray_offsets(cfg) -> np.ndarray:
     uses this layout."""
     k = cfg.n_rays
     return np.zeros(1) if k == 1 else np.linspace(-cfg.ray_fov / 2, cfg.ray_fov / 2, k)
-
-
-def make_backend(cfg, layout) -> Backend:
-    """Instantiate the backend named by ``cfg.physics``."""
-    if cfg.physics == "kinematic":
-        from alliance_marl.envs.backends.kinematic import KinematicBackend
-
-        return KinematicBackend(cfg, layout)
-    if cfg.physics == "bullet":
-        from alliance_marl.envs.backends.bullet import BulletBackend  # pragma: no cover
-
-        return BulletBackend(cfg, layout)  # pragma: no cover
-    raise ValueError(f"orchard.physics = {cfg.physics!r}: expected 'kinematic' or 'bullet'")

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from alliance_marl.envs.backends.base import make_backend
+from alliance_marl.envs.backends.factory import make_backend
 from alliance_marl.envs.config import OrchardConfig, per_robot
 from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core import radio as rd
