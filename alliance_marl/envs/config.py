@@ -792,12 +792,21 @@ def from_yaml(text_or_path: str, cls: type | None = None) -> Any:
     return from_dict(cls, data)
 
 
-def _config_types() -> dict[str, type]:
-    out: dict[str, type] = {"OrchardConfig": OrchardConfig}
-    try:
-        from alliance_marl.envs.timed_config import TimedTasksConfig
+CONFIG_TYPES: dict[str, type] = {"OrchardConfig": OrchardConfig}
+"""Config classes :func:`from_yaml` builds from a ``type:`` key, by class name. Other
+config modules add theirs with :func:`register_config_type` (``timed_config`` adds
+``TimedTasksConfig``; importing :mod:`alliance_marl.envs` imports it), so this module
+imports none of them."""
 
-        out["TimedTasksConfig"] = TimedTasksConfig
-    except ImportError:  # pragma: no cover - timed tasks not installed
-        pass
-    return out
+
+def register_config_type(cls: type) -> type:
+    """Let :func:`from_yaml` build ``cls`` (a config dataclass) from ``type:
+    <cls.__name__>``; returns ``cls``."""
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r}: expected a config dataclass")
+    CONFIG_TYPES[cls.__name__] = cls
+    return cls
+
+
+def _config_types() -> dict[str, type]:
+    return dict(CONFIG_TYPES)

@@ -35,6 +35,7 @@ from alliance_marl.envs.config import (
     ConfigError,
     FaultConfig,
     RadioConfig,
+    UnknownName,
     _check_choice,
     _check_int,
     _check_kernels,
@@ -43,7 +44,9 @@ from alliance_marl.envs.config import (
     _fail,
     _nested_tuple,
     check_memory,
+    did_you_mean,
     from_dict,
+    register_config_type,
 )
 from alliance_marl.envs.spaces import INVALID_ACTION_MODES
 
@@ -260,6 +263,9 @@ class TimedTasksConfig:
         return "task"
 
 
+register_config_type(TimedTasksConfig)
+
+
 def _coerce_sections(cfg: TimedTasksConfig) -> None:
     for name, typ in _SECTIONS.items():
         val = getattr(cfg, name)
@@ -297,8 +303,6 @@ def timed_preset(name: str) -> TimedTasksConfig:
     try:
         return TIMED_PRESETS[name]
     except KeyError:
-        from alliance_marl.envs.config import UnknownName, did_you_mean
-
         raise UnknownName(f"unknown timed_tasks preset {name!r}"
                           f"{did_you_mean(name, TIMED_PRESETS)}; available: "
                           f"{sorted(TIMED_PRESETS)}") from None
