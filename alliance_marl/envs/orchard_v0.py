@@ -78,6 +78,8 @@ Version history
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -101,7 +103,7 @@ from alliance_marl.envs.spaces import (
     time_array,
 )
 
-__all__ = ["OrchardEnv", "parallel_env", "env", "raw_env"]
+__all__ = ["OrchardEnv", "parallel_env", "vector_env", "env", "raw_env"]
 
 # the ``self`` columns written every step, in _observe's order
 _DYNAMIC_SELF = [L.S_V, L.S_W, L.S_LOAD, L.S_PHASE, L.S_STATUS, L.S_BUSY_LEFT, L.S_TARGET_KIND,
@@ -130,6 +132,8 @@ class OrchardEnv(ParallelEnv):
 
     metadata = {"name": "orchard_v0", "render_modes": ["human", "rgb_array"],
                 "render_fps": 10, "is_parallelizable": True}
+    ARRAY_KEYS = ("self", "proximity", "tasks", "bases", "inbox", "action_mask", "time")
+    """The observation fields in :meth:`_observe_arrays` order."""
 
     def __init__(self, config: OrchardConfig) -> None:
         self.config = config
@@ -174,6 +178,15 @@ class OrchardEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None, options: dict | None = None):
+        obs = self._pack(*self._reset_arrays(seed))
+        infos = {a: {} for a in self.agents}
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    def _reset_arrays(self, seed: int | None) -> tuple:
+        """Start an episode; returns the first observation arrays (see
+        :meth:`_observe_arrays`). Shared by :meth:`reset` and the vector env."""
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         else:  # a fresh, reproducible stream per unseeded reset
@@ -183,11 +196,7 @@ class OrchardEnv(ParallelEnv):
         self._feedback.reset()
         self.agents = list(self.possible_agents)
         self._truncated = False
-        obs = self._observe()
-        infos = {a: {} for a in self.agents}
-        if self.render_mode == "human":
-            self.render()
-        return obs, infos
+        return self._observe_arrays()
 
     # ------------------------------------------------------------------ step
     def step(self, actions: dict[str, Any]):
@@ -472,6 +481,18 @@ def parallel_env(preset: str = "default", config: OrchardConfig | None = None,
     """The orchard as a PettingZoo ``ParallelEnv``."""
     return OrchardEnv(make_config(preset, config, **overrides))
 
+
+
+def vector_env(num_envs: int = 1, preset: str = "default", config: OrchardConfig | None = None,
+               per_env: Sequence[Mapping[str, Any]] | None = None,
+               autoreset_mode: str = "next_step", **overrides: Any):
+    """``num_envs`` worlds stepped as a batch, with arrays that have a leading env
+    dimension (:class:`alliance_marl.envs.vector.MultiAgentVectorEnv`). ``overrides``
+    apply to every env, ``per_env[b]`` to env ``b`` on top of them."""
+    from alliance_marl.envs.vector import make_vector_env
+
+    return make_vector_env(sys.modules[__name__], num_envs, preset, config, per_env,
+                           autoreset_mode, overrides)
 
 def raw_env(preset: str = "default", config: OrchardConfig | None = None, **overrides: Any):
     """The orchard as an AEC env (``parallel_to_aec``)."""

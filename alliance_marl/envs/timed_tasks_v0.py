@@ -104,6 +104,8 @@ Version history
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -125,7 +127,7 @@ from alliance_marl.envs.spaces import (
 )
 from alliance_marl.envs.timed_config import TIMED_PRESETS, TimedTasksConfig, timed_preset
 
-__all__ = ["TimedTasksEnv", "parallel_env", "raw_env", "env", "make_config",
+__all__ = ["TimedTasksEnv", "parallel_env", "vector_env", "raw_env", "env", "make_config",
            "register_presets"]
 
 
@@ -140,6 +142,8 @@ class TimedTasksEnv(ParallelEnv):
 
     metadata = {"name": "timed_tasks_v0", "render_modes": ["rgb_array"], "render_fps": 10,
                 "is_parallelizable": True}
+    ARRAY_KEYS = ("self", "tasks", "inbox", "action_mask", "time")
+    """The observation fields in :meth:`_observe_arrays` order."""
 
     def __init__(self, config: TimedTasksConfig) -> None:
         self.config = config
@@ -185,6 +189,11 @@ class TimedTasksEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ reset / step
     def reset(self, seed: int | None = None, options: dict | None = None):
+        return self._pack(*self._reset_arrays(seed)), {a: {} for a in self.agents}
+
+    def _reset_arrays(self, seed: int | None) -> tuple:
+        """Start an episode; returns the first observation arrays (see
+        :meth:`_observe_arrays`). Shared by :meth:`reset` and the vector env."""
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         else:  # a fresh, reproducible stream per unseeded reset
@@ -193,7 +202,7 @@ class TimedTasksEnv(ParallelEnv):
         self._feedback.reset()
         self.agents = list(self.possible_agents)
         self._kv = self._sv = self._tv = self._k0v = -1
-        return self._observe(), {a: {} for a in self.agents}
+        return self._observe_arrays()
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -507,6 +516,18 @@ def parallel_env(preset: str = "thesis-1", config: TimedTasksConfig | None = Non
     """The timed-task scenario as a PettingZoo ``ParallelEnv``."""
     return TimedTasksEnv(make_config(preset, config, **overrides))
 
+
+
+def vector_env(num_envs: int = 1, preset: str = "thesis-1", config: TimedTasksConfig | None = None,
+               per_env: Sequence[Mapping[str, Any]] | None = None,
+               autoreset_mode: str = "next_step", **overrides: Any):
+    """``num_envs`` worlds stepped as a batch, with arrays that have a leading env
+    dimension (:class:`alliance_marl.envs.vector.MultiAgentVectorEnv`). ``overrides``
+    apply to every env, ``per_env[b]`` to env ``b`` on top of them."""
+    from alliance_marl.envs.vector import make_vector_env
+
+    return make_vector_env(sys.modules[__name__], num_envs, preset, config, per_env,
+                           autoreset_mode, overrides)
 
 def raw_env(preset: str = "thesis-1", config: TimedTasksConfig | None = None,
             **overrides: Any):

@@ -1,0 +1,216 @@
+"""The vector envs: env b of a batch is the single env run alone; Gymnasium's autoreset
+modes and seeding; per-env configs; input errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from alliance_marl.envs import orchard_v0, timed_tasks_v0
+
+SHORT = {"orchard_v0": ("small", {"max_time": 40.0}),
+         "timed_tasks_v0": ("thesis-1", {"n_robots": 3, "n_tasks": 4})}
+MODS = {"orchard_v0": orchard_v0, "timed_tasks_v0": timed_tasks_v0}
+
+
+def _single_run(mod, preset, overrides, seed, actions_fn, steps):
+    """The single env stepped with ``actions_fn(t, obs_rows)``; resets (unseeded)
+    when an episode ends, like the vector env's next-step autoreset."""
+    env = mod.parallel_env(preset, **overrides)
+    obs, _ = env.reset(seed=seed)
+    out = []
+    pending_reset = False
+    for t in range(steps):
+        if pending_reset:
+            obs, _ = env.reset()
+            out.append(("reset", obs, None))
+            pending_reset = False
+            continue
+        acts = actions_fn(t, obs)
+        obs, rew, term, trunc, _ = env.step(acts)
+        done = any(term.values()) or any(trunc.values())
+        out.append(("step", obs, (rew, done, env.metrics() if done else None)))
+        pending_reset = done
+    return out
+
+
+def _metrics_of(infos: dict, b: int) -> dict | None:
+    """Env ``b``'s metrics from Gymnasium's info layout (a dict of arrays), or None."""
+    if not infos.get("_metrics", np.zeros(b + 1, bool))[b]:
+        return None
+    return {k: v[b] for k, v in infos["metrics"].items() if not k.startswith("_")}
+
+
+def _same_metrics(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(
+        (x != x and y != y) or x == y for x, y in ((a[k], b[k]) for k in a))
+
+
+def _rows(obs_b: dict, b: int, agents: list[str]) -> dict:
+    return {a: {k: v[b, i] if k != "time" else v[b] for k, v in obs_b.items()}
+            for i, a in enumerate(agents)}
+
+
+@pytest.mark.parametrize("name", sorted(MODS))
+def test_env_b_of_a_batch_is_the_single_env_run_alone(name):
+    mod = MODS[name]
+    preset, ov = SHORT[name]
+    B, steps, seed = 3, 900, 7
+    venv = mod.vector_env(B, preset, **ov)
+    obs, _ = venv.reset(seed=seed)
+    agents = venv.possible_agents
+    rng = np.random.default_rng(0)
+    actions = []  # the batch's actions, replayed per env below
+    got = [[] for _ in range(B)]
+    ends = 0
+    for _ in range(steps):
+        a = venv.sample_masked(obs, rng)
+        a[0, 0] = 1 if a[0, 0] == 0 else a[0, 0]  # some actions outside the mask
+        actions.append(a)
+        obs, rew, term, trunc, infos = venv.step(a)
+        ends += int((term | trunc).sum())
+        for b in range(B):
+            got[b].append((obs, b, rew[b].copy(), bool(term[b] or trunc[b]),
+                           _metrics_of(infos, b), venv.episode_start[b]))
+        obs = {k: v.copy() for k, v in obs.items()}
+    assert ends >= B, "the test must cross episode boundaries"
+    for b in range(B):
+        ref = _single_run(mod, preset, ov, seed + b,
+                          lambda t, o, b=b: {a: int(actions[t][b, i])
+                                             for i, a in enumerate(agents)}, steps)
+        for t, (kind, o_ref, extra) in enumerate(ref):
+            o_b, bb, rew, done, metrics, start = got[b][t]
+            rows = _rows(o_b, bb, agents)
+            for a in agents:
+                for k in o_ref[a]:
+                    assert np.array_equal(rows[a][k], o_ref[a][k]), (b, t, a, k)
+            assert start == (kind == "reset")
+            if kind == "step":
+                r_ref, d_ref, m_ref = extra
+                assert rew.tolist() == [r_ref[a] for a in agents] and done == d_ref
+                if d_ref:
+                    assert _same_metrics(metrics, m_ref), (b, t)
+
+
+def test_batch_of_one_is_the_single_env():
+    venv = orchard_v0.vector_env(1, "small")
+    env = orchard_v0.parallel_env("small")
+    obs, _ = venv.reset(seed=3)
+    o1, _ = env.reset(seed=3)
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        a = venv.sample_masked(obs, rng)
+        obs, rew, *_ = venv.step(a)
+        o1, r1, *_ = env.step({ag: int(a[0, i]) for i, ag in enumerate(env.possible_agents)})
+        assert np.array_equal(obs["tasks"][0, 1], o1["robot_1"]["tasks"])
+        assert np.array_equal(obs["self"][0, 0], o1["robot_0"]["self"])
+        assert rew[0].tolist() == list(r1.values())
+    assert venv.metrics()[0] == env.metrics()
+
+
+def test_same_step_autoreset_reports_final_obs_and_metrics():
+    venv = orchard_v0.vector_env(2, "small", autoreset_mode="same_step", per_env=[
+        {"max_time": 5.0}, {"max_time": 8.0}])
+    assert venv.metadata["autoreset_mode"].value == "SameStep"
+    obs, _ = venv.reset(seed=0)
+    zero = np.zeros((2, venv.n_agents), dtype=np.int64)
+    for t in range(49):
+        obs, _, term, trunc, infos = venv.step(zero)
+        assert not trunc.any()
+    obs, _, term, trunc, infos = venv.step(zero)  # t = 5 s: env 0 truncates
+    assert trunc.tolist() == [True, False]
+    assert infos["_final_obs"].tolist() == [True, False]
+    assert infos["final_obs"][0]["time"][0] == pytest.approx(5.0)
+    assert obs["time"][0, 0] == 0.0 and obs["time"][1, 0] == pytest.approx(5.0)  # reset
+    assert infos["final_info"]["metrics"]["sim_time"][0] == pytest.approx(5.0)
+    assert _metrics_of(infos, 0)["sim_time"] == pytest.approx(5.0)
+    assert _metrics_of(infos, 1) is None
+    assert venv.episode_start.tolist() == [True, False]
+
+
+def test_next_step_autoreset_ignores_the_action_and_gives_reward_zero():
+    venv = orchard_v0.vector_env(1, "small", max_time=3.0)
+    obs, _ = venv.reset(seed=0)
+    zero = np.zeros((1, venv.n_agents), dtype=np.int64)
+    for _ in range(30):
+        obs, rew, term, trunc, infos = venv.step(zero)
+    assert trunc[0] and infos["_metrics"][0] and obs["time"][0, 0] == pytest.approx(3.0)
+    obs, rew, term, trunc, infos = venv.step(np.full_like(zero, 7))  # ignored
+    assert obs["time"][0, 0] == 0.0 and not rew.any() and not (term | trunc).any()
+    assert venv.episode_start[0] and not infos["invalid_action"].any()
+
+
+def test_disabled_autoreset_needs_a_masked_reset():
+    venv = orchard_v0.vector_env(2, "small", autoreset_mode="disabled",
+                                 per_env=[{"max_time": 2.0}, {}])
+    obs, _ = venv.reset(seed=0)
+    zero = np.zeros((2, venv.n_agents), dtype=np.int64)
+    for _ in range(20):
+        obs, *_ = venv.step(zero)
+    with pytest.raises(RuntimeError, match="env 0 ended"):
+        venv.step(zero)
+    t1 = obs["time"][1, 0]
+    obs, _ = venv.reset(options={"reset_mask": np.array([True, False])})
+    assert obs["time"][0, 0] == 0.0 and obs["time"][1, 0] == t1
+    venv.step(zero)
+
+
+def test_seeding_int_list_and_determinism():
+    a = orchard_v0.vector_env(3, "small")
+    b = orchard_v0.vector_env(3, "small")
+    oa, _ = a.reset(seed=5)
+    ob, _ = b.reset(seed=[5, 6, 7])
+    zero = np.zeros((3, 2), dtype=np.int64)
+    for _ in range(700):  # pickers publish at random times
+        oa, ra, *_ = a.step(zero)
+        ob, rb, *_ = b.step(zero)
+        assert all(np.array_equal(oa[k], ob[k]) for k in oa) and np.array_equal(ra, rb)
+    assert not np.array_equal(oa["tasks"][0], oa["tasks"][1])  # seeds 5 and 6 differ
+    with pytest.raises(ValueError, match="expected None, an int, or 3 ints"):
+        a.reset(seed=[1, 2])
+
+
+def test_per_env_configs_must_keep_the_shapes():
+    venv = orchard_v0.vector_env(2, "small", per_env=[{"loss_prob": 0.0},
+                                                      {"loss_prob": 0.5}])
+    assert [e.config.radio.loss_prob for e in venv.envs] == [0.0, 0.5]
+    with pytest.raises(ValueError, match="env 1: n_robots=3"):
+        orchard_v0.vector_env(2, "small", per_env=[{}, {"n_robots": 3}])
+    with pytest.raises(ValueError, match="env 1: observation field '(tasks|action_mask)'"):
+        orchard_v0.vector_env(2, "small", per_env=[{}, {"n_task_slots": 3}])
+    with pytest.raises(Exception, match=r"per_env\[1\]"):
+        orchard_v0.vector_env(2, "small", per_env=[{}, {"loss_prob": 2.0}])
+    with pytest.raises(ValueError, match="num_envs"):
+        orchard_v0.vector_env(0, "small")
+
+
+def test_bad_actions_name_the_env_and_robot():
+    venv = orchard_v0.vector_env(2, "small")
+    obs, _ = venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(3,\): expected \(2, 2\)"):
+        venv.step(np.zeros(3, dtype=int))
+    bad = np.zeros((2, 2), dtype=int)
+    bad[1, 0] = 99
+    with pytest.raises(ValueError, match=r"actions\[1, 0\] \(env 1, robot_0\) = 99"):
+        venv.step(bad)
+    with pytest.raises(ValueError, match="dtype"):
+        venv.step(np.full((2, 2), 0.5))
+    v = orchard_v0.vector_env(1, "small", action_mode="velocity")
+    v.reset(seed=0)
+    with pytest.raises(ValueError, match=r"twist'\]\[0, 1\]"):
+        v.step({"target": np.zeros((1, 2), int),
+                "twist": np.array([[[0.0, 0.0], [2.0, 0.0]]])})
+    obs, rew, *_ = v.step({"target": np.zeros((1, 2), int), "twist": np.zeros((1, 2, 2))})
+    assert rew.shape == (1, 2)
+    with pytest.raises(RuntimeError, match="before reset"):
+        orchard_v0.vector_env(1, "small").step(np.zeros((1, 2), int))
+
+
+def test_spaces_describe_the_arrays():
+    venv = timed_tasks_v0.vector_env(4, "thesis-1", n_robots=3)
+    obs, _ = venv.reset(seed=0)
+    assert venv.observation_space.contains(obs)
+    assert venv.single_action_space.shape == (3,)
+    a = venv.sample_masked(obs, np.random.default_rng(0))
+    assert venv.action_space.contains(a)
+    assert (np.take_along_axis(obs["action_mask"], a[..., None], -1) == 1).all()
