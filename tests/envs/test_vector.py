@@ -114,7 +114,7 @@ def test_same_step_autoreset_reports_final_obs_and_metrics():
     assert venv.metadata["autoreset_mode"].value == "SameStep"
     obs, _ = venv.reset(seed=0)
     zero = np.zeros((2, venv.n_agents), dtype=np.int64)
-    for t in range(49):
+    for _ in range(49):
         obs, _, term, trunc, infos = venv.step(zero)
         assert not trunc.any()
     obs, _, term, trunc, infos = venv.step(zero)  # t = 5 s: env 0 truncates
