@@ -32,7 +32,8 @@ Autoreset (Gymnasium's ``autoreset_mode``)
     ``"disabled"``: stepping an ended env raises; reset it with
     ``reset(options={"reset_mask": mask})``. After every step ``episode_start[b]``
     says whether the observation of env ``b`` is the first of an episode (what a
-    policy with per-episode state, such as ALLIANCE, needs to know).
+    policy with per-episode state, such as ALLIANCE, needs to know), and
+    ``awaiting_reset[b]`` whether its next action will be ignored by an autoreset.
 
 Infos
     Gymnasium's layout: ``infos[key]`` is an array over envs with a boolean mask
@@ -156,6 +157,12 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         self._started = False
         self.episode_start = np.zeros(self.num_envs, dtype=bool)
         """``episode_start[b]``: the last observation of env ``b`` is an episode's first."""
+
+    @property
+    def awaiting_reset(self) -> np.ndarray:
+        """``(B,)`` bool: env ``b`` ended and its next step resets it (``next_step``
+        mode), ignoring its action."""
+        return self._ended.copy()
 
     # ------------------------------------------------------------------ helpers
     def _empty(self) -> dict[str, np.ndarray]:
