@@ -162,6 +162,59 @@ def _kernels_in_use(choice: str = "auto") -> str:
     return "numba" if kernels.numba_usable() else "numpy (numba not installed or unusable)"
 
 
+def time_vector(venv, env_steps: int, seed: int = 0, policy=None) -> float:
+    """Env-steps/s of a vector env (``B`` env-steps per ``step`` call): random masked
+    actions, or ``policy`` (a :class:`~alliance_marl.policies.batched.BatchedTeamPolicy`)."""
+    rng = np.random.default_rng(seed)
+    if policy is not None:
+        policy.reset(seed=seed)
+    obs, _ = venv.reset(seed=seed)
+    calls = max(1, env_steps // venv.num_envs)
+
+    def act(o):
+        if policy is None:
+            return venv.sample_masked(o, rng)
+        return policy.act(o, venv.episode_start, venv.awaiting_reset)
+
+    for _ in range(min(20, calls)):  # warm-up
+        obs, *_ = venv.step(act(obs))
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        obs, *_ = venv.step(act(obs))
+    return calls * venv.num_envs / (time.perf_counter() - t0)
+
+
+def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int,
+                 seed: int, repeat: int, alliance: bool, policies: tuple[str, ...]) -> None:
+    """The vector env beside the single env, in the same run: random masked actions,
+    or (``alliance``) the batched policies beside the single-env policies."""
+    from alliance_marl.envs import orchard_v0
+    from alliance_marl.policies.batched import BatchedTeamPolicy
+
+    what = ", ".join(policies) if alliance else "random masked actions"
+    print(f"orchard_v0 preset={preset} vector_env, {what}, {steps} env-steps per row, "
+          f"best of {repeat}; single = one parallel_env in the same run "
+          f"({'policy and env' if alliance else 'env.step alone'})")
+    print(f"{'robots':>6} {'policy':>14} {'B':>6} {'vector env-steps/s':>19} "
+          f"{'single env-steps/s':>19} {'ratio':>6}")
+    for n in robots:
+        for name in (policies if alliance else ("random",)):
+            env = orchard_v0.parallel_env(preset, n_robots=n)
+            if alliance:  # real-time factor / dt = env-steps/s
+                single = max(time_alliance(env, steps, seed, policy=name)[0]
+                             for _ in range(repeat)) / env.unwrapped.config.dt
+            else:
+                single = max(time_env(env, steps, seed)[2] for _ in range(repeat))
+            env.close()
+            for b in num_envs:
+                venv = orchard_v0.vector_env(b, preset, n_robots=n)
+                pol = BatchedTeamPolicy.from_vector_env(name, venv) if alliance else None
+                vec = max(time_vector(venv, steps, seed, pol) for _ in range(repeat))
+                venv.close()
+                print(f"{n:>6} {name:>14} {b:>6} {vec:>19,.0f} {single:>19,.0f} "
+                      f"{vec / single:>6.2f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     from alliance_marl.envs import orchard_v0
 
@@ -183,9 +236,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policies", nargs="+", default=["alliance"],
                    help="with --alliance: the registered ALLIANCE variants to time, one row "
                         "each in the same run (e.g. alliance alliance-eta es-params)")
+    p.add_argument("--vector", action="store_true",
+                   help="instead: vector_env env-steps/s at each --num-envs beside the "
+                        "single env (with --alliance: batched policies beside single ones)")
+    p.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 256],
+                   help="with --vector: batch sizes B")
     args = p.parse_args(argv)
     if args.repeat < 1:
         p.error(f"--repeat {args.repeat}: expected >= 1")
+    if any(b < 1 for b in args.num_envs):
+        p.error(f"--num-envs {args.num_envs}: expected counts >= 1")
+    if args.vector:
+        vector_table(args.robots, args.num_envs, args.preset, args.steps, args.seed,
+                     args.repeat, args.alliance, tuple(args.policies))
+        return 0
     if args.alliance:
         alliance_table(args.robots, args.steps, args.seed, args.repeat, args.kernels,
                        tuple(args.policies))
