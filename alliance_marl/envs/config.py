@@ -205,7 +205,7 @@ def _check_per_robot(section: str, name: str, value: Any, n: int, **kw: Any) -> 
 
 @dataclass(frozen=True)
 class RadioConfig:
-    """The broadcast channel shared by robots and pickers (SPEC §1.2)."""
+    """The broadcast channel shared by robots and pickers (:ref:`model §1.2 <model-1-2>`)."""
 
     loss_model: str = "bernoulli"
     """``"bernoulli"`` (independent loss with ``loss_prob``) or ``"gilbert_elliott"``."""
@@ -257,7 +257,7 @@ FAULT_KINDS = ("fail", "radio", "stall", "slow", "join")
 
 @dataclass(frozen=True)
 class FaultEvent:
-    """One scheduled fault or team change (SPEC §1.3).
+    """One scheduled fault or team change (:ref:`model §1.3 <model-1-3>`).
 
     Exactly one trigger: ``at`` (sim time [s]) or ``after_tasks`` (fires once that many
     tasks have been completed). ``kind``:
@@ -366,7 +366,7 @@ PER_ROBOT_FIELDS = ("v_max", "w_max", "capacity", "threshold", "load_time", "unl
 
 @dataclass(frozen=True)
 class OrchardConfig:
-    """Configuration of ``orchard_v0`` (SPEC §1). Units in brackets."""
+    """Configuration of ``orchard_v0`` (:ref:`model §1 <model-1>`). Units in brackets."""
 
     # ---- layout
     n_rows: int = 5
@@ -435,7 +435,7 @@ class OrchardConfig:
     broadcast_period: float | tuple[float, ...] | None = None
     """Broadcast period ρ [s], per robot. ``None``: each robot draws its period from
     ``U(broadcast_period_min, broadcast_period_max)`` at reset (seeded), which breaks
-    the symmetry between identical robots (SPEC §2)."""
+    the symmetry between identical robots (:ref:`model §2.5 <model-2-5>`)."""
     broadcast_period_min: float = 0.2
     """Lower bound of the drawn broadcast period [s]."""
     broadcast_period_max: float = 0.4

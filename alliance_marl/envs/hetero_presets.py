@@ -1,10 +1,10 @@
 """Heterogeneous orchard presets: teams in which learning the parameters (L-ALLIANCE,
-SPEC §3) should matter. Values are :class:`OrchardConfig` instances, like
+:ref:`model §3 <model-3>`) should matter. Values are :class:`OrchardConfig` instances, like
 :data:`alliance_marl.envs.presets.ORCHARD_PRESETS` (this module does not import it,
 so ``presets.py`` may merge these with ``ORCHARD_PRESETS.update(HETERO_PRESETS)``).
 
 The first three use the ``default`` field (5 rows x 10 trees, one base), 3 robots
-and 9 pickers (robot:picker 1:3, SPEC §1) filling 2 baskets each (180 s ± 42 s).
+and 9 pickers (robot:picker 1:3, :ref:`model §1 <model-1>`) filling 2 baskets each (180 s ± 42 s).
 All of them widen the base (``base_radius`` 3 m) and start the robots spread along
 the left headland instead of side by side at the base: with the built-in task-mode
 navigator, robots that touch (side by side at the start, or parked at the base

@@ -7,7 +7,7 @@ small      3 rows x 6 trees, 2 robots, 3 pickers x 2 baskets, 60 s fills. Tests,
 default    5 rows x 10 trees, 3 robots, 6 pickers x 3 baskets, 180 s ± 42 s fills.
 large      10 rows x 20 trees, 10 robots, 30 pickers x 2 baskets, 2 bases.
 thesis     the thesis's field trial: 3 robots, 9 pickers (1:3), 7 min ± 0.7 min tray
-           fills (SPEC §1), 2 trays each, ρ drawn from 0.2–0.4 s.
+           fills (:ref:`model §1 <model-1>`), 2 trays each, ρ drawn from 0.2–0.4 s.
 hetero-*   heterogeneous teams where learning the parameters should matter (see
            :mod:`alliance_marl.envs.hetero_presets`).
 ========== ============================================================================

@@ -7,7 +7,8 @@ generic helpers of that module work on this config too: ``with_overrides(cfg,
 loss_prob=0.3)``, ``to_dict``, ``from_dict``, ``to_yaml`` / ``from_yaml`` (the type
 name ``TimedTasksConfig`` is registered there).
 
-Presets (SPEC §5; each is a plain :class:`TimedTasksConfig`, override anything):
+Presets (:ref:`model §5.2 <model-5-2>`; each is a plain :class:`TimedTasksConfig`,
+override anything):
 
 ================ ==============================================================
 name             what it is
@@ -19,7 +20,8 @@ thesis-2         experiment 2: 3 robots, 100 tasks in groups of 9 with 80 s
 thesis-3-base    experiment 3 baseline: 3 robots, 20 tasks as in thesis-1.
 thesis-3-fail    as thesis-3-base; robot 2 fails silently after 10 completed tasks.
 thesis-3-join    as thesis-3-base; robot 2 joins after 10 completed tasks (it learns
-                 the outstanding tasks from the task board's beacons, SPEC §8.2).
+                 the outstanding tasks from the task board's beacons,
+                 :ref:`model §8.2 <model-8-2>`).
 ================ ==============================================================
 
 Every preset uses ``work_model="plain"``; pass ``work_model="thesis"`` for the
@@ -81,7 +83,7 @@ _SECTIONS: dict[str, type] = {"radio": RadioConfig, "faults": FaultConfig,
 
 @dataclass(frozen=True)
 class TimedTasksConfig:
-    """Configuration of ``timed_tasks_v0`` (SPEC §5). Units in brackets."""
+    """Configuration of ``timed_tasks_v0`` (:ref:`model §5 <model-5>`). Units in brackets."""
 
     # ---- team and tasks
     n_robots: int = 3
@@ -109,7 +111,7 @@ class TimedTasksConfig:
     ``TIEMPO_TERMINAR_TAREA_DEFAULT_1`` = 5 s)."""
     work_model: str = "plain"
     """``"plain"``: work accumulates every step the task is the active robot's target.
-    ``"thesis"``: the DefaultBehavior1/2 iteration windows of SPEC §5 (see
+    ``"thesis"``: the DefaultBehavior1/2 iteration windows of :ref:`model §5.1 <model-5-1>` (see
     :mod:`alliance_marl.envs.core.timed`)."""
     thesis_period: int = 50
     """Thesis model: iteration cycle length [env steps] (``iter % 50``)."""
@@ -141,7 +143,7 @@ class TimedTasksConfig:
     broadcast_period: float | tuple[float, ...] | None = None
     """Broadcast period ρ [s], per robot. ``None``: each robot draws its period from
     ``U(broadcast_period_min, broadcast_period_max)`` at reset (seeded), which breaks
-    the symmetry between identical robots (SPEC §2)."""
+    the symmetry between identical robots (:ref:`model §2.5 <model-2-5>`)."""
     broadcast_period_min: float = 0.2
     """Lower bound of the drawn broadcast period [s]."""
     broadcast_period_max: float = 0.4

@@ -1,4 +1,4 @@
-"""Timed tasks: the thesis's experiment scenario (SPEC §5) — work, no navigation.
+"""Timed tasks: the thesis's experiment scenario (:ref:`model §5 <model-5>`) — work, no navigation.
 
 A task board publishes tasks on a schedule; each task needs ``work_time`` seconds
 (thesis: 5 s) of active work by one robot. PettingZoo ``ParallelEnv`` over the numpy

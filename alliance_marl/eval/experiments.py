@@ -1,4 +1,4 @@
-"""Experiments defined as data (SPEC §5 and the orchard studies).
+"""Experiments defined as data (:ref:`model §5 <model-5>` and the orchard studies).
 
 An :class:`Experiment` is an env, a preset, policies, named conditions (config
 overrides) and a grid of swept config variables; each (condition, grid point,
@@ -106,7 +106,8 @@ def policy_label(entry: str) -> tuple[str, str]:
 
 WORK_MODELS = ("plain", "thesis")
 
-# Published results of the thesis (SPEC §5): (T_mission, μ(T_task), σ(T_task)) [s]
+# Published results of the thesis, model page §5 (docs/model.md):
+# (T_mission, μ(T_task), σ(T_task)) [s]
 THESIS: dict[str, dict[Any, tuple[float, float, float]]] = {
     "thesis-1": {
         1: (200.067, 111.504, 53.456), 2: (147.662, 78.989, 36.228),

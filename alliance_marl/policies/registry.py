@@ -57,7 +57,8 @@ def list_policies() -> list[str]:
 ALLIANCE_PRESET = {"rate_jitter": 0.3}
 """Defaults of the registered ``alliance`` policy on top of :class:`AlliancePolicy`'s:
 each robot's δ rates get a per-robot factor drawn from its seed (±30 %), which breaks
-the symmetry between identical robots that claim a task on the same step (SPEC §2).
+the symmetry between identical robots that claim a task on the same step
+(:ref:`model §2.5 <model-2-5>`).
 Pass ``rate_jitter=0.0`` for unjittered rates."""
 
 

@@ -1,4 +1,4 @@
-"""Learning for ALLIANCE (SPEC §7): RL parameter policies, end-to-end MARL, static
+"""Learning for ALLIANCE (:ref:`model §7 <model-7>`): RL parameter policies, end-to-end MARL, static
 tuning.
 
 =============================  ===========================================================

@@ -38,7 +38,7 @@ MAX_FACTOR = 1000.0
 """Largest multiplier range a parameter policy may use (its actions span
 ``[1 / max_factor, max_factor]``)."""
 DEFAULT_NAMES = ("phi", "delta_slow", "delta_fast", "psi")
-"""Controlled by default (SPEC §7): φ, δ_slow, δ_fast, ψ."""
+"""Controlled by default (:ref:`model §7 <model-7>`): φ, δ_slow, δ_fast, ψ."""
 
 
 class ParamSpec:

@@ -3,7 +3,8 @@ every copy is one vector slot, so one SB3 policy acts for all agents (parameter
 sharing).
 
 Why not SuperSuit: its PettingZoo → SB3 path (3.11) mishandles truncation, seeding
-and ``has_attr`` (CONVENTIONS.md). This adapter:
+and ``has_attr``, and upstream is retiring it; a small adapter owned and tested here
+is the safer path. This adapter:
 
 - **Slot order**: copy-major, then ``possible_agents`` order: slot
   ``c * n_agents + i`` is agent ``possible_agents[i]`` of copy ``c``

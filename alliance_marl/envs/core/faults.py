@@ -1,4 +1,4 @@
-"""Faults and team changes (SPEC §1.3), shared by every env. Numpy only.
+"""Faults and team changes (:ref:`model §1.3 <model-1-3>`), shared by every env. Numpy only.
 
 :class:`Faults` owns each robot's status (not deployed / active / failed / stalled),
 radio health and speed factor. Each env step it fires the scheduled events whose

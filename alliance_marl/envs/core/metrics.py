@@ -1,4 +1,4 @@
-"""Episode metrics (SPEC §4), computed from the simulation state, never from logs.
+"""Episode metrics (:ref:`model §4 <model-4>`), computed from the simulation state, never from logs.
 
 Keys of :func:`episode_metrics` (all floats or ints):
 

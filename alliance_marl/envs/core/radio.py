@@ -1,4 +1,4 @@
-"""Broadcast radio channel (SPEC §1.2). Numpy only.
+"""Broadcast radio channel (:ref:`model §1.2 <model-1-2>`). Numpy only.
 
 Every broadcast goes to every robot (including the sender, which hears its own
 messages). Each (message, receiver) delivery is independently subject to:

@@ -1,4 +1,5 @@
-"""Collection tasks and the pickers that publish them (SPEC §1, §1.1). Numpy only.
+"""Collection tasks and the pickers that publish them (:ref:`model §1 <model-1>`,
+:ref:`§1.1 <model-1-1>`). Numpy only.
 
 A :class:`TaskTable` holds every task of the episode as struct-of-arrays, allocated
 up front (the number of tasks is known from the config). Task states:
@@ -75,7 +76,7 @@ class TaskTable:
 
 
 class Pickers:
-    """Pickers standing beside trees, filling baskets (SPEC §1).
+    """Pickers standing beside trees, filling baskets (:ref:`model §1 <model-1>`).
 
     Each picker fills ``baskets_per_picker`` baskets. Fill times are gamma (or
     truncated normal) with the configured mean and std. A full basket becomes a

@@ -1,4 +1,5 @@
-"""The timed-task world (SPEC §5): tasks that need ``work_time`` of work, no navigation.
+"""The timed-task world (:ref:`model §5 <model-5>`): tasks that need ``work_time`` of
+work, no navigation.
 
 No gymnasium or pettingzoo here. State is struct-of-arrays over robots ``(R,)`` and
 (robot, task) pairs ``(R, N)``. The step has no loop over tasks: it reacts to events
@@ -36,7 +37,7 @@ Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
 
 ``plain``
     One unit per step in which ``j`` is robot ``r``'s target and ``r`` is active.
-``thesis`` (SPEC §5)
+``thesis`` (:ref:`model §5.1 <model-5-1>`)
     ``k0[r, j]`` = the env step at which ``r`` first targeted ``j``. From then on, on
     every step ``k`` the iteration index is ``c = k - k0 + thesis_first_iteration``
     (default 0 on the first activation), whatever ``r`` does (idle, another task,

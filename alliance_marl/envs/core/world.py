@@ -1,4 +1,4 @@
-"""The orchard world: one step function over struct-of-arrays state (SPEC §1).
+"""The orchard world: one step function over struct-of-arrays state (:ref:`model §1 <model-1>`).
 
 No gymnasium or pettingzoo here. :meth:`OrchardWorld.step` takes each robot's target
 (``kind``, ``id``) and, in velocity mode, a twist, and advances the world by ``dt``:
@@ -402,7 +402,8 @@ class OrchardWorld:
             self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
 
     def _phase_update(self, free: np.ndarray, before: list[int]) -> None:
-        """Derive the SPEC §1.1 state-machine phase of robots that were free this step
+        """Derive the state-machine phase (:ref:`model §1.1 <model-1-1>`) of robots that
+        were free this step
         and whose phase was not set by an arrival or a completion (it still equals
         ``before``)."""
         phase = self.phase

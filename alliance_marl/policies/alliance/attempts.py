@@ -1,4 +1,4 @@
-"""Monitored task attempts of one robot (input for L-ALLIANCE, SPEC §3).
+"""Monitored task attempts of one robot (input for L-ALLIANCE, :ref:`model §3 <model-3>`).
 
 A :class:`TaskAttempt` is one contiguous period during which a robot worked on a
 task (its behaviour set for the task was active). The log of robot ``i`` holds

@@ -1,4 +1,5 @@
-"""Velocity-mode behaviours of a behaviour set: an Arbiter and Bug0 (SPEC §2, thesis §5.7).
+"""Velocity-mode behaviours of a behaviour set: an Arbiter and Bug0 (:ref:`model §2.4 <model-2-4>`,
+thesis §5.7).
 
 The active behaviour set drives the robot through an :class:`Arbiter` that holds
 mutually exclusive :class:`Behaviour` objects in priority order. Each step the

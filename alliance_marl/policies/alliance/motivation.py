@@ -3,7 +3,8 @@
 One :class:`Motivation` per robot holds the motivation of every behaviour set the
 robot currently has (one per known task, one per base) as one vector, aligned with
 :attr:`Motivation.keys`; there is no object per task. Each env step computes,
-literally as in SPEC §2 (all rates in motivation/s, times in s, ``dt`` the env step)::
+literally as in :ref:`model §2.1 <model-2-1>` (all rates in motivation/s, times in s, ``dt``
+the env step)::
 
     m_ij(t) = [m_ij(t-1) + impatience_ij(t) * dt] * sensory_feedback_ij(t)
               * activity_suppression_ij(t) * impatience_reset_ij(t) * acquiescence_ij(t)

@@ -1,4 +1,5 @@
-"""Options of the ALLIANCE controller: readings of SPEC §2's ambiguities (literal
+"""Options of the ALLIANCE controller: readings of the ambiguities of
+:ref:`model §2.3 <model-2-3>` (literal
 reading by default) and symmetry-breaking presets. Recorded with every result via
 :meth:`AllianceOptions.as_dict`."""
 
@@ -14,7 +15,8 @@ TIE_BREAKS = ("random", "lowest_id")
 
 @dataclass(frozen=True)
 class AllianceOptions:
-    """Readings of SPEC §2's ambiguities (literal reading by default) and presets."""
+    """Readings of the ambiguities of :ref:`model §2.3 <model-2-3>` (literal reading by default)
+    and presets."""
 
     reset_while_active: bool = True
     """Literal: a teammate's first message about j also resets an **active** a_ij.
@@ -42,7 +44,7 @@ class AllianceOptions:
     UNLOADING). In ``orchard_v0`` a free robot's mask is idle-only just after it
     finished (LOAD_DONE / UNLOAD_DONE) or when nothing fits, where holding the claim
     would be an invalid action; in the timed-task thesis model the feedback window
-    must reset the motivation (SPEC §5)."""
+    must reset the motivation (:ref:`model §5.1 <model-5-1>`)."""
 
     def __post_init__(self) -> None:
         for name in ("reset_while_active", "clamp_at_theta", "broadcast_while_idle",

@@ -1,4 +1,5 @@
-"""Parameter provider of one ALLIANCE robot (SPEC §2, names as in Parker 1998).
+"""Parameter provider of one ALLIANCE robot (:ref:`model §2.2 <model-2-2>`, names as in
+Parker 1998).
 
 Units: every time (``phi``, ``psi``, ``lam``, ``tau``, ``rho``) is in seconds;
 the impatience rates ``delta_slow`` and ``delta_fast`` are in motivation units per

@@ -147,7 +147,8 @@ class AlliancePolicy(TeamPolicy):
 
     def event_counts(self) -> dict[str, dict[str, int]]:
         """Per agent, the motivation events since :meth:`reset` (copies):
-        ``activations``; ``resets`` (impatience resets, SPEC §2, applied to a known set);
+        ``activations``; ``resets`` (impatience resets, :ref:`model §2.1 <model-2-1>`, applied to a
+        known set);
         deactivations by outcome: ``finished`` (its own FINISHED: a collection or an
         unload), ``acquiesced`` (ψ), ``gave_up`` (λ),
         ``reset`` (a teammate's first message while active, with

@@ -1,4 +1,4 @@
-"""Classical allocation baselines beside ALLIANCE (SPEC §6), one TeamPolicy each.
+"""Classical allocation baselines beside ALLIANCE (:ref:`model §6 <model-6>`), one TeamPolicy each.
 
 ============================ ============== ==============================================
 registered name (aliases)    information    rule

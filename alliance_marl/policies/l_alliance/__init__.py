@@ -1,5 +1,5 @@
-"""L-ALLIANCE (Parker 1997, 2000; SPEC §3): ALLIANCE whose φ, δ_slow, δ_fast and ψ
-follow from monitored task times.
+"""L-ALLIANCE (Parker 1997, 2000; :ref:`model §3 <model-3>`): ALLIANCE whose φ, δ_slow,
+δ_fast and ψ follow from monitored task times.
 
 Usage::
 
@@ -11,7 +11,8 @@ Usage::
 
 Modules: :mod:`.classes` (task classes: which monitor an attempt goes to),
 :mod:`.monitor` (task-time windows and how attempts count), :mod:`.settings`
-(options and the δ_fast formula), :mod:`.learner` (the SPEC §3 parameter updates,
+(options and the δ_fast formula), :mod:`.learner` (the parameter updates of
+:ref:`model §3.2 <model-3-2>`,
 categories, phases; one per robot), :mod:`.regression` (the distance-aware
 estimator: each robot's task time fitted per basket), :mod:`.persistence`
 (JSON save/load with validation), :mod:`.policy` (team policy, learning helper,

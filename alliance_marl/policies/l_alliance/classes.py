@@ -1,4 +1,5 @@
-"""Task classes for L-ALLIANCE monitors (SPEC §3: orchard tasks are instances).
+"""Task classes for L-ALLIANCE monitors (:ref:`model §3.1 <model-3-1>`: orchard tasks are
+instances).
 
 Parker's L-ALLIANCE monitors the time each robot takes on each *task type*. Orchard
 collection tasks are one-off instances, so a monitor is kept per **task class**,

@@ -1,4 +1,4 @@
-"""The L-ALLIANCE parameter learner of one robot (SPEC §3, Parker 1997/2000).
+"""The L-ALLIANCE parameter learner of one robot (:ref:`model §3.2 <model-3-2>`, Parker 1997/2000).
 
 A :class:`RobotLearner` is the parameter provider of one ALLIANCE controller: it
 installs callables for ``phi``, ``psi`` and ``delta_fast`` in the robot's

@@ -1,4 +1,4 @@
-"""Performance monitors of one L-ALLIANCE robot (SPEC §3).
+"""Performance monitors of one L-ALLIANCE robot (:ref:`model §3.1 <model-3-1>`).
 
 Robot ``i`` keeps, per (robot ``k``, task class ``c``) — ``k = i`` for itself, any
 teammate it hears — a window of the last ``mu`` trial times [s] and

@@ -52,7 +52,8 @@ _SETTING_NAMES = tuple(f.name for f in fields(LAllianceSettings))
 
 L_ALLIANCE_PRESET = {"rate_jitter": 0.3}
 """Defaults of the registered ``l-alliance`` policy, the same as the registered
-``alliance`` policy's (per-robot δ factor from the seed, SPEC §2 symmetry breaking)."""
+``alliance`` policy's (per-robot δ factor from the seed,
+:ref:`model §2.5 <model-2-5>`: symmetry breaking)."""
 
 
 class LAlliancePolicy(TeamPolicy):

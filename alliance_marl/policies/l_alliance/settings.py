@@ -1,8 +1,9 @@
-"""L-ALLIANCE options and the SPEC §3 activation-delay formula (no state here).
+"""L-ALLIANCE options and the activation-delay formula of :ref:`model §3.2 <model-3-2>` (no
+state here).
 
 :class:`LAllianceSettings` is recorded with every result and with saved
 statistics; :func:`fast_delay` / :func:`delta_fast_rate` are the δ_fast rule of
-SPEC §3, with the ``high == low`` guard.
+:ref:`model §3.2 <model-3-2>`, with the ``high == low`` guard.
 """
 
 from __future__ import annotations
@@ -110,7 +111,8 @@ class LAllianceSettings:
 # ---------------------------------------------------------------------- formulas
 def fast_delay(tt: float, low: float, high: float, min_delay: float, max_delay: float,
                category: int) -> float:
-    """Activation delay [s] of SPEC §3: ``min_delay + (tt - low) * scale`` (category
+    """Activation delay [s] of :ref:`model §3.2 <model-3-2>`:
+    ``min_delay + (tt - low) * scale`` (category
     2) or ``max_delay - (tt - low) * scale`` (category 1), ``scale = (max_delay -
     min_delay) / (high - low)``, and ``scale = 0`` when ``high == low`` (guard)."""
     if category not in (1, 2):
