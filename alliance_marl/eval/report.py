@@ -44,6 +44,7 @@ from alliance_marl.eval import plots, tables
 from alliance_marl.eval.experiments import Experiment, resolve
 from alliance_marl.eval.runner import make_env, make_team_policy
 from alliance_marl.eval.sweep import job_key, run_jobs
+from alliance_marl.util.files import atomic_write
 
 PLOT_METRICS = ("T_mission", "T_task_mean")
 JOURNAL = "episodes.jsonl"
@@ -101,16 +102,6 @@ class Journal:
         fh = getattr(self, "_fh", None)
         if fh is not None:
             fh.close()
-
-
-def atomic_write(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename."""
-    tmp = f"{path}.tmp.{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8", newline="") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _env_key(job: dict[str, Any]) -> tuple:

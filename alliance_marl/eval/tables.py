@@ -25,6 +25,7 @@ from typing import Any
 
 from alliance_marl.eval.experiments import thesis_reference
 from alliance_marl.eval.stats import mean_ci
+from alliance_marl.util.files import atomic_write
 
 METRIC_COLUMNS = ["F_ratio", "T_mission", "T_task_mean", "T_task_std", "T_task_p95"]
 COMPACT_COLUMNS = ["F_ratio", "T_mission", "T_task_mean", "T_task_p95"]
@@ -58,8 +59,6 @@ def swept_columns(rows: Sequence[dict[str, Any]]) -> list[str]:
 def write_csv(rows: Sequence[dict[str, Any]], path: str) -> None:
     """Rows to CSV (the union of their keys, first-seen order), atomically: a
     temporary file, then a rename."""
-    from alliance_marl.eval.report import atomic_write
-
     keys: list[str] = []
     for r in rows:
         keys.extend(k for k in r if k not in keys)

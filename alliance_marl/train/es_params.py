@@ -20,7 +20,7 @@ seeds (below 10 000, new ones each generation) and crosses them with the conditi
 episodes, so candidates are compared on paired seeds. A candidate's score is the mean
 ``T_task_mean`` over its episodes plus ``penalty`` per missing percent of ``F_ratio``.
 CMA-ES is rank-based, so the conditions' different scales do not need weighting.
-The episodes run through :func:`alliance_marl.eval.sweep.run_jobs`: a local process
+The episodes run through :func:`alliance_marl.util.jobs.run_jobs`: a local process
 pool (``workers``) or Ray (``backend="ray"``, ``address``), unchanged.
 
 The learning curve (:data:`CURVE_COLUMNS`) records, per generation, the episodes and
@@ -166,7 +166,8 @@ def train_es(*, generations: int = 20, popsize: int = 8, seeds_per_candidate: in
     """Run CMA-ES (see the module docstring); returns the artefact dict (also written
     to ``out``). ``curve``: the learning-curve CSV path (default ``out`` with
     ``-curve.csv``); a PNG beside it when matplotlib imports."""
-    from alliance_marl.eval.sweep import run_jobs
+    from alliance_marl.policies.rollout import run_job
+    from alliance_marl.util.jobs import run_jobs
 
     for name, v, lo in (("generations", generations, 1), ("popsize", popsize, 2),
                         ("seeds_per_candidate", seeds_per_candidate, 1),
@@ -190,8 +191,9 @@ def train_es(*, generations: int = 20, popsize: int = 8, seeds_per_candidate: in
         if not val_seed_list:
             return math.nan, math.nan
         fn = genes_to_function(START + SCALE * x)
-        rows = run_jobs(_jobs([fn], val_seed_list, env, preset, "es-val"), workers=workers,
-                        backend=backend, address=address, desc=f"validation {gen}")
+        rows = run_jobs(_jobs([fn], val_seed_list, env, preset, "es-val"), run_job,
+                        workers=workers, backend=backend, address=address,
+                        desc=f"validation {gen}")
         episodes += len(rows)
         env_steps += sum(int(r["steps"]) for r in rows)
         return (float(np.mean([r["T_task_mean"] for r in rows])),
@@ -207,8 +209,9 @@ def train_es(*, generations: int = 20, popsize: int = 8, seeds_per_candidate: in
         fns = [genes_to_function(START + SCALE * np.asarray(x)) for x in xs]
         s0 = train_seed0 + (gen - 1) * seeds_per_candidate
         seeds = list(range(s0, s0 + seeds_per_candidate))
-        rows = run_jobs(_jobs(fns, seeds, env, preset, "es-train"), workers=workers,
-                        backend=backend, address=address, desc=f"generation {gen}")
+        rows = run_jobs(_jobs(fns, seeds, env, preset, "es-train"), run_job,
+                        workers=workers, backend=backend, address=address,
+                        desc=f"generation {gen}")
         scores, steps, _ = _scores(rows, len(xs), seeds_per_candidate, penalty)
         episodes += len(rows)
         env_steps += steps

@@ -54,8 +54,9 @@ def evaluate_policies(policies: Sequence[str] | Mapping[str, Any], env: str,
 
     ``policies``: registry names (``rl-params:PATH`` allowed), or a mapping label →
     name or ``(name, kwargs)``."""
-    from alliance_marl.eval.runner import make_env, run_episode
-    from alliance_marl.eval.stats import mean_ci
+    from alliance_marl.envs.factory import make_env
+    from alliance_marl.policies.rollout import run_episode
+    from alliance_marl.util.stats import mean_ci
 
     seeds = held_out_seeds(list(seeds))
     if not isinstance(policies, Mapping):

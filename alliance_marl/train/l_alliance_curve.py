@@ -37,8 +37,9 @@ def l_alliance_curve(preset: str = "hetero-speed-capacity",
                      **kw: Any) -> list[dict[str, Any]]:
     """The curve rows (see the module docstring); ``kw``: L-ALLIANCE options (e.g.
     ``estimator="regression"``). Written to ``out`` (CSV and PNG) if given."""
-    from alliance_marl.eval.runner import make_env, run_episode
+    from alliance_marl.envs.factory import make_env
     from alliance_marl.policies.l_alliance.policy import L_ALLIANCE_PRESET, LAlliancePolicy
+    from alliance_marl.policies.rollout import run_episode
 
     ms = sorted({int(m) for m in missions})
     if not ms or ms[0] < 0:

@@ -220,7 +220,7 @@ class MarlEnv(ParallelEnv):
     def __init__(self, env_id: str = "orchard_v0", preset: str | None = None,
                  overrides: Mapping[str, Any] | None = None, action_repeat: int = 5,
                  commit: bool = True) -> None:
-        from alliance_marl.eval.runner import DEFAULT_PRESETS, make_env
+        from alliance_marl.envs.factory import DEFAULT_PRESETS, make_env
         from alliance_marl.policies.alliance.policy import robot_index
 
         ov = dict(overrides or {})

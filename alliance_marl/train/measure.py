@@ -3,7 +3,7 @@
 ``python -m alliance_marl.train.measure --seeds 10 --out DIR [--policies ...]
 [--conditions none loss30 fail1] [--workers 2] [--backend local|ray]`` runs every
 (condition, policy, held-out seed) episode on the default orchard through
-:func:`alliance_marl.eval.sweep.run_jobs`, writes ``DIR/results.csv`` (one row per
+:func:`alliance_marl.util.jobs.run_jobs`, writes ``DIR/results.csv`` (one row per
 episode, as ``alliance-marl experiment``) and ``DIR/summary.json``, and prints, per
 condition, μ(T_task) and F_ratio with 95 % CIs (``mean_ci``) and each policy's
 paired per-seed change of μ(T_task) against ``alliance`` (negative = faster).
@@ -37,7 +37,8 @@ METRICS = ("T_task_mean", "F_ratio", "picker_wait_total", "T_mission")
 
 
 def _job(job: dict[str, Any]) -> dict[str, Any]:
-    from alliance_marl.eval.runner import make_env, run_episode
+    from alliance_marl.envs.factory import make_env
+    from alliance_marl.policies.rollout import run_episode
     from alliance_marl.train.train import make_named_policy
 
     env = make_env(job["env_id"], job["preset"], job["overrides"])
@@ -55,7 +56,7 @@ def measure(policies: Mapping[str, Any], seeds: int | Sequence[int] = 10,
             address: str | None = None) -> list[dict[str, Any]]:
     """Episodes of every (condition, policy, seed); ``policies``: label → registry
     name (``rl-params:PATH`` allowed) or ``(name, kwargs)``."""
-    from alliance_marl.eval.sweep import run_jobs
+    from alliance_marl.util.jobs import run_jobs
 
     seeds = held_out_seeds(seeds)
     jobs = []
@@ -74,7 +75,7 @@ def summarise(rows: Sequence[Mapping[str, Any]], reference: str = "alliance"
               ) -> dict[str, Any]:
     """Per condition and policy: mean ± 95 % CI of each metric, and the paired
     per-seed relative change of μ(T_task) against ``reference`` [%]."""
-    from alliance_marl.eval.stats import mean_ci
+    from alliance_marl.util.stats import mean_ci
 
     out: dict[str, Any] = {}
     conds = sorted({r["condition"] for r in rows}, key=list(CONDITIONS).index)

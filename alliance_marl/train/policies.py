@@ -365,6 +365,8 @@ def _es_params(env: Any, path: str | None = None, function: Mapping[str, Any] | 
 FACTORIES: dict[str, Callable[..., TeamPolicy]] = {
     "rl-params": _rl_params, "rl-params-literal": _rl_params_literal, "marl": _marl,
     "tuned": _tuned, "es-params": _es_params}
-"""``factory(env, path=None, **kw)`` by registry name; the registry
-(:data:`alliance_marl.policies.registry.LEARNED_POLICIES`) calls them lazily and passes
-``path`` for names written ``rl-params:PATH`` / ``marl:PATH`` / ``tuned:PATH``."""
+"""``factory(env, path=None, **kw)`` by registry name. Each is declared as an entry
+point of the group ``alliance_marl.policies`` in ``setup.cfg``, through which the
+registry (:mod:`alliance_marl.policies.registry`, which does not import this package)
+finds them and imports this module when one is first made; it passes ``path`` for
+names written ``rl-params:PATH`` / ``marl:PATH`` / ``tuned:PATH``."""

@@ -42,7 +42,7 @@ def _optuna():
 
 
 def _episode(job: dict[str, Any]) -> dict[str, Any]:
-    from alliance_marl.eval.runner import run_episode
+    from alliance_marl.policies.rollout import run_episode
 
     return run_episode("alliance", env_id=job["env_id"], preset=job["preset"],
                        seed=job["seed"], overrides=job["overrides"],
@@ -63,8 +63,8 @@ def tune_constants(env: str = "orchard_v0", preset: str | None = None,
     result dict (also written to ``out`` as JSON when given). The first trial is the
     hand-set setting (all multipliers 1)."""
     optuna = _optuna()
-    from alliance_marl.eval.runner import DEFAULT_PRESETS
-    from alliance_marl.eval.sweep import run_jobs
+    from alliance_marl.envs.factory import DEFAULT_PRESETS
+    from alliance_marl.util.jobs import run_jobs
 
     seeds = [int(s) for s in seeds]
     bad = [s for s in seeds if not 0 <= s < TRAIN_SEED_LIMIT]

@@ -308,7 +308,7 @@ class RobotTaskParamEnv(ParallelEnv):
                  max_hold: float = TASK_RL_DEFAULTS["max_hold"],
                  max_step: float = TASK_RL_DEFAULTS["max_step"],
                  reward: TuningReward | Mapping[str, float] | None = None) -> None:
-        from alliance_marl.eval.runner import DEFAULT_PRESETS, make_env
+        from alliance_marl.envs.factory import DEFAULT_PRESETS, make_env
 
         self.env_id = env_id
         self.preset = preset or DEFAULT_PRESETS.get(env_id)

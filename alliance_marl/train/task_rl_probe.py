@@ -60,7 +60,8 @@ class RuleActor:
 def probe(rules: Sequence[str] = tuple(RULES), seeds: Sequence[int] = range(5000, 5008),
           reset_while_active: bool = False) -> dict[str, list[float]]:
     """``T_task_mean`` per seed of each rule."""
-    from alliance_marl.eval.runner import make_env, run_episode
+    from alliance_marl.envs.factory import make_env
+    from alliance_marl.policies.rollout import run_episode
     from alliance_marl.train.policies import RLTaskParamsPolicy
     from alliance_marl.train.task_rl import EventTeam
 

@@ -378,7 +378,8 @@ def validate_task_actor(actor: Any, options: Mapping[str, Any], env: str,
                         seeds: Sequence[int]) -> tuple[float, float, int]:
     """Mean ``T_task_mean`` and ``F_ratio`` of ``actor`` (a numpy row actor) over
     ``seeds``, and the env steps run."""
-    from alliance_marl.eval.runner import make_env, run_episode
+    from alliance_marl.envs.factory import make_env
+    from alliance_marl.policies.rollout import run_episode
     from alliance_marl.train.policies import RLTaskParamsPolicy
 
     rows = []

@@ -45,7 +45,7 @@ Episode end
 
 Seeding
     ``reset(seed=s)`` resets the wrapped env and the ALLIANCE team with ``s`` itself,
-    exactly as :func:`alliance_marl.eval.runner.run_episode` does, so an all-zero
+    exactly as :func:`alliance_marl.policies.rollout.run_episode` does, so an all-zero
     action reproduces the hand-set ALLIANCE episode of that seed. Unseeded resets
     draw episode seeds in ``[0, TRAIN_SEED_LIMIT)`` from the env's generator; seeds
     from ``TRAIN_SEED_LIMIT`` (10 000) on are held out for evaluation.
@@ -138,7 +138,7 @@ class TuningCore:
                  alliance_kwargs: Mapping[str, Any] | None = None,
                  reward: TuningReward | Mapping[str, float] | None = None,
                  age_scale: float = 60.0, max_periods: int | None = None) -> None:
-        from alliance_marl.eval.runner import DEFAULT_PRESETS, make_env
+        from alliance_marl.envs.factory import DEFAULT_PRESETS, make_env
         from alliance_marl.policies.alliance.policy import AlliancePolicy
 
         self.env_id = env_id

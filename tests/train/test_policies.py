@@ -118,11 +118,24 @@ def test_wrong_env_and_kind_are_clear_errors(tmp_path):
 
 
 def test_register_names():
-    from alliance_marl.policies.registry import LEARNED_POLICIES, list_policies
+    """The learned policies reach the registry through the entry points setup.cfg
+    declares (group alliance_marl.policies), one per FACTORIES entry; the installed
+    metadata has them (else: pip install -e .)."""
+    import configparser
 
-    assert set(FACTORIES) == {"rl-params", "rl-params-literal", "marl", "tuned",
-                              "es-params"} == set(LEARNED_POLICIES)
-    assert set(LEARNED_POLICIES) <= set(list_policies())
+    from alliance_marl.policies.registry import ENTRY_POINT_GROUP, list_policies, plugin_policies
+
+    names = {"rl-params", "rl-params-literal", "marl", "tuned", "es-params"}
+    assert set(FACTORIES) == names
+    cfg = configparser.ConfigParser()
+    cfg.read(os.path.join(os.path.dirname(__file__), "..", "..", "setup.cfg"))
+    lines = cfg["options.entry_points"][ENTRY_POINT_GROUP].strip().splitlines()
+    declared = dict((k.strip(), v.strip()) for k, v in (ln.split("=") for ln in lines))
+    assert declared == {k: f"alliance_marl.train.policies:{f.__name__}"
+                        for k, f in FACTORIES.items()}
+    found = plugin_policies()
+    assert {k: found.get(k) for k in names} == declared
+    assert names <= set(list_policies())
 
 
 @pytest.mark.parametrize("module", ["alliance_marl.train.policies", "alliance_marl.policies",

@@ -61,10 +61,11 @@ def _factory(cls: type) -> Callable[..., Any]:
 
 
 def register_baselines(register: Callable[..., None] | None = None) -> list[str]:
-    """Register every baseline (and alias) by name; idempotent. ``register`` defaults
-    to :func:`alliance_marl.policies.registry.register_policy`. Returns the names."""
-    if register is None:
-        from alliance_marl.policies.registry import register_policy as register
-    for name, cls in BASELINES.items():
-        register(name, _factory(cls), overwrite=True)
+    """Register every baseline (and alias) by name with ``register(name, factory,
+    overwrite=True)``; idempotent. Returns the names. Without ``register`` nothing is
+    called: :mod:`alliance_marl.policies.registry` registers the baselines itself when
+    it is imported (this package does not import the registry)."""
+    if register is not None:
+        for name, cls in BASELINES.items():
+            register(name, _factory(cls), overwrite=True)
     return list(BASELINES)

@@ -56,8 +56,6 @@ __all__ = [
 
 
 def register() -> None:
-    """Register ``"l-alliance"`` in the policy registry (idempotent)."""
-    from alliance_marl.policies.registry import list_policies, register_policy
-
-    if "l-alliance" not in list_policies():
-        register_policy("l-alliance", make_l_alliance)
+    """Kept for compatibility: :mod:`alliance_marl.policies.registry` registers
+    ``"l-alliance"`` (:func:`make_l_alliance`) itself, so this does nothing (and this
+    package does not import the registry)."""
