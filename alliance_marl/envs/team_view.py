@@ -43,9 +43,8 @@ Action
     target masked out by the robot's ``action_mask`` is treated as idle by the env
     (and counted in its ``invalid_actions`` metric); use the masks to avoid them.
 
-Observation (``Box(float32)``, flat; :attr:`CentralisedTeamEnv.layout` gives the
-slice of every block)
-    ``"robots"``: each robot's own observation flattened (its ``Dict`` keys in the
+Observation (``Box(float32)``, flat)
+    :attr:`CentralisedTeamEnv.layout` gives the slice of every block. ``"robots"``: each robot's own observation flattened (its ``Dict`` keys in the
     space's order: ``action_mask``, ``bases``, ``inbox``, ``proximity``, ``self``,
     ``tasks``, ``time`` for the orchard), robot after robot, then the ``n_robots``
     presence flags. Values are raw (metres, seconds, ids): normalise them

@@ -133,7 +133,8 @@ def _missing_plugins_hint() -> str:
 
 ALLIANCE_PRESET = {"rate_jitter": 0.3}
 """Defaults of the registered ``alliance`` policy on top of :class:`AlliancePolicy`'s:
-each robot's δ rates get a per-robot factor drawn from its seed (±30 %), which breaks
+each robot's δ_fast rate gets a per-robot factor drawn from its seed (±30 %; δ_slow is
+not jittered), which breaks
 the symmetry between identical robots that claim a task on the same step
 (:ref:`model §2.5 <model-2-5>`).
 Pass ``rate_jitter=0.0`` for unjittered rates."""

@@ -1,4 +1,4 @@
-"""Task rules (SPEC §1.1) on tiny layouts, through the public constructor only."""
+"""Task rules (model page §1.1) on tiny layouts, through the public constructor only."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Radio channel models and faults (SPEC §1.2, §1.3)."""
+"""Radio channel models and faults (model page §1.2, §1.3)."""
 
 from __future__ import annotations
 

@@ -77,7 +77,7 @@ def test_idle_only_mask_after_finishing_drops_the_claim_unless_held():
         assert a == 3
         assert c.act(make_obs(1.0, [], n_slots=2, n_bases=1, mask=[1, 0, 0, 0],
                               phase=PHASE_UNLOAD_DONE)) == expected
-    # timed tasks (thesis model): the feedback window resets the motivation (SPEC §5)
+    # timed tasks (thesis model): the feedback window resets the motivation (model page §5)
     c = make_controller(n_slots=2, delta_fast=100.0)
     for t in times(10):
         c.act(make_obs(t, [3], n_slots=2, phase=PHASE_WORKING))

@@ -1,6 +1,6 @@
 """ALLIANCE missions over 20 seeds: the surviving team completes every task, once,
 with no faults, with a robot failing mid-mission, with 30 % Bernoulli loss and with a
-robot joining late (SPEC §1.3, §2)."""
+robot joining late (model page §1.3, §2)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Parker's ALLIANCE properties (SPEC §2), one test each, with scripted inboxes.
+"""Parker's ALLIANCE properties (model page §2), one test each, with scripted inboxes.
 
 Time grid: dt = 0.1 s, step k at t = k * dt. A message in the inbox at step t
 "arrived" at t. Unless a test says otherwise theta = 100, so delta_fast = 100/s

@@ -1,4 +1,4 @@
-"""L-ALLIANCE: monitors, SPEC §3 parameter formulas, learning, persistence, registry."""
+"""L-ALLIANCE: monitors, the model page §3 parameter formulas, learning, persistence, registry."""
 
 from __future__ import annotations
 
