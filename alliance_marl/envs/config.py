@@ -26,8 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from alliance_marl.envs.spaces import INVALID_ACTION_MODES
-
 __all__ = [
     "ConfigError",
     "RadioConfig",
@@ -42,6 +40,11 @@ __all__ = [
     "from_yaml",
     "per_robot",
 ]
+
+
+INVALID_ACTION_MODES = ("ignore", "warn", "raise")
+"""Values of ``invalid_action`` (what an env does with a masked action; see
+:class:`alliance_marl.envs.spaces.MaskFeedback`)."""
 
 
 def did_you_mean(name: str, choices: Any) -> str:

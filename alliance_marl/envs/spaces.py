@@ -8,6 +8,7 @@ import numpy as np
 from gymnasium import spaces
 
 from alliance_marl.envs import obs_layout as L
+from alliance_marl.envs.config import INVALID_ACTION_MODES  # noqa: F401 - also exported here
 
 
 class TargetTwistSpace(spaces.Dict):
@@ -78,9 +79,6 @@ def check_twist_action(agent: str, a: Any, n: int, space: spaces.Space) -> tuple
         raise ValueError(f"action for agent {agent!r}: twist {a['twist']!r} must be 2 finite "
                          f"numbers in [-1, 1] (v/v_max, w/w_max); space {space}")
     return tgt, tw
-
-
-INVALID_ACTION_MODES = ("ignore", "warn", "raise")
 
 
 class InvalidActionError(ValueError):

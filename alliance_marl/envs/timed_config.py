@@ -34,6 +34,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from alliance_marl.envs.config import (
+    INVALID_ACTION_MODES,
     ConfigError,
     FaultConfig,
     RadioConfig,
@@ -50,7 +51,6 @@ from alliance_marl.envs.config import (
     from_dict,
     register_config_type,
 )
-from alliance_marl.envs.spaces import INVALID_ACTION_MODES
 
 __all__ = ["TimedRewardConfig", "TimedTasksConfig", "TIMED_PRESETS", "timed_preset"]
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from alliance_marl.envs.config import FaultConfig, FaultEvent
-from alliance_marl.envs.obs_layout import (
+from alliance_marl.envs.core.obs_layout import (
     STATUS_ACTIVE,
     STATUS_FAILED,
     STATUS_NOT_DEPLOYED,

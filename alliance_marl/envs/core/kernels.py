@@ -40,9 +40,7 @@ import warnings
 
 import numpy as np
 
-from alliance_marl.envs.core.tasks import LOADING as TASK_LOADING
-from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
-from alliance_marl.envs.obs_layout import (
+from alliance_marl.envs.core.obs_layout import (
     PHASE_AT_BASE,
     PHASE_COLLECTING,
     PHASE_INITIAL,
@@ -55,6 +53,8 @@ from alliance_marl.envs.obs_layout import (
     TARGET_NONE,
     TARGET_TASK,
 )
+from alliance_marl.envs.core.tasks import LOADING as TASK_LOADING
+from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed (:func:`numba_usable` also checks that it imports)."""

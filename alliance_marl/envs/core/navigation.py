@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from alliance_marl.envs.core import kernels
-from alliance_marl.envs.obs_layout import TARGET_BASE, TARGET_TASK
+from alliance_marl.envs.core.obs_layout import TARGET_BASE, TARGET_TASK
 
 ARC_THRESHOLD = 0.6  # [rad] heading error above which the robot arcs slowly
 TURN_GAIN = 2.5  # [1/s] ω per rad of heading error

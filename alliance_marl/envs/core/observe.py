@@ -1,6 +1,6 @@
 """Batch observation arrays for all robots (numpy only; the API layer splits them).
 
-Layouts are the ones in :mod:`alliance_marl.envs.obs_layout`. Everything here is
+Layouts are the ones in :mod:`alliance_marl.envs.core.obs_layout`. Everything here is
 what a robot can sense or has received: its own GPS/compass/odometry/load, its
 proximity rays, the tasks it has heard announced, the bases (known map), and the
 messages delivered to it this step.
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from alliance_marl.envs import obs_layout as L
+from alliance_marl.envs.core import obs_layout as L
 from alliance_marl.envs.core import radio as rd
 
 

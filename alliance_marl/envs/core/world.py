@@ -41,8 +41,7 @@ from alliance_marl.envs.core.faults import Faults
 from alliance_marl.envs.core.layout import Layout
 from alliance_marl.envs.core.metrics import episode_metrics, recovery_times
 from alliance_marl.envs.core.navigation import Navigator
-from alliance_marl.envs.core.tasks import WAITING, Pickers, TaskTable
-from alliance_marl.envs.obs_layout import (
+from alliance_marl.envs.core.obs_layout import (
     PHASE_AT_BASE,
     PHASE_COLLECTING,
     PHASE_INITIAL,
@@ -55,6 +54,7 @@ from alliance_marl.envs.obs_layout import (
     TARGET_NONE,
     TARGET_TASK,
 )
+from alliance_marl.envs.core.tasks import WAITING, Pickers, TaskTable
 
 END_OF_WORK = -1  # task id of the "every basket collected" announcement
 
