@@ -3,6 +3,7 @@ packages through the ``alliance_marl.policies`` entry-point group."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -103,6 +104,31 @@ def test_missing_metadata_says_to_reinstall(plugins):
         registry._FACTORIES.pop(name, None)
     with pytest.raises(UnknownName, match="reinstall"):
         registry.check_policy_name("rl-params")
+
+
+def test_a_package_on_the_path_adds_a_policy_through_its_metadata(tmp_path):
+    """A distribution (here a bare ``.dist-info`` on ``PYTHONPATH``) that declares an
+    entry point: the registry, ``run --policy`` and ``--help`` know its policy."""
+    (tmp_path / "myplug.py").write_text(textwrap.dedent("""
+        from alliance_marl.policies.registry import make_policy
+
+        def make_my_policy(env, **kw):
+            return make_policy("greedy", env, **kw)
+    """))
+    info = tmp_path / "myplug-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: myplug\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        "[alliance_marl.policies]\nmy-policy = myplug:make_my_policy\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(tmp_path)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
+    run = [sys.executable, "-m", "alliance_marl.cli"]
+    p = subprocess.run(run + ["run", "--preset", "small", "--policy", "my-policy", "--json"],
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert p.returncode == 0, p.stderr
+    assert "F_ratio" in p.stdout
+    p = subprocess.run(run + ["--help"], capture_output=True, text=True, timeout=120, env=env)
+    assert "my-policy" in p.stdout and "rl-params" in p.stdout
 
 
 def test_without_the_train_extra_builtins_and_learned_policies_run():
