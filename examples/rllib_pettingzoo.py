@@ -127,9 +127,11 @@ def main(argv: list[str] | None = None) -> int:
     for it in range(iterations):
         res = algo.train()
         er = res.get("env_runners", {})
+        ret = er.get("episode_return_mean", float("nan"))
+        # RLlib's multi-agent episode return sums every robot's (shared) reward
+        ret_s = "no episode ended yet" if ret != ret else f"{ret:.3f} (summed over robots)"
         print(f"iteration {it + 1}: env steps "
-              f"{er.get('num_env_steps_sampled_lifetime')}, episode return mean "
-              f"{er.get('episode_return_mean', float('nan'))}")
+              f"{int(er.get('num_env_steps_sampled_lifetime', 0))}, episode return {ret_s}")
     print(f"trained RLlib PPO for {iterations} iterations in {time.perf_counter() - t0:.1f}s")
     module = algo.get_module(POLICY)
     seeds = [EVAL_SEED + i for i in range(episodes)]

@@ -15,7 +15,7 @@ prints a METRICS line for each (``examples/_common.py``).
 
 Run::
 
-    python examples/sb3_robot_view.py           # default orchard, 2 copies, 60k slot-steps
+    python examples/sb3_robot_view.py           # default orchard, 30k slot-steps
     python examples/sb3_robot_view.py --tiny    # small orchard, 512 slot-steps (CI)
 """
 
@@ -80,8 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     tiny = is_tiny(args)
     preset = args.preset or ("small" if tiny else "default")
-    timesteps = args.timesteps or (512 if tiny else 60_000)
-    copies = args.copies or (1 if tiny else 2)
+    timesteps = args.timesteps or (512 if tiny else 30_000)
+    copies = args.copies or 1
     episodes = args.episodes or (1 if tiny else 3)
     overrides = {"max_time": 150.0} if tiny else {}
     action_repeat = 5
@@ -101,11 +101,15 @@ def main(argv: list[str] | None = None) -> int:
           f"{vec.venv.n_agents} robots = {vec.num_envs} slots, observation "
           f"{vec.observation_space.shape}, action {vec.action_space}, masks "
           f"{vec.venv.action_masks().shape}")
-    n_steps = max(64, (256 if tiny else 2048) // vec.num_envs)
-    model = MaskablePPO("MlpPolicy", vec, n_steps=n_steps,
-                        batch_size=min(256, n_steps * vec.num_envs),
-                        n_epochs=2 if tiny else 10, gamma=0.99, seed=args.seed,
-                        device="cpu", verbose=0)
+    # the settings of `alliance-marl train marl` (alliance_marl.train.train.train_marl)
+    n_steps, batch = 128, 256
+    while (n_steps * vec.num_envs) % batch:
+        batch //= 2
+    model = MaskablePPO("MlpPolicy", vec, n_steps=n_steps, batch_size=batch,
+                        n_epochs=2 if tiny else 10, gamma=0.99, gae_lambda=0.95,
+                        ent_coef=0.01, learning_rate=3e-4,
+                        policy_kwargs={"net_arch": [64, 64]}, seed=args.seed, device="cpu",
+                        verbose=0)
     vec.seed(args.seed)
     t0 = time.perf_counter()
     model.learn(total_timesteps=timesteps)

@@ -35,7 +35,7 @@ What to know (found in torchrl 0.15's ``envs/libs/pettingzoo.py``):
 
 Run::
 
-    python examples/torchrl_rollout.py            # default orchard, 3 seeds, one robot fails
+    python examples/torchrl_rollout.py            # default orchard, 2 seeds, one robot fails
     python examples/torchrl_rollout.py --tiny     # small orchard, 1 short episode (CI)
 """
 
@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     tiny = is_tiny(args)
     preset = args.preset or ("small" if tiny else "default")
-    episodes = args.episodes or (1 if tiny else 3)
+    episodes = args.episodes or (1 if tiny else 2)
     overrides = ({"max_time": 150.0, "faults": [{"kind": "fail", "robot": 1, "at": 90.0}]}
                  if tiny else {"loss_prob": 0.3,
                                "faults": [{"kind": "fail", "robot": 1, "at": 300.0}]})
