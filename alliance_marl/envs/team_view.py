@@ -44,10 +44,11 @@ Action
     (and counted in its ``invalid_actions`` metric); use the masks to avoid them.
 
 Observation (``Box(float32)``, flat)
-    :attr:`CentralisedTeamEnv.layout` gives the slice of every block. ``"robots"``: each robot's own observation flattened (its ``Dict`` keys in the
-    space's order: ``action_mask``, ``bases``, ``inbox``, ``proximity``, ``self``,
-    ``tasks``, ``time`` for the orchard), robot after robot, then the ``n_robots``
-    presence flags. Values are raw (metres, seconds, ids): normalise them
+    :attr:`CentralisedTeamEnv.layout` gives the slice of every block. ``"robots"``:
+    each robot's own observation flattened (its ``Dict`` keys in the space's order:
+    ``action_mask``, ``bases``, ``inbox``, ``proximity``, ``self``, ``tasks``,
+    ``time`` for the orchard), robot after robot, then the ``n_robots`` presence
+    flags. Values are raw (metres, seconds, ids): normalise them
     (e.g. SB3's ``VecNormalize``) before an MLP. ``"state"``: the wrapped env's
     global ``state()`` (true robot and task state, no radio effects), then every
     robot's action mask, then the presence flags: a smaller input that ignores
