@@ -24,9 +24,9 @@ Keys of :func:`episode_metrics` (all floats or ints):
   ``messages_receiver_down`` (the receiver's radio was off at delivery time: failed,
   radio fault, or not deployed); ``messages_dropped_inbox`` (inbox overflow); and the
   same ``announcements_*`` for pickers' task announcements.
-- ``invalid_actions`` (masked-out targets, treated as idle), ``faults`` (the number of fault events),
-  ``recovery_time_mean`` (fault → an orphaned task taken up by another robot [s],
-  NaN if none), ``sim_time`` [s].
+- ``invalid_actions`` (masked-out targets, treated as idle), ``faults`` (the number of
+  fault events), ``recovery_time_mean`` (fault → an orphaned task taken up by another
+  robot [s], NaN if none), ``sim_time`` [s].
 """
 
 from __future__ import annotations
