@@ -160,9 +160,25 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
 
     @property
     def awaiting_reset(self) -> np.ndarray:
-        """``(B,)`` bool: env ``b`` ended and its next step resets it (``next_step``
-        mode), ignoring its action."""
+        """``(B,)`` bool: env ``b`` ended and has not been reset yet: in ``next_step``
+        mode its next step resets it, ignoring its action; in ``disabled`` mode it
+        must be reset with ``reset_mask`` before the next step."""
         return self._ended.copy()
+
+    def state(self) -> np.ndarray:
+        """``(B, S)`` float32: every env's global ``state()`` (true robot and task
+        state, for centralised critics). Raises ``ValueError`` naming the env when the
+        envs' state sizes differ (it depends on the task capacity, e.g.
+        ``baskets_per_picker``)."""
+        if not self._started:
+            raise RuntimeError("state() called before reset(); call reset() first")
+        rows = [np.asarray(e.state(), dtype=np.float32) for e in self.envs]
+        for b, r in enumerate(rows[1:], start=1):
+            if r.shape != rows[0].shape:
+                raise ValueError(f"env {b}: state() has shape {r.shape}, env 0's "
+                                 f"{rows[0].shape}; a batched state needs per-env configs "
+                                 "with the same task capacity")
+        return np.stack(rows)
 
     # ------------------------------------------------------------------ helpers
     def _empty(self) -> dict[str, np.ndarray]:
@@ -199,7 +215,10 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
                 raise ValueError("the first reset must reset every env (reset_mask all "
                                  "True, or no options)")
         seeds = self._seeds(seed)
-        obs = self._empty() if mask is None or not self._started else self._last
+        if mask is None or not self._started:
+            obs = self._empty()
+        else:  # a copy: the arrays returned by the last step stay as they were
+            obs = {k: v.copy() for k, v in self._last.items()}
         for b in range(self.num_envs):
             if mask is None or mask[b]:
                 self._write(obs, b, self._reset_one(b, seeds[b]))

@@ -150,9 +150,20 @@ def test_disabled_autoreset_needs_a_masked_reset():
     with pytest.raises(RuntimeError, match="env 0 ended"):
         venv.step(zero)
     t1 = obs["time"][1, 0]
-    obs, _ = venv.reset(options={"reset_mask": np.array([True, False])})
-    assert obs["time"][0, 0] == 0.0 and obs["time"][1, 0] == t1
+    assert venv.awaiting_reset.tolist() == [True, False]
+    kept = obs["time"].copy()
+    obs2, _ = venv.reset(options={"reset_mask": np.array([True, False])})
+    assert obs2["time"][0, 0] == 0.0 and obs2["time"][1, 0] == t1
+    assert np.array_equal(obs["time"], kept)  # the step's arrays are not overwritten
     venv.step(zero)
+    assert venv.state().shape == (2, venv.envs[0].state_space.shape[0])
+
+
+def test_batched_state_needs_equal_task_capacity():
+    venv = orchard_v0.vector_env(2, "small", per_env=[{}, {"baskets_per_picker": 9}])
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"env 1: state\(\) has shape"):
+        venv.state()
 
 
 def test_seeding_int_list_and_determinism():
