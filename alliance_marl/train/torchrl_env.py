@@ -21,12 +21,17 @@ Keys (``B`` envs, ``R`` robots, ``n`` targets; shapes include the batch)
                                                                ``categorical_actions=False``
     ``("agents", "reward")``             (B, R, 1)    float32  the env's per-robot reward
                                                                (team-shared: repeated)
-    ``("agents", "done"|"terminated"     (B, R, 1)    bool     the episode's end, per robot
-    |"truncated")``                                            (the whole team ends at once)
-    ``("agents", "info",                 (B, R, 1)    bool     the last action was outside
-    "invalid_action")``                                        the robot's mask (the env
+    ``("agents", "done")``               (B, R, 1)    bool     the episode's end, per robot
+                                                               (the whole team ends at
+                                                               once); also ``"terminated"``
+                                                               and ``"truncated"``
+    ``("agents", "info", X)``            (B, R, 1)    bool     ``X = "invalid_action"``: the
+                                                               last action was outside the
+                                                               robot's mask (the env
                                                                treated it as idle)
-    ``"done"|"terminated"|"truncated"``  (B, 1)       bool     the same, per env
+    ``"done"``                           (B, 1)       bool     the same, per env; also
+                                                               ``"terminated"`` and
+                                                               ``"truncated"``
     ``"state"``                          (B, S)       float32  each world's global state,
                                                                ``env.state()`` (centralised
                                                                critics); ``with_state=False``
