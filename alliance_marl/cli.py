@@ -66,6 +66,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_config(args: argparse.Namespace) -> int:
+    """Print an env's resolved config as YAML, or (``--keys``) the override keys."""
+    from alliance_marl.envs import config as C
+    from alliance_marl.envs.factory import DEFAULT_PRESETS, env_module
+
+    mod = env_module(args.env)
+    cfg = mod.make_config(args.preset or DEFAULT_PRESETS[args.env],
+                          **parse_set(args.set or []))
+    if args.keys:
+        top = {f.name for f in C.fields(cfg)}
+        nested = C._section_fields(cfg)
+        print("\n".join(sorted(top | set(nested))))
+    else:
+        print(C.to_yaml(cfg), end="")
+    return 0
+
+
 def _run_and_report(names: list[Any], args: argparse.Namespace) -> int:
     from alliance_marl.eval.report import JOURNAL, OutputExists, run_experiments
     from alliance_marl.eval.sweep import Interrupted, JobsFailed
@@ -118,7 +135,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
         known = {c.name: c for c in exp.conditions}
         bad = [c for c in args.conditions if c not in known]
         if bad:
-            raise SystemExit(f"--conditions: unknown {bad}; available: {list(known)}")
+            from alliance_marl.envs.config import UnknownName, did_you_mean
+
+            raise UnknownName(f"--conditions: unknown condition {bad[0]!r}"
+                              f"{did_you_mean(bad[0], known)}; available: {list(known)}")
         changes["conditions"] = tuple(known[c] for c in args.conditions)
     if args.preset:
         changes["preset"] = args.preset
@@ -212,10 +232,18 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--policies", nargs="+", default=None,
                    help="subset of the policies (default: all of the experiment's)")
     c.add_argument("--conditions", nargs="+", default=None,
-                   help="subset of no-faults, loss-30, one-fails")
+                   help="subset of no-faults, loss-30, one-fails, slow-robot, central-fails")
     c.add_argument("--preset", default=None, help="orchard preset (default: default)")
     add_sweep_args(c)
     c.set_defaults(func=cmd_compare)
+    g = sub.add_parser("config", help="print an env's resolved config (YAML) or its keys")
+    g.add_argument("--env", default="orchard_v0", help="orchard_v0 or timed_tasks_v0")
+    g.add_argument("--preset", default=None, help="env preset (default: the env's default)")
+    g.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="config override, repeatable (e.g. --set loss_prob=0.3)")
+    g.add_argument("--keys", action="store_true",
+                   help="print the keys --set accepts, one per line")
+    g.set_defaults(func=cmd_config)
     from alliance_marl.train.cli import add_train_parser
 
     add_train_parser(sub)
@@ -231,10 +259,14 @@ def main(argv: list[str] | None = None) -> int:
         from alliance_marl.bench import main as bench_main
 
         return bench_main(argv[1:])
+    debug = "--debug" in argv  # anywhere on the line: a traceback for bad input
+    argv = [a for a in argv if a != "--debug"]
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except _user_errors() as exc:  # bad input: one line, not a traceback
+        if debug:
+            raise
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -717,10 +717,11 @@ def with_overrides(cfg: Any, **overrides: Any) -> Any:
         elif k in nested:
             per_section.setdefault(nested[k], {})[k] = v
         else:
+            hint = did_you_mean(k, top | set(nested))
             raise ConfigError(
-                f"unknown config key {k!r} for {type(cfg).__name__}"
-                f"{did_you_mean(k, top | set(nested))}; valid keys: "
-                f"{sorted(top | set(nested))}")
+                f"unknown config key {k!r} for {type(cfg).__name__}{hint}; " + (
+                    "run `alliance-marl config --keys` for the list" if hint else
+                    f"valid keys: {sorted(top | set(nested))}"))
     for sec, kv in per_section.items():
         base = direct.get(sec, getattr(cfg, sec))
         if sec == "faults" and isinstance(base, (list, tuple)):

@@ -330,7 +330,11 @@ def resolve(names: list[str | Experiment] | str) -> list[Experiment]:
         elif n in EXPERIMENTS:
             keys = [n]
         else:
-            raise ValueError(f"unknown experiment {n!r}; available: {sorted(EXPERIMENTS)} "
-                             f"or groups {sorted(GROUPS)} or 'all'")
+            from alliance_marl.envs.config import UnknownName, did_you_mean
+
+            names = [*EXPERIMENTS, *GROUPS, "all"]
+            raise UnknownName(f"unknown experiment {n!r}{did_you_mean(n, names)}; "
+                              f"available: {sorted(EXPERIMENTS)} or groups "
+                              f"{sorted(GROUPS)} or 'all'")
         out.extend(EXPERIMENTS[k] for k in keys if EXPERIMENTS[k] not in out)
     return out

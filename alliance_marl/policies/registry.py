@@ -64,7 +64,11 @@ def make_policy(name: str, env: Any, **kw: Any) -> TeamPolicy:
 def check_policy_name(name: str) -> str:
     """The registered base name of ``name`` (``NAME`` or ``NAME:PATH``); raises
     :class:`~alliance_marl.envs.config.UnknownName` for an unknown one (with the
-    closest registered name) and ``ValueError`` for ``NAME:`` without a path."""
+    closest registered name), ``ValueError`` for ``NAME:`` without a path and
+    ``FileNotFoundError`` for a ``PATH`` that does not exist (so a run can refuse it
+    before any worker starts)."""
+    import os
+
     base, sep, path = str(name).partition(":")
     if base not in _FACTORIES and base not in _plugins():
         names = list_policies()
@@ -72,6 +76,8 @@ def check_policy_name(name: str) -> str:
                           f"registered: {names}{_missing_plugins_hint()}")
     if sep and not path:
         raise ValueError(f"policy {name!r}: expected NAME:PATH with a path after ':'")
+    if sep and not os.path.exists(path):
+        raise FileNotFoundError(f"policy {name!r}: checkpoint {path!r} does not exist")
     return base
 
 

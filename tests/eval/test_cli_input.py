@@ -125,3 +125,49 @@ def test_record_writes_a_video_with_the_panel(tmp_path, ext):
     assert path.stat().st_size > 1000
     if frames is not None:
         assert len(frames) > 10 and frames[0].shape[1] > 300  # map plus panel
+
+
+BAD_INPUT = [
+    (["run", "--preset", "defualt"], "did you mean 'default'"),
+    (["run", "--policy", "alliancee", "--preset", "small"], "did you mean 'alliance'"),
+    (["compare", "--conditions", "no-fault", "--seeds", "1"], "did you mean 'no-faults'"),
+    (["experiment", "thesis-9"], "did you mean 'thesis-3'"),
+    (["run", "--policy", "rl-params:/nonexistent/ckpt.npz", "--preset", "small"],
+     "/nonexistent/ckpt.npz"),
+    (["run", "--preset", "small", "--set", "n_robot=3"], "did you mean 'n_robots'"),
+    (["compare", "--policies", "rl-params:/nonexistent/ckpt.npz", "--seeds", "1"],
+     "/nonexistent/ckpt.npz"),
+]
+
+
+@pytest.mark.parametrize("args,needle", BAD_INPUT, ids=[a[0] + ":" + a[-1] for a, _ in
+                                                        BAD_INPUT])
+def test_user_errors_are_one_line_and_exit_2_in_a_subprocess(args, needle, tmp_path):
+    import subprocess
+
+    p = subprocess.run([sys.executable, "-m", "alliance_marl.cli", *args], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2, p.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], lines
+    assert not any(tmp_path.iterdir())  # nothing written before the check
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    import subprocess
+
+    p = subprocess.run([sys.executable, "-m", "alliance_marl.cli", "run", "--preset",
+                        "defualt", "--debug"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode != 0 and "Traceback" in p.stderr and "UnknownName" in p.stderr
+
+
+def test_config_command_prints_the_resolved_config_and_its_keys(capsys):
+    from alliance_marl.envs.config import from_yaml
+
+    assert cli_main(["config", "--preset", "small", "--set", "loss_prob=0.3"]) == 0
+    cfg = from_yaml(capsys.readouterr().out)
+    assert cfg.radio.loss_prob == 0.3 and cfg.n_robots == 2
+    assert cli_main(["config", "--env", "timed_tasks_v0", "--keys"]) == 0
+    keys = capsys.readouterr().out.split()
+    assert "n_tasks" in keys and "loss_prob" in keys
