@@ -485,14 +485,18 @@ def parallel_env(preset: str = "default", config: OrchardConfig | None = None,
 
 def vector_env(num_envs: int = 1, preset: str = "default", config: OrchardConfig | None = None,
                per_env: Sequence[Mapping[str, Any]] | None = None,
-               autoreset_mode: str = "next_step", **overrides: Any):
+               autoreset_mode: str = "next_step", fast: bool | None = None,
+               fast_parallel: bool = False, **overrides: Any):
     """``num_envs`` worlds stepped as a batch, with arrays that have a leading env
     dimension (:class:`alliance_marl.envs.vector.MultiAgentVectorEnv`). ``overrides``
-    apply to every env, ``per_env[b]`` to env ``b`` on top of them."""
+    apply to every env, ``per_env[b]`` to env ``b`` on top of them. ``fast``: the
+    compiled batch step (:mod:`alliance_marl.envs.vector`, Fast path): None (default)
+    when the configs are in its scope, True to require it, False for the per-world
+    step; ``fast_parallel`` runs it over numba's threads."""
     from alliance_marl.envs.vector import make_vector_env
 
     return make_vector_env(sys.modules[__name__], num_envs, preset, config, per_env,
-                           autoreset_mode, overrides)
+                           autoreset_mode, overrides, fast=fast, fast_parallel=fast_parallel)
 
 def raw_env(preset: str = "default", config: OrchardConfig | None = None, **overrides: Any):
     """The orchard as an AEC env (``parallel_to_aec``)."""

@@ -104,7 +104,8 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
     ``timed_tasks_v0.vector_env``."""
 
     def __init__(self, envs: Sequence[Any],
-                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP) -> None:
+                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+                 fast: bool | None = None, fast_parallel: bool = False) -> None:
         if not envs:
             raise ValueError("num_envs must be >= 1")
         self.envs = list(envs)
@@ -157,6 +158,25 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         self._started = False
         self.episode_start = np.zeros(self.num_envs, dtype=bool)
         """``episode_start[b]``: the last observation of env ``b`` is an episode's first."""
+        self._fast = None
+        self.fast_path_reason: str | None = None
+        """Why the fast path is off (None when it is on); module docstring."""
+        if fast is False:
+            self.fast_path_reason = "fast=False"
+        else:
+            from alliance_marl.envs.core import batched
+
+            self.fast_path_reason = batched.batch_out_of_scope(self.envs)
+            if self.fast_path_reason is None:
+                self._fast = batched.FastPath(self.envs, parallel=fast_parallel)
+            elif fast:
+                raise ValueError(f"fast=True but the fast path cannot run this batch: "
+                                 f"{self.fast_path_reason}")
+
+    @property
+    def fast_path(self) -> bool:
+        """Whether ``step`` runs the compiled batch step (module docstring)."""
+        return self._fast is not None
 
     @property
     def awaiting_reset(self) -> np.ndarray:
@@ -179,7 +199,16 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
                 for k, a in zip(self.obs_keys, arrays, strict=True)}
 
     def _reset_one(self, b: int, seed: int | None) -> tuple:
-        return self.envs[b]._reset_arrays(seed)
+        arrays = self.envs[b]._reset_arrays(seed)
+        if self._fast is not None:
+            self._fast.attach(b)
+        return arrays
+
+    def _sync(self) -> None:
+        """Bring the envs' Python objects up to date with the fast path's scalars."""
+        if self._fast is not None:
+            for b in range(self.num_envs):
+                self._fast.to_python(b)
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | Sequence[int] | None = None,
@@ -264,6 +293,8 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         if not self._started:
             raise RuntimeError("step() called before reset(); call reset() first")
         acts, twist = self._check_actions(actions)
+        if self._fast is not None:
+            return self._step_fast(acts)
         B, R = self.num_envs, self.n_agents
         obs = self._empty()
         rewards = np.zeros((B, R), dtype=np.float64)
@@ -307,6 +338,54 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         self._last = obs
         return obs, rewards, term, trunc, infos
 
+    def _step_fast(self, acts: np.ndarray):
+        """:meth:`step` with the compiled batch step (module docstring, Fast path)."""
+        B, R = self.num_envs, self.n_agents
+        fp = self._fast
+        obs = self._empty()
+        rewards = np.zeros((B, R), dtype=np.float64)
+        term = np.zeros(B, dtype=bool)
+        trunc = np.zeros(B, dtype=bool)
+        invalid = np.zeros((B, R), dtype=bool)
+        infos: dict[str, Any] = {}
+        mode = self.autoreset_mode
+        ended = np.flatnonzero(self._ended)
+        if len(ended) and mode == AutoresetMode.DISABLED:
+            raise RuntimeError(
+                f"env {int(ended[0])} ended and autoreset_mode is 'disabled': reset it with "
+                "reset(options={'reset_mask': mask}) before stepping")
+        go = ~self._ended
+        for b in ended.tolist():
+            self._write(obs, b, self._reset_one(b, None))  # action ignored
+        self._ended[ended] = False
+        self.episode_start[:] = ~go
+        out = tuple(obs[k] for k in self.obs_keys)
+        for b in fp.step(go, acts, out, rewards, trunc, invalid).tolist():
+            arrays, rew, done, tr, _info, bad = fp.python_step(b, acts[b].tolist())
+            rewards[b] = rew
+            term[b], trunc[b] = done, tr
+            for i, _ in bad:
+                invalid[b, i] = True
+            self._write(obs, b, arrays)
+        for b in np.flatnonzero(term | trunc).tolist():
+            env = self.envs[b]
+            fp.to_python(b)
+            env.agents = []
+            m = env.metrics()
+            infos = self._add_info(infos, {"metrics": m}, b)
+            if mode == AutoresetMode.SAME_STEP:
+                final = {k: obs[k][b].copy() for k in self.obs_keys}
+                infos = self._add_info(infos, {"final_obs": final,
+                                               "final_info": {"metrics": m}}, b)
+                self._write(obs, b, self._reset_one(b, None))
+                self.episode_start[b] = True
+            else:
+                self._ended[b] = True
+        infos["invalid_action"] = invalid
+        infos["_invalid_action"] = np.ones(B, dtype=bool)
+        self._last = obs
+        return obs, rewards, term, trunc, infos
+
     # ------------------------------------------------------------------ extras
     def sample_masked(self, obs: Mapping[str, np.ndarray],
                       rng: np.random.Generator) -> np.ndarray:
@@ -321,11 +400,13 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
 
     def metrics(self) -> list[dict[str, float]]:
         """``metrics()`` of every env's current episode."""
+        self._sync()
         return [e.metrics() for e in self.envs]
 
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple:
         """Call method ``name`` (or read attribute ``name``) on every env's
         ``unwrapped`` single env."""
+        self._sync()
         out = []
         for e in self.envs:
             f = getattr(e, name)
@@ -333,6 +414,7 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         return tuple(out)
 
     def get_attr(self, name: str) -> tuple:
+        self._sync()
         return tuple(getattr(e, name) for e in self.envs)
 
     def render(self):
@@ -347,7 +429,8 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
 
 
 def make_vector_env(module: Any, num_envs: int, preset: str, config: Any, per_env,
-                    autoreset_mode, overrides: Mapping[str, Any]) -> MultiAgentVectorEnv:
+                    autoreset_mode, overrides: Mapping[str, Any], fast: bool | None = None,
+                    fast_parallel: bool = False) -> MultiAgentVectorEnv:
     """``num_envs`` single envs of ``module`` (orchard_v0 or timed_tasks_v0) with the
     shared ``overrides`` and each env's ``per_env[b]`` on top."""
     if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
@@ -368,4 +451,5 @@ def make_vector_env(module: Any, num_envs: int, preset: str, config: Any, per_en
             envs.append(module.parallel_env(preset, config, **{**dict(overrides), **extra}))
         except (ValueError, KeyError) as exc:
             raise type(exc)(f"per_env[{b}]: {exc}") from None
-    return MultiAgentVectorEnv(envs, autoreset_mode=autoreset_mode)
+    return MultiAgentVectorEnv(envs, autoreset_mode=autoreset_mode, fast=fast,
+                               fast_parallel=fast_parallel)

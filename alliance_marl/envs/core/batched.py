@@ -1,0 +1,620 @@
+"""The orchard vector env's fast path: every world of a batch advanced by one compiled
+call per step (:class:`FastPath`; used by :mod:`alliance_marl.envs.vector`).
+
+A world's step is the single env's ``OrchardEnv._advance``: the action parse and the
+mask check, ``OrchardWorld.step`` and the observation. For a world in scope (see
+:func:`out_of_scope`) most steps have no event that needs the numpy random generator
+or the task table's bookkeeping, and :func:`batch_step_py` runs them for all worlds at
+once, calling the same compiled kernels as the single env (``world_drive``,
+``proximity``, ``observe``) and replacing the Python rest of the step by small
+compiled functions with the same operations in the same order:
+
+- :func:`parse_actions_py`: ``OrchardEnv._advance``'s action parse and mask check;
+- :func:`python_due_py`: whether the step has a rare event; the world is then left
+  untouched and :meth:`FastPath.python_step` runs the single env's own Python step for
+  it (a basket becomes full, a beacon is due, the end-of-work announcement, or a
+  loading / unloading timer runs out, whose completion draws the next fill time);
+- :func:`broadcast_py`: ``OrchardWorld._broadcast`` (ACTIVATED at each robot's period);
+- :func:`ring_send_py` / :func:`deliver_py`: the ideal radio as a ring buffer of
+  broadcasts, one row per message, each delivered to every robot ``fixed_steps`` steps
+  later, message-major (``Radio.send`` / ``Radio.collect``), then
+  ``OrchardWorld._deliver`` / ``_deliver_news`` (announcements make tasks known,
+  FINISHED about a collection forgets them);
+- :func:`observe_world_py`: ``OrchardEnv._observe_arrays`` (rays and the observation
+  kernel) written into the batch arrays; :func:`rewards_py`: the reward sums.
+
+The Python step of a world talks to the same ring buffer through :class:`RingRadio`
+(the ``Radio`` interface), so messages keep their order whichever side sends them.
+The world's scalars that the compiled steps advance (time, step, counters) live in
+the ``wi`` / ``wf`` rows of the batch and are written back to the Python objects
+(:meth:`FastPath.to_python`) before a Python step and before ``metrics()``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from alliance_marl.envs.core import kernels
+from alliance_marl.envs.core import radio as rd
+from alliance_marl.envs.obs_layout import (
+    PHASE_LOADING,
+    PHASE_UNLOADING,
+    TARGET_BASE,
+    TARGET_NONE,
+    TARGET_TASK,
+)
+
+# world scalars in ``wi`` (int64) and ``wf`` (float64), one row per world
+(WI_K, WI_NPUB, WI_NCOMP, WI_INVALID, WI_DROPPED, WI_MSG_SENT, WI_MSG_DELIVERED,
+ WI_ANN_SENT, WI_ANN_DELIVERED, WI_HEAD, WI_TAIL, WI_EOW_DUE, WI_NSTARTS, WI_PYTHON,
+ WI_ERROR) = range(15)
+N_WI = 15
+WF_T, WF_NEXT_BEACON, WF_NEXT_FULL, WF_MAX_TIME = range(4)
+N_WF = 4
+ERR_RING_FULL, ERR_COMPLETION = 1, 2  # wi[WI_ERROR]: a broken invariant (never expected)
+_EPS = 1e-9
+
+
+class WorldArrays(NamedTuple):
+    """One world's arrays (the world's own objects, updated in place) and constants, as
+    the compiled step sees them; rebuilt when the world resets."""
+
+    drive: tuple  # OrchardWorld._drive_args: world_drive's arguments after ``t``
+    pose: np.ndarray  # backend.pose (R, 3), kept as one object
+    picker_xy: np.ndarray  # backend.picker_xy (P, 2), kept as one object
+    sensed: np.ndarray  # OrchardEnv._pose: the last observation's sensed pose
+    prox: np.ndarray  # OrchardEnv._prox: the last observation's rays (R, K)
+    mask: np.ndarray  # OrchardEnv._mask (R, n_targets) int8
+    slots: np.ndarray  # OrchardEnv._slots (R, S) task ids
+    no_twist: np.ndarray
+    active: np.ndarray
+    present: np.ndarray
+    status: np.ndarray
+    phase: np.ndarray
+    target_kind: np.ndarray
+    target_id: np.ndarray
+    load: np.ndarray
+    capacity: np.ndarray
+    threshold: np.ndarray
+    busy_left: np.ndarray
+    v_ach: np.ndarray
+    w_ach: np.ndarray
+    odometry: np.ndarray
+    v_max0: np.ndarray
+    speed_factor: np.ndarray
+    work_over: np.ndarray
+    known: np.ndarray
+    heard_done: np.ndarray
+    first_heard: np.ndarray
+    last_heard: np.ndarray
+    next_tx: np.ndarray
+    period: np.ndarray
+    amount: np.ndarray
+    pickup: np.ndarray
+    base_xy: np.ndarray
+    tmpl: np.ndarray  # OrchardEnv._self_template
+    ray: tuple  # proximity's arguments before picker_xy (ray offsets, window, cells)
+    ray_mid: tuple  # ... between picker_xy and present
+    ray_end: tuple  # ... after present
+    weights: np.ndarray  # reward weights (task, apples, picker_wait, collision)
+    shared: bool  # team-shared reward
+    dt: float
+    n_slots: int
+    n_targets: int
+    inbox_size: int
+    fixed_steps: int
+    wi: np.ndarray  # this world's row of FastPath.wi
+    wf: np.ndarray  # ... of FastPath.wf
+    pq: np.ndarray  # ring buffer of broadcasts (cap, N_FIELDS)
+    pq_due: np.ndarray  # (cap,) delivery step of each row
+    seq: np.ndarray  # per-node sequence numbers (Radio.seq)
+
+
+# ---------------------------------------------------------------- compiled pieces
+_world_drive = kernels.world_drive_py
+_observe = kernels.observe_py
+_proximity = kernels.proximity_py
+
+
+def parse_actions_py(acts, mask, slots, n_slots, kind, tid, valid, bad):
+    """``OrchardEnv._advance``'s parse: target kind and id per robot; an action outside
+    the mask (or an empty slot) is invalid (``bad``)."""
+    for i in range(acts.shape[0]):
+        a = acts[i]
+        ok = mask[i, a] != 0
+        kind[i], tid[i] = TARGET_NONE, -1
+        if a == 0:
+            pass
+        elif a <= n_slots:
+            kind[i] = TARGET_TASK
+            tid[i] = slots[i, a - 1]
+            ok = ok and tid[i] >= 0
+        else:
+            kind[i], tid[i] = TARGET_BASE, a - 1 - n_slots
+        valid[i] = ok
+        bad[i] = not ok
+
+
+def python_due_py(w, t):
+    """Whether the step at time ``t`` has an event for the Python step: a basket full
+    (``Pickers.step``), a beacon (``OrchardWorld._publish``), the end-of-work
+    announcement, or a loading / unloading timer running out (``_busy_timers``; a
+    timer started this step cannot, :func:`out_of_scope` checks the load times)."""
+    if not (t + _EPS < w.wf[WF_NEXT_FULL]) or t + _EPS >= w.wf[WF_NEXT_BEACON]:
+        return True
+    if w.wi[WI_EOW_DUE]:
+        return True
+    for r in range(w.phase.shape[0]):
+        ph = w.phase[r]
+        if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and w.active[r] \
+                and w.busy_left[r] - w.dt <= _EPS:
+            return True
+    return False
+
+
+def ring_send_py(w, k, t, sender, task, ttype, kind):
+    """``Radio.send`` of one broadcast on an ideal radio: a ring row, delivered at step
+    ``k + fixed_steps``."""
+    cap = w.pq.shape[0]
+    tail = w.wi[WI_TAIL]
+    if tail - w.wi[WI_HEAD] >= cap:
+        w.wi[WI_ERROR] |= ERR_RING_FULL
+        return
+    row = tail % cap
+    q = w.seq[sender]
+    w.seq[sender] = q + 1
+    w.pq[row, 0], w.pq[row, 1], w.pq[row, 2] = q, t, sender
+    w.pq[row, 3], w.pq[row, 4], w.pq[row, 5] = task, ttype, kind
+    w.pq_due[row] = k + w.fixed_steps
+    w.wi[WI_TAIL] = tail + 1
+    if sender >= w.phase.shape[0]:
+        w.wi[WI_ANN_SENT] += 1
+    else:
+        w.wi[WI_MSG_SENT] += 1
+
+
+def broadcast_py(w, k, t):
+    """``OrchardWorld._broadcast``: robots with a target send ACTIVATED at their period."""
+    lim = t + _EPS
+    n = w.phase.shape[0]
+    for r in range(n):  # next_tx first for every sender, as the Python code does
+        if w.target_kind[r] != TARGET_NONE and w.next_tx[r] <= lim:
+            w.next_tx[r] = t + w.period[r]
+            typ = rd.RETURN if w.target_kind[r] == TARGET_BASE else rd.COLLECTION
+            ring_send_py(w, k, t, r, w.target_id[r], typ, rd.ACTIVATED)
+
+
+def deliver_py(w, k, t):
+    """``Radio.collect`` at step ``k`` then ``OrchardWorld._deliver`` /
+    ``_deliver_news``; returns the inbox deliveries ``(receivers (D,), msgs (D, 6))``
+    (the robot messages, every robot receiving each, message-major)."""
+    n = w.phase.shape[0]
+    cap = w.pq.shape[0]
+    head, tail = w.wi[WI_HEAD], w.wi[WI_TAIL]
+    h1 = head
+    while h1 < tail and w.pq_due[h1 % cap] == k:
+        h1 += 1
+    w.wi[WI_HEAD] = h1
+    n_ann = 0
+    for h in range(head, h1):  # announcements: heard before this step's FINISHED
+        row = h % cap
+        if w.pq[row, 5] != rd.ANNOUNCE:
+            continue
+        n_ann += 1
+        j = int(w.pq[row, 3])
+        for r in range(n):
+            if j == -1:  # END_OF_WORK
+                w.work_over[r] = True
+            elif not w.heard_done[r, j]:
+                w.known[r, j] = True
+                w.last_heard[r, j] = t
+                if math.isnan(w.first_heard[r, j]):
+                    w.first_heard[r, j] = t
+    n_msg = h1 - head - n_ann
+    w.wi[WI_ANN_DELIVERED] += n_ann * n
+    w.wi[WI_MSG_DELIVERED] += n_msg * n
+    rcv = np.empty(n_msg * n, dtype=np.int64)
+    msgs = np.empty((n_msg * n, rd.N_FIELDS))
+    d = 0
+    for h in range(head, h1):
+        row = h % cap
+        kind = w.pq[row, 5]
+        if kind == rd.ANNOUNCE:
+            continue
+        if kind == rd.FINISHED and w.pq[row, 4] == rd.COLLECTION:
+            j = int(w.pq[row, 3])
+            for r in range(n):
+                w.known[r, j] = False
+                w.heard_done[r, j] = True
+        for r in range(n):
+            rcv[d] = r
+            for f in range(rd.N_FIELDS):
+                msgs[d, f] = w.pq[row, f]
+            d += 1
+    return rcv, msgs
+
+
+def observe_world_py(w, b, t, rcv, msgs, out):
+    """``OrchardEnv._observe_arrays`` (compiled): rays, the observation kernel; writes
+    env ``b``'s rows of the batch arrays ``out`` (ARRAY_KEYS order) and the arrays the
+    next step reads (sensed pose, rays, mask, slots). Returns the inbox overflow."""
+    n = w.phase.shape[0]
+    w.sensed[:, :] = w.pose
+    prox = _proximity(w.pose, *w.ray, w.picker_xy, *w.ray_mid, w.present, *w.ray_end)
+    w.prox[:, :] = prox
+    v_limit = np.empty(n)
+    for r in range(n):
+        v_limit[r] = w.v_max0[r] * w.speed_factor[r]
+    s, tasks, bases, inbox, mask, slots, dropped = _observe(
+        w.sensed, w.tmpl, w.v_ach, w.w_ach, w.load, w.phase, w.status, w.busy_left,
+        w.target_kind, w.target_id, w.odometry, v_limit, w.work_over, w.capacity,
+        w.threshold, w.known, w.wi[WI_NPUB], w.amount, w.pickup, w.first_heard, t,
+        w.base_xy, w.n_slots, w.n_targets, rcv, msgs, w.inbox_size)
+    w.mask[:, :] = mask
+    w.slots[:, :] = slots
+    o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time = out
+    o_self[b] = s
+    for r in range(n):
+        for q in range(prox.shape[1]):
+            o_prox[b, r, q] = prox[r, q]
+    o_tasks[b] = tasks
+    o_bases[b] = bases
+    o_inbox[b] = inbox
+    o_mask[b] = mask
+    o_time[b, 0] = t
+    return dropped
+
+
+def rewards_py(w, picker_wait, collisions, robot_hits, out):
+    """``OrchardEnv._advance``'s rewards for a step without completions (the terms
+    ``task_completed`` and ``apples_delivered`` are 0.0), sums in the same order."""
+    w0, w1, w2, w3 = w.weights[0], w.weights[1], w.weights[2], w.weights[3]
+    n = out.shape[0]
+    if w.shared:
+        team = 0.0 * w0 + 0.0 * w1 + picker_wait * w2 + collisions * w3
+        for r in range(n):
+            out[r] = team
+    else:
+        shared_part = (picker_wait * w2) / n
+        for r in range(n):
+            out[r] = 0.0 * w0 + 0.0 * w1 + robot_hits[r] * w3 + shared_part
+
+
+def step_world_py(w, b, acts, times, out, rewards, trunc, invalid):
+    """One world's step; returns without touching the world when the step has an event
+    for Python (``wi[WI_PYTHON]`` = 1)."""
+    k = w.wi[WI_K] + 1
+    if k >= times.shape[0]:
+        w.wi[WI_PYTHON] = 1
+        return
+    t = times[k]
+    if python_due_py(w, t):
+        w.wi[WI_PYTHON] = 1
+        return
+    w.wi[WI_PYTHON] = 0
+    w.wi[WI_K] = k
+    w.wf[WF_T] = t
+    n = w.phase.shape[0]
+    kind = np.empty(n, dtype=np.int64)
+    tid = np.empty(n, dtype=np.int64)
+    valid = np.empty(n, dtype=np.bool_)
+    parse_actions_py(acts[b], w.mask, w.slots, w.n_slots, kind, tid, valid, invalid[b])
+    robot_hits = np.zeros(n)
+    new, n_invalid, hits, n_starts, n_done = _world_drive(
+        kind, tid, valid, w.no_twist, False, w.active, w.present, w.present, w.sensed,
+        w.prox, w.pose, w.picker_xy, robot_hits, t, *w.drive)
+    w.pose[:, :] = new
+    w.wi[WI_INVALID] += n_invalid
+    w.wi[WI_NSTARTS] = n_starts
+    if n_done:
+        w.wi[WI_ERROR] |= ERR_COMPLETION
+    picker_wait = (w.wi[WI_NPUB] - w.wi[WI_NCOMP]) * w.dt
+    broadcast_py(w, k, t)
+    rcv, msgs = deliver_py(w, k, t)
+    w.wi[WI_DROPPED] += observe_world_py(w, b, t, rcv, msgs, out)
+    rewards_py(w, picker_wait, float(hits), robot_hits, rewards[b])
+    trunc[b] = t >= w.wf[WF_MAX_TIME] - _EPS
+
+
+def batch_step_py(worlds, go, acts, times, out, rewards, trunc, invalid):
+    """Step every world ``b`` with ``go[b]`` (see :func:`step_world_py`)."""
+    for b in _prange(len(worlds)):
+        if go[b]:
+            step_world_py(worlds[b], b, acts, times, out, rewards, trunc, invalid)
+
+
+_prange = range
+_built: dict[bool, Any] = {}
+
+
+def batch_step(parallel: bool = False):
+    """The compiled :func:`batch_step_py` (``parallel``: worlds over numba's threads
+    with ``prange``); compiled, or loaded from numba's cache, on first call."""
+    fn = _built.get(parallel)
+    if fn is not None:
+        return fn
+    import numba
+
+    global _world_drive, _observe, _proximity, _prange
+    global parse_actions_py, python_due_py, ring_send_py, broadcast_py, deliver_py
+    global observe_world_py, rewards_py, step_world_py
+    if not _built:
+        _world_drive = kernels.kernel("world_drive")
+        _observe = kernels.kernel("observe")
+        _proximity = kernels.kernel("proximity")
+        jit = numba.njit(cache=True, fastmath=False, nogil=True)
+        parse_actions_py = jit(parse_actions_py)
+        python_due_py = jit(python_due_py)
+        ring_send_py = jit(ring_send_py)
+        broadcast_py = jit(broadcast_py)
+        deliver_py = jit(deliver_py)
+        observe_world_py = jit(observe_world_py)
+        rewards_py = jit(rewards_py)
+        step_world_py = jit(step_world_py)
+    _prange = numba.prange  # a plain range where parallel is off
+    if parallel:
+        fn = numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)(
+            _clone(batch_step_py, "batch_step_parallel"))
+    else:
+        fn = numba.njit(cache=True, fastmath=False, nogil=True)(batch_step_py)
+    _built[parallel] = fn
+    return fn
+
+
+def _clone(fn, name):
+    """A copy of ``fn`` under another name (its own numba cache entry)."""
+    import types
+
+    out = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__,
+                             fn.__closure__)
+    out.__qualname__ = name
+    return out
+
+
+# ---------------------------------------------------------------- scope
+def out_of_scope(env) -> str | None:
+    """Why the fast path cannot run ``env`` (an ``OrchardEnv``), or None."""
+    from alliance_marl.envs.orchard_v0 import OrchardEnv
+
+    if not isinstance(env, OrchardEnv):
+        return "not an orchard env"
+    cfg, wd = env.config, env.world
+    checks = [
+        (cfg.physics == "kinematic", "physics is not kinematic"),
+        (cfg.action_mode == "task", "action_mode is not 'task'"),
+        (kernels.use_compiled(cfg) and wd._fused, "compiled kernels are off"),
+        (math.isinf(cfg.radio.comm_range) and cfg.radio.loss_model != "gilbert_elliott"
+         and cfg.radio.loss_prob == 0.0 and cfg.radio.jitter == 0.0, "radio not ideal"),
+        (math.isinf(cfg.radio.task_expiry), "finite task_expiry"),
+        (not cfg.faults.events and math.isinf(cfg.faults.mttf), "faults"),
+        (cfg.gps_noise == 0 and cfg.compass_noise == 0, "GPS / compass noise"),
+        (not cfg.schedule, "scripted schedule"),
+        (cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
+        (bool(np.all(wd.load_time - cfg.dt > _EPS) and np.all(wd.unload_time - cfg.dt > _EPS)),
+         "load / unload time within one step"),
+    ]
+    for ok, why in checks:
+        if not ok:
+            return why
+    return None
+
+
+def batch_out_of_scope(envs) -> str | None:
+    """Why the fast path cannot run the batch ``envs``, or None."""
+    if not kernels.numba_usable():
+        return "numba is not usable"
+    for b, e in enumerate(envs):
+        why = out_of_scope(e)
+        if why:
+            return f"env {b}: {why}"
+    if len({e.config.dt for e in envs}) != 1:
+        return "the envs' dt differ"
+    return None
+
+
+# ---------------------------------------------------------------- ring radio
+class RingRadio:
+    """``Radio`` for the Python steps of a fast-path world: an ideal radio whose
+    messages in flight are the rows of the world's ring buffer (shared with the
+    compiled steps). Same sequence numbers, counters and delivery order."""
+
+    def __init__(self, radio: rd.Radio, w: WorldArrays) -> None:
+        assert radio.ideal
+        self.cfg, self.n_robots, self.n_nodes, self.dt = (radio.cfg, radio.n_robots,
+                                                          radio.n_nodes, radio.dt)
+        self.w = w
+        self.seq = w.seq
+        self.fixed_steps = radio.fixed_steps
+        self.ideal, self.needs_positions = True, False
+        self._rx = np.arange(radio.n_robots)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        wi = self.w.wi
+        return {"messages_sent": int(wi[WI_MSG_SENT]),
+                "messages_delivered": int(wi[WI_MSG_DELIVERED]), "messages_lost": 0,
+                "messages_out_of_range": 0, "messages_receiver_down": 0,
+                "announcements_sent": int(wi[WI_ANN_SENT]),
+                "announcements_delivered": int(wi[WI_ANN_DELIVERED]),
+                "announcements_lost": 0, "announcements_out_of_range": 0,
+                "announcements_receiver_down": 0}
+
+    def send(self, step: int, t: float, sender, sender_xy, task_id, task_type, kind,
+             rx_xy) -> None:
+        m = len(sender)
+        if m == 0:
+            return
+        snd, tid = rd.as_list(sender, m), rd.as_list(task_id, m)
+        typ, knd = rd.as_list(task_type, m), rd.as_list(kind, m)
+        w, wi = self.w, self.w.wi
+        cap = w.pq.shape[0]
+        for i, s in enumerate(snd):
+            tail = int(wi[WI_TAIL])
+            if tail - wi[WI_HEAD] >= cap:
+                raise RuntimeError("fast path: radio ring buffer full")
+            row = tail % cap
+            q = int(self.seq[s])
+            self.seq[s] = q + 1
+            w.pq[row] = (q, t, s, tid[i], typ[i], knd[i])
+            w.pq_due[row] = step + self.fixed_steps
+            wi[WI_TAIL] = tail + 1
+            wi[WI_ANN_SENT if s >= self.n_robots else WI_MSG_SENT] += 1
+
+    def collect(self, step: int, rx_ok) -> tuple[np.ndarray, np.ndarray]:
+        assert rx_ok is None
+        w, wi = self.w, self.w.wi
+        cap = w.pq.shape[0]
+        head, tail = int(wi[WI_HEAD]), int(wi[WI_TAIL])
+        h1 = head
+        while h1 < tail and w.pq_due[h1 % cap] == step:
+            h1 += 1
+        if h1 == head:
+            return rd._EMPTY_R, rd._EMPTY_M
+        wi[WI_HEAD] = h1
+        rows = w.pq[np.arange(head, h1) % cap]
+        r = self.n_robots
+        n_ann = int(np.count_nonzero(rows[:, rd.F_SENDER] >= r))
+        wi[WI_ANN_DELIVERED] += n_ann * r
+        wi[WI_MSG_DELIVERED] += (len(rows) - n_ann) * r
+        return np.tile(self._rx, len(rows)), np.repeat(rows, r, axis=0)
+
+
+# ---------------------------------------------------------------- the fast path
+class FastPath:
+    """The compiled batch step of a vector env's worlds (module docstring)."""
+
+    def __init__(self, envs, parallel: bool = False) -> None:
+        self.envs = envs
+        self.parallel = parallel
+        B = len(envs)
+        e0 = envs[0]
+        cfg0 = e0.config
+        self.dt = cfg0.dt
+        n_steps = int(max(e.config.max_time for e in envs) / self.dt) + 8
+        t, times = 0.0, [0.0]
+        for _ in range(n_steps):  # OrchardWorld.step's clock, Python's round
+            t = round(t + self.dt, 9)
+            times.append(t)
+        self.times = np.array(times)
+        r = cfg0.n_robots
+        n_pk = max(e.config.n_pickers for e in envs)
+        fixed = max(max(1, math.ceil(e.config.radio.latency / self.dt - 1e-9)) for e in envs)
+        self.cap = (fixed + 2) * (2 * n_pk + 2 * r + 4)
+        n_nodes = r + max(1, n_pk)
+        self.wi = np.zeros((B, N_WI), dtype=np.int64)
+        self.wf = np.zeros((B, N_WF))
+        self.pq = np.zeros((B, self.cap, rd.N_FIELDS))
+        self.pq_due = np.zeros((B, self.cap), dtype=np.int64)
+        self.seq = np.zeros((B, n_nodes), dtype=np.int64)
+        self._entries: list[WorldArrays | None] = [None] * B
+        self._list = None
+        self.python_steps = 0
+        """Steps run by the single env's Python code (events), since construction."""
+        self.compiled_steps = 0
+
+    # -------------------------------------------------------------- per world
+    def attach(self, b: int) -> None:
+        """World ``b`` was just reset: adopt its arrays and give it the ring radio."""
+        env = self.envs[b]
+        wd, be = env.world, env.world.backend
+        self.wi[b] = 0
+        self.wf[b] = 0.0
+        self.seq[b] = 0
+        w = WorldArrays(
+            drive=wd._drive_args, pose=be.pose, picker_xy=be.picker_xy, sensed=env._pose,
+            prox=env._prox, mask=env._mask, slots=env._slots, no_twist=wd._no_twist,
+            active=wd.faults.active, present=wd.faults.present, status=wd.faults.status,
+            phase=wd.phase, target_kind=wd.target_kind, target_id=wd.target_id,
+            load=wd.load, capacity=wd.capacity, threshold=wd.threshold,
+            busy_left=wd.busy_left, v_ach=wd.v_ach, w_ach=wd.w_ach, odometry=wd.odometry,
+            v_max0=wd.v_max0, speed_factor=wd.faults.speed_factor, work_over=wd.work_over,
+            known=wd.known, heard_done=wd.heard_done, first_heard=wd.first_heard,
+            last_heard=wd.last_heard, next_tx=wd.next_tx, period=wd.period,
+            amount=wd.tasks.amount, pickup=wd.tasks.pickup, base_xy=wd.layout.base_xy,
+            tmpl=env._self_template, ray=(be.ray_offsets, *be._kargs_ray),
+            ray_mid=be._kargs_ray_tail, ray_end=be._kargs_ray_end,
+            weights=np.asarray(env._w, dtype=np.float64), shared=bool(env.config.reward.shared),
+            dt=float(env.config.dt), n_slots=int(env.n_slots), n_targets=int(env.n_targets),
+            inbox_size=int(env.config.radio.inbox_size), fixed_steps=int(wd.radio.fixed_steps),
+            wi=self.wi[b], wf=self.wf[b], pq=self.pq[b], pq_due=self.pq_due[b],
+            seq=self.seq[b, :wd.radio.n_nodes])
+        # every in-flight-state array the compiled step writes must be the world's own
+        assert w.drive[0] is wd.phase and w.drive[17] is wd.v_ach
+        wd.radio = RingRadio(wd.radio, w)
+        self.wf[b, WF_MAX_TIME] = env.config.max_time
+        self.from_python(b)
+        self._entries[b] = w
+        if self._list is not None:
+            self._list[b] = w
+
+    def to_python(self, b: int) -> None:
+        """Write the scalars the compiled steps advanced back to world ``b``'s objects."""
+        wd, wi = self.envs[b].world, self.wi[b]
+        wd.t = float(self.wf[b, WF_T])
+        wd.k = int(wi[WI_K])
+        wd.invalid_actions = int(wi[WI_INVALID])
+        wd.dropped_inbox = int(wi[WI_DROPPED])
+        wd.pickers.t = wd.t
+
+    def from_python(self, b: int) -> None:
+        """Read world ``b``'s scalars (after a reset or a Python step) and keep the
+        arrays the compiled step holds as the ones the world and env use."""
+        env = self.envs[b]
+        wd, wi, wf = env.world, self.wi[b], self.wf[b]
+        wf[WF_T] = wd.t
+        wi[WI_K] = wd.k
+        wi[WI_INVALID] = wd.invalid_actions
+        wi[WI_DROPPED] = wd.dropped_inbox
+        wi[WI_NPUB] = wd.tasks.n
+        wi[WI_NCOMP] = wd.tasks.n_completed
+        wi[WI_EOW_DUE] = wd.work_done and not wd._eow_sent
+        wf[WF_NEXT_BEACON] = wd.next_beacon
+        wf[WF_NEXT_FULL] = wd.pickers.next_full
+        w = self._entries[b]
+        if w is None:
+            return
+        be = wd.backend
+        for name, owner, attr in (("pose", be, "pose"), ("picker_xy", be, "picker_xy"),
+                                  ("sensed", env, "_pose"), ("prox", env, "_prox"),
+                                  ("mask", env, "_mask"), ("slots", env, "_slots")):
+            keep, now = getattr(w, name), getattr(owner, attr)
+            if now is not keep:
+                keep[...] = now
+                setattr(owner, attr, keep)
+
+    def python_step(self, b: int, row: list[int]):
+        """World ``b``'s step by the single env's own code (``OrchardEnv._advance``)."""
+        self.to_python(b)
+        out = self.envs[b]._advance(row, None)
+        self.from_python(b)
+        self.python_steps += 1
+        return out
+
+    # -------------------------------------------------------------- the batch
+    def step(self, go: np.ndarray, acts: np.ndarray, out: tuple, rewards: np.ndarray,
+             trunc: np.ndarray, invalid: np.ndarray) -> np.ndarray:
+        """The compiled step of the worlds ``go``; returns the worlds left to
+        :meth:`python_step` (untouched)."""
+        if self._list is None:
+            from numba import typed
+
+            self._list = typed.List(self._entries)
+        batch_step(self.parallel)(self._list, go, acts, self.times, out, rewards, trunc,
+                                  invalid)
+        wi = self.wi
+        if wi[:, WI_ERROR].any():
+            b = int(np.flatnonzero(wi[:, WI_ERROR])[0])
+            raise RuntimeError(f"fast path: env {b} broke an invariant "
+                               f"(error bits {int(wi[b, WI_ERROR])})")
+        py = go & (wi[:, WI_PYTHON] != 0)
+        done = go & ~py
+        self.compiled_steps += int(done.sum())
+        starts = np.flatnonzero(done & (wi[:, WI_NSTARTS] > 0))
+        for b in starts.tolist():  # OrchardWorld._drive_compiled's bookkeeping
+            wd, t = self.envs[b].world, float(self.wf[b, WF_T])
+            for j in wd._starts[:wi[b, WI_NSTARTS], 1].tolist():
+                wd.taken.setdefault(j, t)
+        return np.flatnonzero(py)
