@@ -143,14 +143,16 @@ def python_due_py(w, t):
     (``Pickers.step``), a beacon (``OrchardWorld._publish``), the end-of-work
     announcement, or a loading / unloading timer running out (``_busy_timers``; a
     timer started this step cannot, :func:`out_of_scope` checks the load times)."""
-    if not (t + _EPS < w.wf[WF_NEXT_FULL]) or t + _EPS >= w.wf[WF_NEXT_BEACON]:
+    wf = w.wf
+    if not (t + _EPS < wf[WF_NEXT_FULL]) or t + _EPS >= wf[WF_NEXT_BEACON]:
         return True
     if w.wi[WI_EOW_DUE]:
         return True
-    for r in range(w.phase.shape[0]):
-        ph = w.phase[r]
-        if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and w.active[r] \
-                and w.busy_left[r] - w.dt <= _EPS:
+    phase, active, busy_left, dt = w.phase, w.active, w.busy_left, w.dt
+    for r in range(phase.shape[0]):
+        ph = phase[r]
+        if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and active[r] \
+                and busy_left[r] - dt <= _EPS:
             return True
     return False
 
@@ -158,32 +160,33 @@ def python_due_py(w, t):
 def ring_send_py(w, k, t, sender, task, ttype, kind):
     """``Radio.send`` of one broadcast on an ideal radio: a ring row, delivered at step
     ``k + fixed_steps``."""
-    cap = w.pq.shape[0]
-    tail = w.wi[WI_TAIL]
-    if tail - w.wi[WI_HEAD] >= cap:
-        w.wi[WI_ERROR] |= ERR_RING_FULL
+    pq, wi, seq = w.pq, w.wi, w.seq
+    cap = pq.shape[0]
+    tail = wi[WI_TAIL]
+    if tail - wi[WI_HEAD] >= cap:
+        wi[WI_ERROR] |= ERR_RING_FULL
         return
     row = tail % cap
-    q = w.seq[sender]
-    w.seq[sender] = q + 1
-    w.pq[row, 0], w.pq[row, 1], w.pq[row, 2] = q, t, sender
-    w.pq[row, 3], w.pq[row, 4], w.pq[row, 5] = task, ttype, kind
+    q = seq[sender]
+    seq[sender] = q + 1
+    pq[row, 0], pq[row, 1], pq[row, 2] = q, t, sender
+    pq[row, 3], pq[row, 4], pq[row, 5] = task, ttype, kind
     w.pq_due[row] = k + w.fixed_steps
-    w.wi[WI_TAIL] = tail + 1
+    wi[WI_TAIL] = tail + 1
     if sender >= w.phase.shape[0]:
-        w.wi[WI_ANN_SENT] += 1
+        wi[WI_ANN_SENT] += 1
     else:
-        w.wi[WI_MSG_SENT] += 1
+        wi[WI_MSG_SENT] += 1
 
 
 def broadcast_py(w, k, t):
     """``OrchardWorld._broadcast``: robots with a target send ACTIVATED at their period."""
     lim = t + _EPS
-    n = w.phase.shape[0]
-    for r in range(n):  # next_tx first for every sender, as the Python code does
-        if w.target_kind[r] != TARGET_NONE and w.next_tx[r] <= lim:
-            w.next_tx[r] = t + w.period[r]
-            typ = rd.RETURN if w.target_kind[r] == TARGET_BASE else rd.COLLECTION
+    tkind, next_tx, period = w.target_kind, w.next_tx, w.period
+    for r in range(tkind.shape[0]):
+        if tkind[r] != TARGET_NONE and next_tx[r] <= lim:
+            next_tx[r] = t + period[r]
+            typ = rd.RETURN if tkind[r] == TARGET_BASE else rd.COLLECTION
             ring_send_py(w, k, t, r, w.target_id[r], typ, rd.ACTIVATED)
 
 
@@ -191,48 +194,50 @@ def deliver_py(w, k, t):
     """``Radio.collect`` at step ``k`` then ``OrchardWorld._deliver`` /
     ``_deliver_news``; returns the inbox deliveries ``(receivers (D,), msgs (D, 6))``
     (the robot messages, every robot receiving each, message-major)."""
-    n = w.phase.shape[0]
-    cap = w.pq.shape[0]
-    head, tail = w.wi[WI_HEAD], w.wi[WI_TAIL]
+    pq, pq_due, wi = w.pq, w.pq_due, w.wi
+    known, heard_done = w.known, w.heard_done
+    n = known.shape[0]
+    cap = pq.shape[0]
+    head, tail = wi[WI_HEAD], wi[WI_TAIL]
     h1 = head
-    while h1 < tail and w.pq_due[h1 % cap] == k:
+    while h1 < tail and pq_due[h1 % cap] == k:
         h1 += 1
-    w.wi[WI_HEAD] = h1
+    wi[WI_HEAD] = h1
     n_ann = 0
     for h in range(head, h1):  # announcements: heard before this step's FINISHED
         row = h % cap
-        if w.pq[row, 5] != rd.ANNOUNCE:
+        if pq[row, 5] != rd.ANNOUNCE:
             continue
         n_ann += 1
-        j = int(w.pq[row, 3])
+        j = int(pq[row, 3])
         for r in range(n):
             if j == -1:  # END_OF_WORK
                 w.work_over[r] = True
-            elif not w.heard_done[r, j]:
-                w.known[r, j] = True
+            elif not heard_done[r, j]:
+                known[r, j] = True
                 w.last_heard[r, j] = t
                 if math.isnan(w.first_heard[r, j]):
                     w.first_heard[r, j] = t
     n_msg = h1 - head - n_ann
-    w.wi[WI_ANN_DELIVERED] += n_ann * n
-    w.wi[WI_MSG_DELIVERED] += n_msg * n
+    wi[WI_ANN_DELIVERED] += n_ann * n
+    wi[WI_MSG_DELIVERED] += n_msg * n
     rcv = np.empty(n_msg * n, dtype=np.int64)
     msgs = np.empty((n_msg * n, rd.N_FIELDS))
     d = 0
     for h in range(head, h1):
         row = h % cap
-        kind = w.pq[row, 5]
+        kind = pq[row, 5]
         if kind == rd.ANNOUNCE:
             continue
-        if kind == rd.FINISHED and w.pq[row, 4] == rd.COLLECTION:
-            j = int(w.pq[row, 3])
+        if kind == rd.FINISHED and pq[row, 4] == rd.COLLECTION:
+            j = int(pq[row, 3])
             for r in range(n):
-                w.known[r, j] = False
-                w.heard_done[r, j] = True
+                known[r, j] = False
+                heard_done[r, j] = True
         for r in range(n):
             rcv[d] = r
             for f in range(rd.N_FIELDS):
-                msgs[d, f] = w.pq[row, f]
+                msgs[d, f] = pq[row, f]
             d += 1
     return rcv, msgs
 
@@ -242,12 +247,14 @@ def observe_world_py(w, b, t, rcv, msgs, out):
     env ``b``'s rows of the batch arrays ``out`` (ARRAY_KEYS order) and the arrays the
     next step reads (sensed pose, rays, mask, slots). Returns the inbox overflow."""
     n = w.phase.shape[0]
-    w.sensed[:, :] = w.pose
-    prox = _proximity(w.pose, *w.ray, w.picker_xy, *w.ray_mid, w.present, *w.ray_end)
+    pose, sensed = w.pose, w.sensed
+    sensed[:, :] = pose
+    prox = _proximity(pose, *w.ray, w.picker_xy, *w.ray_mid, w.present, *w.ray_end)
     w.prox[:, :] = prox
     v_limit = np.empty(n)
+    v_max0, speed_factor = w.v_max0, w.speed_factor
     for r in range(n):
-        v_limit[r] = w.v_max0[r] * w.speed_factor[r]
+        v_limit[r] = v_max0[r] * speed_factor[r]
     s, tasks, bases, inbox, mask, slots, dropped = _observe(
         w.sensed, w.tmpl, w.v_ach, w.w_ach, w.load, w.phase, w.status, w.busy_left,
         w.target_kind, w.target_id, w.odometry, v_limit, w.work_over, w.capacity,
@@ -257,9 +264,10 @@ def observe_world_py(w, b, t, rcv, msgs, out):
     w.slots[:, :] = slots
     o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time = out
     o_self[b] = s
+    op = o_prox[b]
     for r in range(n):
         for q in range(prox.shape[1]):
-            o_prox[b, r, q] = prox[r, q]
+            op[r, q] = prox[r, q]
     o_tasks[b] = tasks
     o_bases[b] = bases
     o_inbox[b] = inbox
@@ -345,7 +353,8 @@ def batch_step(parallel: bool = False):
         _world_drive = kernels.kernel("world_drive")
         _observe = kernels.kernel("observe")
         _proximity = kernels.kernel("proximity")
-        jit = numba.njit(cache=True, fastmath=False, nogil=True)
+        # inlined into the batch step: a call would copy the world's WorldArrays
+        jit = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
         parse_actions_py = jit(parse_actions_py)
         python_due_py = jit(python_due_py)
         ring_send_py = jit(ring_send_py)
