@@ -185,9 +185,13 @@ def time_vector(venv, env_steps: int, seed: int = 0, policy=None) -> float:
 
 
 def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int,
-                 seed: int, repeat: int, alliance: bool, policies: tuple[str, ...]) -> None:
+                 seed: int, repeat: int, alliance: bool, policies: tuple[str, ...],
+                 fast_parallel: bool = False) -> None:
     """The vector env beside the single env, in the same run: random masked actions,
-    or (``alliance``) the batched policies beside the single-env policies."""
+    or (``alliance``) the batched policies beside the single-env policies. The vector
+    env runs its fast path (the compiled batch step) whenever the config is in its
+    scope; the ``path`` column says which step ran (``fast``, ``fast-par`` with
+    ``fast_parallel``, or ``per-world``)."""
     from alliance_marl.envs import orchard_v0
     from alliance_marl.policies.batched import BatchedTeamPolicy
 
@@ -195,7 +199,7 @@ def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int
     print(f"orchard_v0 preset={preset} vector_env, {what}, {steps} env-steps per row, "
           f"best of {repeat}; single = one parallel_env in the same run "
           f"({'policy and env' if alliance else 'env.step alone'})")
-    print(f"{'robots':>6} {'policy':>14} {'B':>6} {'vector env-steps/s':>19} "
+    print(f"{'robots':>6} {'policy':>14} {'B':>6} {'path':>9} {'vector env-steps/s':>19} "
           f"{'single env-steps/s':>19} {'ratio':>6}")
     for n in robots:
         for name in (policies if alliance else ("random",)):
@@ -207,11 +211,14 @@ def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int
                 single = max(time_env(env, steps, seed)[2] for _ in range(repeat))
             env.close()
             for b in num_envs:
-                venv = orchard_v0.vector_env(b, preset, n_robots=n)
+                venv = orchard_v0.vector_env(b, preset, n_robots=n,
+                                             fast_parallel=fast_parallel)
+                path = ("per-world" if not venv.fast_path
+                        else "fast-par" if fast_parallel else "fast")
                 pol = BatchedTeamPolicy.from_vector_env(name, venv) if alliance else None
                 vec = max(time_vector(venv, steps, seed, pol) for _ in range(repeat))
                 venv.close()
-                print(f"{n:>6} {name:>14} {b:>6} {vec:>19,.0f} {single:>19,.0f} "
+                print(f"{n:>6} {name:>14} {b:>6} {path:>9} {vec:>19,.0f} {single:>19,.0f} "
                       f"{vec / single:>6.2f}")
 
 
@@ -241,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
                         "single env (with --alliance: batched policies beside single ones)")
     p.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 256],
                    help="with --vector: batch sizes B")
+    p.add_argument("--fast-parallel", action="store_true",
+                   help="with --vector: the fast path over numba's threads (prange)")
     args = p.parse_args(argv)
     if args.repeat < 1:
         p.error(f"--repeat {args.repeat}: expected >= 1")
@@ -248,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--num-envs {args.num_envs}: expected counts >= 1")
     if args.vector:
         vector_table(args.robots, args.num_envs, args.preset, args.steps, args.seed,
-                     args.repeat, args.alliance, tuple(args.policies))
+                     args.repeat, args.alliance, tuple(args.policies), args.fast_parallel)
         return 0
     if args.alliance:
         alliance_table(args.robots, args.steps, args.seed, args.repeat, args.kernels,

@@ -31,7 +31,7 @@ def _single_run(mod, preset, overrides, seed, actions_fn, steps):
         done = any(term.values()) or any(trunc.values())
         out.append(("step", obs, (rew, done, env.metrics() if done else None)))
         pending_reset = done
-    return out
+    return out, env.metrics()
 
 
 def _metrics_of(infos: dict, b: int) -> dict | None:
@@ -51,12 +51,24 @@ def _rows(obs_b: dict, b: int, agents: list[str]) -> dict:
             for i, a in enumerate(agents)}
 
 
-@pytest.mark.parametrize("name", sorted(MODS))
-def test_env_b_of_a_batch_is_the_single_env_run_alone(name):
+CASES = {  # name: (module, preset, overrides, B, vector-env options)
+    "orchard_v0": ("orchard_v0", "small", {"max_time": 40.0}, 3, {}),
+    "orchard_v0-per-world": ("orchard_v0", "small", {"max_time": 40.0}, 3, {"fast": False}),
+    "orchard_v0-default-B8": ("orchard_v0", "default", {"max_time": 40.0}, 8, {}),
+    "orchard_v0-default-individual": ("orchard_v0", "default", {
+        "max_time": 60.0, "reward": {"shared": False}, "latency": 0.35}, 4, {}),
+    "timed_tasks_v0": ("timed_tasks_v0", "thesis-1", {"n_robots": 3, "n_tasks": 4}, 3, {}),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_env_b_of_a_batch_is_the_single_env_run_alone(case):
+    name, preset, ov, B, vkw = CASES[case]
     mod = MODS[name]
-    preset, ov = SHORT[name]
-    B, steps, seed = 3, 900, 7
-    venv = mod.vector_env(B, preset, **ov)
+    steps, seed = 900, 7
+    venv = mod.vector_env(B, preset, **vkw, **ov)
+    # the orchard cases run the compiled batch step unless it is turned off
+    assert venv.fast_path == (name == "orchard_v0" and vkw.get("fast") is not False)
     obs, _ = venv.reset(seed=seed)
     agents = venv.possible_agents
     rng = np.random.default_rng(0)
@@ -78,6 +90,8 @@ def test_env_b_of_a_batch_is_the_single_env_run_alone(name):
         ref = _single_run(mod, preset, ov, seed + b,
                           lambda t, o, b=b: {a: int(actions[t][b, i])
                                              for i, a in enumerate(agents)}, steps)
+        ref, m_last = ref
+        assert _same_metrics(venv.metrics()[b], m_last), b  # mid-episode too
         for t, (kind, o_ref, extra) in enumerate(ref):
             o_b, bb, rew, done, metrics, start = got[b][t]
             rows = _rows(o_b, bb, agents)
@@ -90,6 +104,33 @@ def test_env_b_of_a_batch_is_the_single_env_run_alone(name):
                 assert rew.tolist() == [r_ref[a] for a in agents] and done == d_ref
                 if d_ref:
                     assert _same_metrics(metrics, m_ref), (b, t)
+
+
+def test_fast_path_runs_in_scope_only():
+    venv = orchard_v0.vector_env(4, "small")
+    assert venv.fast_path and venv.fast_path_reason is None
+    obs, _ = venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        obs, *_ = venv.step(venv.sample_masked(obs, rng))
+    fp = venv._fast
+    assert fp.compiled_steps > 0 and fp.python_steps > 0  # beacons go to Python
+    assert fp.compiled_steps > 10 * fp.python_steps
+    assert all(type(e.world.radio).__name__ == "RingRadio" for e in venv.envs)
+    for ov, why in (({"loss_prob": 0.3}, "radio"), ({"jitter": 0.2}, "radio"),
+                    ({"comm_range": 5.0}, "radio"), ({"task_expiry": 30.0}, "task_expiry"),
+                    ({"action_mode": "velocity"}, "action_mode"), ({"kernels": "numpy"},
+                                                                   "compiled"),
+                    ({"gps_noise": 0.1}, "noise"), ({"invalid_action": "warn"}, "invalid"),
+                    ({"faults": ({"kind": "fail", "robot": 1, "at": 5.0},)}, "faults")):
+        v = orchard_v0.vector_env(2, "small", **ov)
+        assert not v.fast_path and why in v.fast_path_reason, (ov, v.fast_path_reason)
+        with pytest.raises(ValueError, match="fast=True"):
+            orchard_v0.vector_env(2, "small", fast=True, **ov)
+    mixed = orchard_v0.vector_env(2, "small", per_env=[{}, {"loss_prob": 0.1}])
+    assert not mixed.fast_path and mixed.fast_path_reason.startswith("env 1")
+    assert not timed_tasks_v0.vector_env(2, "thesis-1").fast_path
+    assert not orchard_v0.vector_env(2, "small", fast=False).fast_path
 
 
 def test_batch_of_one_is_the_single_env():
