@@ -39,6 +39,8 @@ import numpy as np
 
 from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core import radio as rd
+from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
+from alliance_marl.envs.core.world import END_OF_WORK
 from alliance_marl.envs.obs_layout import (
     PHASE_LOADING,
     PHASE_UNLOADING,
@@ -49,9 +51,9 @@ from alliance_marl.envs.obs_layout import (
 
 # world scalars in ``wi`` (int64) and ``wf`` (float64), one row per world
 (WI_K, WI_NPUB, WI_NCOMP, WI_INVALID, WI_DROPPED, WI_MSG_SENT, WI_MSG_DELIVERED,
- WI_ANN_SENT, WI_ANN_DELIVERED, WI_HEAD, WI_TAIL, WI_EOW_DUE, WI_NSTARTS, WI_PYTHON,
- WI_ERROR) = range(15)
-N_WI = 15
+ WI_ANN_SENT, WI_ANN_DELIVERED, WI_HEAD, WI_TAIL, WI_WORK_DONE, WI_EOW_SENT, WI_NSTARTS,
+ WI_PYTHON, WI_ERROR) = range(16)
+N_WI = 16
 WF_T, WF_NEXT_BEACON, WF_NEXT_FULL, WF_MAX_TIME = range(4)
 N_WF = 4
 ERR_RING_FULL, ERR_COMPLETION = 1, 2  # wi[WI_ERROR]: a broken invariant (never expected)
@@ -94,6 +96,8 @@ class WorldArrays(NamedTuple):
     period: np.ndarray
     amount: np.ndarray
     pickup: np.ndarray
+    task_state: np.ndarray
+    source: np.ndarray  # the picker of each task
     base_xy: np.ndarray
     tmpl: np.ndarray  # OrchardEnv._self_template
     ray: tuple  # proximity's arguments before picker_xy (ray offsets, window, cells)
@@ -106,6 +110,7 @@ class WorldArrays(NamedTuple):
     n_targets: int
     inbox_size: int
     fixed_steps: int
+    beacon_period: float
     wi: np.ndarray  # this world's row of FastPath.wi
     wf: np.ndarray  # ... of FastPath.wf
     pq: np.ndarray  # ring buffer of broadcasts (cap, N_FIELDS)
@@ -114,6 +119,17 @@ class WorldArrays(NamedTuple):
 
 
 # ---------------------------------------------------------------- compiled pieces
+# The compiled code gets each world as a plain tuple (a typed List of NamedTuples is
+# slow to index) and reads its fields by these constant positions: w[W_PHASE] is
+# WorldArrays.phase.
+(W_DRIVE, W_POSE, W_PICKER_XY, W_SENSED, W_PROX, W_MASK, W_SLOTS, W_NO_TWIST, W_ACTIVE,
+ W_PRESENT, W_STATUS, W_PHASE, W_TARGET_KIND, W_TARGET_ID, W_LOAD, W_CAPACITY,
+ W_THRESHOLD, W_BUSY_LEFT, W_V_ACH, W_W_ACH, W_ODOMETRY, W_V_MAX0, W_SPEED_FACTOR,
+ W_WORK_OVER, W_KNOWN, W_HEARD_DONE, W_FIRST_HEARD, W_LAST_HEARD, W_NEXT_TX, W_PERIOD,
+ W_AMOUNT, W_PICKUP, W_TASK_STATE, W_SOURCE, W_BASE_XY, W_TMPL, W_RAY, W_RAY_MID,
+ W_RAY_END, W_WEIGHTS, W_SHARED, W_DT, W_N_SLOTS, W_N_TARGETS, W_INBOX_SIZE,
+ W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_SEQ) = range(52)
+assert len(WorldArrays._fields) == W_SEQ + 1
 _world_drive = kernels.world_drive_py
 _observe = kernels.observe_py
 _proximity = kernels.proximity_py
@@ -140,15 +156,13 @@ def parse_actions_py(acts, mask, slots, n_slots, kind, tid, valid, bad):
 
 def python_due_py(w, t):
     """Whether the step at time ``t`` has an event for the Python step: a basket full
-    (``Pickers.step``), a beacon (``OrchardWorld._publish``), the end-of-work
-    announcement, or a loading / unloading timer running out (``_busy_timers``; a
-    timer started this step cannot, :func:`out_of_scope` checks the load times)."""
-    wf = w.wf
-    if not (t + _EPS < wf[WF_NEXT_FULL]) or t + _EPS >= wf[WF_NEXT_BEACON]:
+    (``Pickers.step``; publishing draws the amount) or a loading / unloading timer
+    running out (``_busy_timers``; the completion draws the picker's next fill time).
+    A timer started this step cannot run out (:func:`out_of_scope` checks the load
+    times)."""
+    if not (t + _EPS < w[W_WF][WF_NEXT_FULL]):
         return True
-    if w.wi[WI_EOW_DUE]:
-        return True
-    phase, active, busy_left, dt = w.phase, w.active, w.busy_left, w.dt
+    phase, active, busy_left, dt = w[W_PHASE], w[W_ACTIVE], w[W_BUSY_LEFT], w[W_DT]
     for r in range(phase.shape[0]):
         ph = phase[r]
         if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and active[r] \
@@ -157,10 +171,30 @@ def python_due_py(w, t):
     return False
 
 
+def announce_py(w, k, t):
+    """The rest of ``OrchardWorld._publish`` (no basket full this step): every
+    ``beacon_period`` the waiting tasks are announced again (and the end of work once
+    it is done); the end of work is announced as soon as it is done."""
+    wi, wf = w[W_WI], w[W_WF]
+    n = w[W_PHASE].shape[0]
+    if t + _EPS >= wf[WF_NEXT_BEACON]:
+        wf[WF_NEXT_BEACON] += w[W_BEACON_PERIOD]
+        state, source = w[W_TASK_STATE], w[W_SOURCE]
+        for j in range(wi[WI_NPUB]):
+            if state[j] == TASK_WAITING:
+                ring_send_py(w, k, t, n + max(source[j], 0), j, rd.COLLECTION, rd.ANNOUNCE)
+        if wi[WI_WORK_DONE]:
+            ring_send_py(w, k, t, n, END_OF_WORK, rd.COLLECTION, rd.ANNOUNCE)
+            wi[WI_EOW_SENT] = 1
+    elif wi[WI_WORK_DONE] and not wi[WI_EOW_SENT]:
+        ring_send_py(w, k, t, n, END_OF_WORK, rd.COLLECTION, rd.ANNOUNCE)
+        wi[WI_EOW_SENT] = 1
+
+
 def ring_send_py(w, k, t, sender, task, ttype, kind):
     """``Radio.send`` of one broadcast on an ideal radio: a ring row, delivered at step
     ``k + fixed_steps``."""
-    pq, wi, seq = w.pq, w.wi, w.seq
+    pq, wi, seq = w[W_PQ], w[W_WI], w[W_SEQ]
     cap = pq.shape[0]
     tail = wi[WI_TAIL]
     if tail - wi[WI_HEAD] >= cap:
@@ -171,9 +205,9 @@ def ring_send_py(w, k, t, sender, task, ttype, kind):
     seq[sender] = q + 1
     pq[row, 0], pq[row, 1], pq[row, 2] = q, t, sender
     pq[row, 3], pq[row, 4], pq[row, 5] = task, ttype, kind
-    w.pq_due[row] = k + w.fixed_steps
+    w[W_PQ_DUE][row] = k + w[W_FIXED_STEPS]
     wi[WI_TAIL] = tail + 1
-    if sender >= w.phase.shape[0]:
+    if sender >= w[W_PHASE].shape[0]:
         wi[WI_ANN_SENT] += 1
     else:
         wi[WI_MSG_SENT] += 1
@@ -182,20 +216,20 @@ def ring_send_py(w, k, t, sender, task, ttype, kind):
 def broadcast_py(w, k, t):
     """``OrchardWorld._broadcast``: robots with a target send ACTIVATED at their period."""
     lim = t + _EPS
-    tkind, next_tx, period = w.target_kind, w.next_tx, w.period
+    tkind, next_tx, period = w[W_TARGET_KIND], w[W_NEXT_TX], w[W_PERIOD]
     for r in range(tkind.shape[0]):
         if tkind[r] != TARGET_NONE and next_tx[r] <= lim:
             next_tx[r] = t + period[r]
             typ = rd.RETURN if tkind[r] == TARGET_BASE else rd.COLLECTION
-            ring_send_py(w, k, t, r, w.target_id[r], typ, rd.ACTIVATED)
+            ring_send_py(w, k, t, r, w[W_TARGET_ID][r], typ, rd.ACTIVATED)
 
 
 def deliver_py(w, k, t):
     """``Radio.collect`` at step ``k`` then ``OrchardWorld._deliver`` /
     ``_deliver_news``; returns the inbox deliveries ``(receivers (D,), msgs (D, 6))``
     (the robot messages, every robot receiving each, message-major)."""
-    pq, pq_due, wi = w.pq, w.pq_due, w.wi
-    known, heard_done = w.known, w.heard_done
+    pq, pq_due, wi = w[W_PQ], w[W_PQ_DUE], w[W_WI]
+    known, heard_done = w[W_KNOWN], w[W_HEARD_DONE]
     n = known.shape[0]
     cap = pq.shape[0]
     head, tail = wi[WI_HEAD], wi[WI_TAIL]
@@ -211,13 +245,13 @@ def deliver_py(w, k, t):
         n_ann += 1
         j = int(pq[row, 3])
         for r in range(n):
-            if j == -1:  # END_OF_WORK
-                w.work_over[r] = True
+            if j == END_OF_WORK:
+                w[W_WORK_OVER][r] = True
             elif not heard_done[r, j]:
                 known[r, j] = True
-                w.last_heard[r, j] = t
-                if math.isnan(w.first_heard[r, j]):
-                    w.first_heard[r, j] = t
+                w[W_LAST_HEARD][r, j] = t
+                if math.isnan(w[W_FIRST_HEARD][r, j]):
+                    w[W_FIRST_HEARD][r, j] = t
     n_msg = h1 - head - n_ann
     wi[WI_ANN_DELIVERED] += n_ann * n
     wi[WI_MSG_DELIVERED] += n_msg * n
@@ -246,22 +280,22 @@ def observe_world_py(w, b, t, rcv, msgs, out):
     """``OrchardEnv._observe_arrays`` (compiled): rays, the observation kernel; writes
     env ``b``'s rows of the batch arrays ``out`` (ARRAY_KEYS order) and the arrays the
     next step reads (sensed pose, rays, mask, slots). Returns the inbox overflow."""
-    n = w.phase.shape[0]
-    pose, sensed = w.pose, w.sensed
+    n = w[W_PHASE].shape[0]
+    pose, sensed = w[W_POSE], w[W_SENSED]
     sensed[:, :] = pose
-    prox = _proximity(pose, *w.ray, w.picker_xy, *w.ray_mid, w.present, *w.ray_end)
-    w.prox[:, :] = prox
+    prox = _proximity(pose, *w[W_RAY], w[W_PICKER_XY], *w[W_RAY_MID], w[W_PRESENT], *w[W_RAY_END])
+    w[W_PROX][:, :] = prox
     v_limit = np.empty(n)
-    v_max0, speed_factor = w.v_max0, w.speed_factor
+    v_max0, speed_factor = w[W_V_MAX0], w[W_SPEED_FACTOR]
     for r in range(n):
         v_limit[r] = v_max0[r] * speed_factor[r]
     s, tasks, bases, inbox, mask, slots, dropped = _observe(
-        w.sensed, w.tmpl, w.v_ach, w.w_ach, w.load, w.phase, w.status, w.busy_left,
-        w.target_kind, w.target_id, w.odometry, v_limit, w.work_over, w.capacity,
-        w.threshold, w.known, w.wi[WI_NPUB], w.amount, w.pickup, w.first_heard, t,
-        w.base_xy, w.n_slots, w.n_targets, rcv, msgs, w.inbox_size)
-    w.mask[:, :] = mask
-    w.slots[:, :] = slots
+        w[W_SENSED], w[W_TMPL], w[W_V_ACH], w[W_W_ACH], w[W_LOAD], w[W_PHASE], w[W_STATUS], w[W_BUSY_LEFT],
+        w[W_TARGET_KIND], w[W_TARGET_ID], w[W_ODOMETRY], v_limit, w[W_WORK_OVER], w[W_CAPACITY],
+        w[W_THRESHOLD], w[W_KNOWN], w[W_WI][WI_NPUB], w[W_AMOUNT], w[W_PICKUP], w[W_FIRST_HEARD], t,
+        w[W_BASE_XY], w[W_N_SLOTS], w[W_N_TARGETS], rcv, msgs, w[W_INBOX_SIZE])
+    w[W_MASK][:, :] = mask
+    w[W_SLOTS][:, :] = slots
     o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time = out
     o_self[b] = s
     op = o_prox[b]
@@ -279,9 +313,9 @@ def observe_world_py(w, b, t, rcv, msgs, out):
 def rewards_py(w, picker_wait, collisions, robot_hits, out):
     """``OrchardEnv._advance``'s rewards for a step without completions (the terms
     ``task_completed`` and ``apples_delivered`` are 0.0), sums in the same order."""
-    w0, w1, w2, w3 = w.weights[0], w.weights[1], w.weights[2], w.weights[3]
+    w0, w1, w2, w3 = w[W_WEIGHTS][0], w[W_WEIGHTS][1], w[W_WEIGHTS][2], w[W_WEIGHTS][3]
     n = out.shape[0]
-    if w.shared:
+    if w[W_SHARED]:
         team = 0.0 * w0 + 0.0 * w1 + picker_wait * w2 + collisions * w3
         for r in range(n):
             out[r] = team
@@ -294,37 +328,38 @@ def rewards_py(w, picker_wait, collisions, robot_hits, out):
 def step_world_py(w, b, acts, times, out, rewards, trunc, invalid):
     """One world's step; returns without touching the world when the step has an event
     for Python (``wi[WI_PYTHON]`` = 1)."""
-    k = w.wi[WI_K] + 1
+    k = w[W_WI][WI_K] + 1
     if k >= times.shape[0]:
-        w.wi[WI_PYTHON] = 1
+        w[W_WI][WI_PYTHON] = 1
         return
     t = times[k]
     if python_due_py(w, t):
-        w.wi[WI_PYTHON] = 1
+        w[W_WI][WI_PYTHON] = 1
         return
-    w.wi[WI_PYTHON] = 0
-    w.wi[WI_K] = k
-    w.wf[WF_T] = t
-    n = w.phase.shape[0]
+    w[W_WI][WI_PYTHON] = 0
+    w[W_WI][WI_K] = k
+    w[W_WF][WF_T] = t
+    announce_py(w, k, t)
+    n = w[W_PHASE].shape[0]
     kind = np.empty(n, dtype=np.int64)
     tid = np.empty(n, dtype=np.int64)
     valid = np.empty(n, dtype=np.bool_)
-    parse_actions_py(acts[b], w.mask, w.slots, w.n_slots, kind, tid, valid, invalid[b])
+    parse_actions_py(acts[b], w[W_MASK], w[W_SLOTS], w[W_N_SLOTS], kind, tid, valid, invalid[b])
     robot_hits = np.zeros(n)
     new, n_invalid, hits, n_starts, n_done = _world_drive(
-        kind, tid, valid, w.no_twist, False, w.active, w.present, w.present, w.sensed,
-        w.prox, w.pose, w.picker_xy, robot_hits, t, *w.drive)
-    w.pose[:, :] = new
-    w.wi[WI_INVALID] += n_invalid
-    w.wi[WI_NSTARTS] = n_starts
+        kind, tid, valid, w[W_NO_TWIST], False, w[W_ACTIVE], w[W_PRESENT], w[W_PRESENT], w[W_SENSED],
+        w[W_PROX], w[W_POSE], w[W_PICKER_XY], robot_hits, t, *w[W_DRIVE])
+    w[W_POSE][:, :] = new
+    w[W_WI][WI_INVALID] += n_invalid
+    w[W_WI][WI_NSTARTS] = n_starts
     if n_done:
-        w.wi[WI_ERROR] |= ERR_COMPLETION
-    picker_wait = (w.wi[WI_NPUB] - w.wi[WI_NCOMP]) * w.dt
+        w[W_WI][WI_ERROR] |= ERR_COMPLETION
+    picker_wait = (w[W_WI][WI_NPUB] - w[W_WI][WI_NCOMP]) * w[W_DT]
     broadcast_py(w, k, t)
     rcv, msgs = deliver_py(w, k, t)
-    w.wi[WI_DROPPED] += observe_world_py(w, b, t, rcv, msgs, out)
+    w[W_WI][WI_DROPPED] += observe_world_py(w, b, t, rcv, msgs, out)
     rewards_py(w, picker_wait, float(hits), robot_hits, rewards[b])
-    trunc[b] = t >= w.wf[WF_MAX_TIME] - _EPS
+    trunc[b] = t >= w[W_WF][WF_MAX_TIME] - _EPS
 
 
 def batch_step_py(worlds, go, acts, times, out, rewards, trunc, invalid):
@@ -347,7 +382,7 @@ def batch_step(parallel: bool = False):
     import numba
 
     global _world_drive, _observe, _proximity, _prange
-    global parse_actions_py, python_due_py, ring_send_py, broadcast_py, deliver_py
+    global parse_actions_py, python_due_py, ring_send_py, announce_py, broadcast_py, deliver_py
     global observe_world_py, rewards_py, step_world_py
     if not _built:
         _world_drive = kernels.kernel("world_drive")
@@ -358,6 +393,7 @@ def batch_step(parallel: bool = False):
         parse_actions_py = jit(parse_actions_py)
         python_due_py = jit(python_due_py)
         ring_send_py = jit(ring_send_py)
+        announce_py = jit(announce_py)
         broadcast_py = jit(broadcast_py)
         deliver_py = jit(deliver_py)
         observe_world_py = jit(observe_world_py)
@@ -542,12 +578,14 @@ class FastPath:
             v_max0=wd.v_max0, speed_factor=wd.faults.speed_factor, work_over=wd.work_over,
             known=wd.known, heard_done=wd.heard_done, first_heard=wd.first_heard,
             last_heard=wd.last_heard, next_tx=wd.next_tx, period=wd.period,
-            amount=wd.tasks.amount, pickup=wd.tasks.pickup, base_xy=wd.layout.base_xy,
+            amount=wd.tasks.amount, pickup=wd.tasks.pickup, task_state=wd.tasks.state,
+            source=wd.tasks.source, base_xy=wd.layout.base_xy,
             tmpl=env._self_template, ray=(be.ray_offsets, *be._kargs_ray),
             ray_mid=be._kargs_ray_tail, ray_end=be._kargs_ray_end,
             weights=np.asarray(env._w, dtype=np.float64), shared=bool(env.config.reward.shared),
             dt=float(env.config.dt), n_slots=int(env.n_slots), n_targets=int(env.n_targets),
             inbox_size=int(env.config.radio.inbox_size), fixed_steps=int(wd.radio.fixed_steps),
+            beacon_period=float(env.config.radio.beacon_period),
             wi=self.wi[b], wf=self.wf[b], pq=self.pq[b], pq_due=self.pq_due[b],
             seq=self.seq[b, :wd.radio.n_nodes])
         # every in-flight-state array the compiled step writes must be the world's own
@@ -557,7 +595,7 @@ class FastPath:
         self.from_python(b)
         self._entries[b] = w
         if self._list is not None:
-            self._list[b] = w
+            self._list[b] = tuple(w)
 
     def to_python(self, b: int) -> None:
         """Write the scalars the compiled steps advanced back to world ``b``'s objects."""
@@ -566,6 +604,8 @@ class FastPath:
         wd.k = int(wi[WI_K])
         wd.invalid_actions = int(wi[WI_INVALID])
         wd.dropped_inbox = int(wi[WI_DROPPED])
+        wd.next_beacon = float(self.wf[b, WF_NEXT_BEACON])
+        wd._eow_sent = bool(wi[WI_EOW_SENT])
         wd.pickers.t = wd.t
 
     def from_python(self, b: int) -> None:
@@ -579,7 +619,8 @@ class FastPath:
         wi[WI_DROPPED] = wd.dropped_inbox
         wi[WI_NPUB] = wd.tasks.n
         wi[WI_NCOMP] = wd.tasks.n_completed
-        wi[WI_EOW_DUE] = wd.work_done and not wd._eow_sent
+        wi[WI_WORK_DONE] = wd.work_done
+        wi[WI_EOW_SENT] = wd._eow_sent
         wf[WF_NEXT_BEACON] = wd.next_beacon
         wf[WF_NEXT_FULL] = wd.pickers.next_full
         w = self._entries[b]
@@ -610,7 +651,7 @@ class FastPath:
         if self._list is None:
             from numba import typed
 
-            self._list = typed.List(self._entries)
+            self._list = typed.List([tuple(w) for w in self._entries])
         batch_step(self.parallel)(self._list, go, acts, self.times, out, rewards, trunc,
                                   invalid)
         wi = self.wi
