@@ -366,7 +366,8 @@ def batch_step_py(worlds, go, acts, times, out, rewards, trunc, invalid):
     """Step every world ``b`` with ``go[b]`` (see :func:`step_world_py`)."""
     for b in _prange(len(worlds)):
         if go[b]:
-            step_world_py(worlds[b], b, acts, times, out, rewards, trunc, invalid)
+            step_world_py(worlds.getitem_unchecked(b), b, acts, times, out, rewards, trunc,
+                          invalid)
 
 
 _prange = range
