@@ -131,7 +131,7 @@ class WorldArrays(NamedTuple):
  W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_SEQ) = range(52)
 assert len(WorldArrays._fields) == W_SEQ + 1
 _world_drive = kernels.world_drive_py
-_observe = kernels.observe_py
+_observe_into = kernels.observe_into_py
 _proximity = kernels.proximity_py
 
 
@@ -277,35 +277,33 @@ def deliver_py(w, k, t):
 
 
 def observe_world_py(w, b, t, rcv, msgs, out):
-    """``OrchardEnv._observe_arrays`` (compiled): rays, the observation kernel; writes
-    env ``b``'s rows of the batch arrays ``out`` (ARRAY_KEYS order) and the arrays the
-    next step reads (sensed pose, rays, mask, slots). Returns the inbox overflow."""
+    """``OrchardEnv._observe_arrays`` (compiled): rays, the observation kernel, written
+    into env ``b``'s rows of the batch arrays ``out`` (ARRAY_KEYS order) and the arrays
+    the next step reads (sensed pose, rays, mask, slots). Returns the inbox overflow."""
     n = w[W_PHASE].shape[0]
     pose, sensed = w[W_POSE], w[W_SENSED]
     sensed[:, :] = pose
-    prox = _proximity(pose, *w[W_RAY], w[W_PICKER_XY], *w[W_RAY_MID], w[W_PRESENT], *w[W_RAY_END])
+    prox = _proximity(pose, *w[W_RAY], w[W_PICKER_XY], *w[W_RAY_MID], w[W_PRESENT],
+                      *w[W_RAY_END])
     w[W_PROX][:, :] = prox
     v_limit = np.empty(n)
     v_max0, speed_factor = w[W_V_MAX0], w[W_SPEED_FACTOR]
     for r in range(n):
         v_limit[r] = v_max0[r] * speed_factor[r]
-    s, tasks, bases, inbox, mask, slots, dropped = _observe(
-        w[W_SENSED], w[W_TMPL], w[W_V_ACH], w[W_W_ACH], w[W_LOAD], w[W_PHASE], w[W_STATUS], w[W_BUSY_LEFT],
-        w[W_TARGET_KIND], w[W_TARGET_ID], w[W_ODOMETRY], v_limit, w[W_WORK_OVER], w[W_CAPACITY],
-        w[W_THRESHOLD], w[W_KNOWN], w[W_WI][WI_NPUB], w[W_AMOUNT], w[W_PICKUP], w[W_FIRST_HEARD], t,
-        w[W_BASE_XY], w[W_N_SLOTS], w[W_N_TARGETS], rcv, msgs, w[W_INBOX_SIZE])
-    w[W_MASK][:, :] = mask
-    w[W_SLOTS][:, :] = slots
     o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time = out
-    o_self[b] = s
-    op = o_prox[b]
+    mask = w[W_MASK]
+    dropped = _observe_into(
+        o_self[b], o_tasks[b], o_bases[b], o_inbox[b], mask, w[W_SLOTS], sensed, w[W_TMPL],
+        w[W_V_ACH], w[W_W_ACH], w[W_LOAD], w[W_PHASE], w[W_STATUS], w[W_BUSY_LEFT],
+        w[W_TARGET_KIND], w[W_TARGET_ID], w[W_ODOMETRY], v_limit, w[W_WORK_OVER],
+        w[W_CAPACITY], w[W_THRESHOLD], w[W_KNOWN], w[W_WI][WI_NPUB], w[W_AMOUNT],
+        w[W_PICKUP], w[W_FIRST_HEARD], t, w[W_BASE_XY], rcv, msgs)
+    om, op = o_mask[b], o_prox[b]
     for r in range(n):
+        for q in range(mask.shape[1]):
+            om[r, q] = mask[r, q]
         for q in range(prox.shape[1]):
             op[r, q] = prox[r, q]
-    o_tasks[b] = tasks
-    o_bases[b] = bases
-    o_inbox[b] = inbox
-    o_mask[b] = mask
     o_time[b, 0] = t
     return dropped
 
@@ -382,12 +380,13 @@ def batch_step(parallel: bool = False):
         return fn
     import numba
 
-    global _world_drive, _observe, _proximity, _prange
+    global _world_drive, _observe_into, _proximity, _prange
     global parse_actions_py, python_due_py, ring_send_py, announce_py, broadcast_py, deliver_py
     global observe_world_py, rewards_py, step_world_py
     if not _built:
         _world_drive = kernels.kernel("world_drive")
-        _observe = kernels.kernel("observe")
+        kernels.kernel("observe")  # compiles the kernels observe_into calls
+        _observe_into = kernels.kernel("observe_into")
         _proximity = kernels.kernel("proximity")
         # inlined into the batch step: a call would copy the world's WorldArrays
         jit = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")

@@ -217,6 +217,13 @@ def fill_inbox_py(rcv, msgs, n, inbox_size):
     (D, N_FIELDS)``: each robot keeps its first ``inbox_size``, in delivery order
     (``observe.fill_inbox``); returns (inboxes, deliveries that did not fit)."""
     inbox = np.zeros((n, inbox_size, 7), dtype=np.float32)
+    return inbox, _fill_inbox_into(inbox, rcv, msgs)
+
+
+def fill_inbox_into_py(inbox, rcv, msgs):
+    """:func:`fill_inbox_py` into the zeroed ``inbox``; returns the deliveries that did
+    not fit."""
+    n, inbox_size = inbox.shape[0], inbox.shape[1]
     count = np.zeros(n, dtype=np.int64)
     dropped = 0
     for d in range(rcv.shape[0]):
@@ -229,11 +236,12 @@ def fill_inbox_py(rcv, msgs, n, inbox_size):
                 inbox[r, k, 1 + f] = msgs[d, f]
         else:
             dropped += 1
-    return inbox, dropped
+    return dropped
 
 
 # kernels the others call: the compiled dispatcher once kernel() has built it
 _fill_inbox = fill_inbox_py
+_fill_inbox_into = fill_inbox_into_py
 
 
 def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_kind,
@@ -246,12 +254,34 @@ def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_
     float32, ``action_mask (R, n_targets)`` int8, the slot ids ``(R, S)`` (-1 empty)
     and the number of deliveries that did not fit in an inbox."""
     n, nb = pose.shape[0], base_xy.shape[0]
-    inbox, dropped = _fill_inbox(rcv, msgs, n, inbox_size)
-    s = tmpl.copy()
-    tasks = np.zeros((n, n_slots, 8), dtype=np.float32)
+    s = np.empty_like(tmpl)
+    tasks = np.empty((n, n_slots, 8), dtype=np.float32)
     bases = np.empty((n, nb, 3), dtype=np.float32)
-    mask = np.zeros((n, n_targets), dtype=np.int8)
-    slots = np.full((n, n_slots), -1, dtype=np.int64)
+    inbox = np.empty((n, inbox_size, 7), dtype=np.float32)
+    mask = np.empty((n, n_targets), dtype=np.int8)
+    slots = np.empty((n, n_slots), dtype=np.int64)
+    dropped = _observe_into(s, tasks, bases, inbox, mask, slots, pose, tmpl, v_ach, w_ach,
+                            load, phase, status, busy_left, target_kind, target_id, odometry,
+                            v_limit, work_over, capacity, threshold, known, n_pub, amount,
+                            pickup, first_heard, t, base_xy, rcv, msgs)
+    return s, tasks, bases, inbox, mask, slots, dropped
+
+
+def observe_into_py(s, tasks, bases, inbox, mask, slots, pose, tmpl, v_ach, w_ach, load,
+                    phase, status, busy_left, target_kind, target_id, odometry, v_limit,
+                    work_over, capacity, threshold, known, n_pub, amount, pickup, first_heard,
+                    t, base_xy, rcv, msgs):
+    """:func:`observe_py` into the given arrays ``s``, ``tasks``, ``bases``, ``inbox``,
+    ``mask`` and ``slots`` (any contents; every element is written); returns the
+    deliveries that did not fit in an inbox."""
+    n, nb = pose.shape[0], base_xy.shape[0]
+    n_slots = slots.shape[1]
+    inbox[...] = 0.0
+    dropped = _fill_inbox_into(inbox, rcv, msgs)
+    s[...] = tmpl
+    tasks[...] = 0.0
+    mask[...] = 0
+    slots[...] = -1
     for i in range(n):
         x, y = pose[i, 0], pose[i, 1]
         s[i, 0], s[i, 1], s[i, 2] = pose[i, 0], pose[i, 1], pose[i, 2]
@@ -288,7 +318,7 @@ def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_
         if free and (ld >= threshold[i] or (work_over[i] and ld > 0)):
             for b in range(nb):
                 mask[i, 1 + n_slots + b] = 1
-    return s, tasks, bases, inbox, mask, slots, dropped
+    return dropped
 
 
 def navigate_py(xy, heading, tkind, tid, pickup, base_xy, stop_task, stop_base, prox, v_max,
@@ -393,6 +423,7 @@ def navigate_py(xy, heading, tkind, tid, pickup, base_xy, stop_task, stop_base, 
 
 _motion_step = motion_step_py
 _navigate = navigate_py
+_observe_into = observe_into_py
 
 
 def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sensed, prox,
@@ -861,10 +892,15 @@ def kernel(name: str):
     if fn is None:
         import numba
 
-        global _fill_inbox, _motion_step, _navigate, _contact, _timed_observe
+        global _fill_inbox, _fill_inbox_into, _motion_step, _navigate, _contact
+        global _timed_observe, _observe_into
         global timed_set_targets_py, timed_send_py
+        if name in ("fill_inbox", "observe_into"):
+            _fill_inbox_into = kernel("fill_inbox_into")
         if name in ("observe", "timed_observe"):  # compiled with the kernels they call
             _fill_inbox = kernel("fill_inbox")
+        if name == "observe":
+            _observe_into = kernel("observe_into")
         if name == "timed_step":
             _timed_observe = kernel("timed_observe")
             timed_set_targets_py = kernel("timed_set_targets")
@@ -875,7 +911,8 @@ def kernel(name: str):
             _motion_step, _navigate = kernel("motion_step"), kernel("navigate")
 
         src = {"motion_step": motion_step_py, "proximity": proximity_py,
-               "observe": observe_py, "navigate": navigate_py,
+               "observe": observe_py, "observe_into": observe_into_py,
+               "fill_inbox_into": fill_inbox_into_py, "navigate": navigate_py,
                "timed_observe": timed_observe_py, "fill_inbox": fill_inbox_py,
                "world_drive": world_drive_py, "contact": contact_py,
                "timed_step": timed_step_py, "timed_set_targets": timed_set_targets_py,
