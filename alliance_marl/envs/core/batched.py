@@ -304,7 +304,6 @@ def observe_world_py(w, b, t, rcv, msgs, out):
             om[r, q] = mask[r, q]
         for q in range(prox.shape[1]):
             op[r, q] = prox[r, q]
-    o_time[b, 0] = t
     return dropped
 
 
@@ -323,17 +322,17 @@ def rewards_py(w, picker_wait, collisions, robot_hits, out):
             out[r] = 0.0 * w0 + 0.0 * w1 + robot_hits[r] * w3 + shared_part
 
 
-def step_world_py(w, b, acts, times, out, rewards, trunc, invalid):
-    """One world's step; returns without touching the world when the step has an event
-    for Python (``wi[WI_PYTHON]`` = 1)."""
+def step_world_py(w, b, acts, times, out, rewards, invalid):
+    """One world's step; returns its truncation flag, or without touching the world
+    when the step has an event for Python (``wi[WI_PYTHON]`` = 1)."""
     k = w[W_WI][WI_K] + 1
     if k >= times.shape[0]:
         w[W_WI][WI_PYTHON] = 1
-        return
+        return False
     t = times[k]
     if python_due_py(w, t):
         w[W_WI][WI_PYTHON] = 1
-        return
+        return False
     w[W_WI][WI_PYTHON] = 0
     w[W_WI][WI_K] = k
     w[W_WF][WF_T] = t
@@ -357,15 +356,20 @@ def step_world_py(w, b, acts, times, out, rewards, trunc, invalid):
     rcv, msgs = deliver_py(w, k, t)
     w[W_WI][WI_DROPPED] += observe_world_py(w, b, t, rcv, msgs, out)
     rewards_py(w, picker_wait, float(hits), robot_hits, rewards[b])
-    trunc[b] = t >= w[W_WF][WF_MAX_TIME] - _EPS
+    return t >= w[W_WF][WF_MAX_TIME] - _EPS
 
 
-def batch_step_py(worlds, go, acts, times, out, rewards, trunc, invalid):
-    """Step every world ``b`` with ``go[b]`` (see :func:`step_world_py`)."""
+def batch_step_py(worlds, go, acts, times, o_self, o_prox, o_tasks, o_bases, o_inbox,
+                  o_mask, o_time, rewards, trunc, invalid):
+    """Step every world ``b`` with ``go[b]`` (see :func:`step_world_py`); the ``o_*``
+    are the batch observation arrays in ARRAY_KEYS order."""
     for b in _prange(len(worlds)):
         if go[b]:
-            step_world_py(worlds.getitem_unchecked(b), b, acts, times, out, rewards, trunc,
-                          invalid)
+            w = worlds.getitem_unchecked(b)
+            out = (o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time)
+            tr = step_world_py(w, b, acts, times, out, rewards, invalid)
+            trunc[b] = tr
+            o_time[b, 0] = w[W_WF][WF_T]
 
 
 _prange = range
@@ -652,7 +656,7 @@ class FastPath:
             from numba import typed
 
             self._list = typed.List([tuple(w) for w in self._entries])
-        batch_step(self.parallel)(self._list, go, acts, self.times, out, rewards, trunc,
+        batch_step(self.parallel)(self._list, go, acts, self.times, *out, rewards, trunc,
                                   invalid)
         wi = self.wi
         if wi[:, WI_ERROR].any():
