@@ -58,10 +58,53 @@ Per-env configs
 
 Implementation
     Each world is the single env's own core (:mod:`alliance_marl.envs.core`), so the
-    batch and the single env share one implementation of every mechanism. ``step``
-    advances the ``B`` worlds one after the other inside one call and writes their
-    arrays into the batch; the per-world cost is that of the single env's step minus
-    the per-agent dict handling. Speed figures: ``alliance-marl bench --vector``.
+    batch and the single env share one implementation of every mechanism. Outside the
+    fast path's scope, ``step`` advances the ``B`` worlds one after the other inside
+    one call and writes their arrays into the batch; the per-world cost is that of the
+    single env's step minus the per-agent dict handling. Speed figures:
+    ``alliance-marl bench --vector``.
+
+Fast path (:mod:`alliance_marl.envs.core.batched`)
+    For orchard batches in its scope, ``step`` advances all worlds in one compiled
+    call (``fast_path`` is True; ``fast_path_reason`` says why not otherwise). Scope,
+    per env: kinematic physics, ``action_mode="task"``, the compiled kernels available
+    (numba), an ideal radio (``loss_prob=0``, infinite ``comm_range``, ``jitter=0``,
+    Bernoulli loss), infinite ``task_expiry``, no faults (no events, infinite
+    ``mttf``), no GPS / compass noise, no scripted ``schedule``,
+    ``invalid_action="ignore"``, load and unload times longer than one step, and one
+    ``dt`` for the batch. ``orchard_v0.vector_env(..., fast=None)`` (the default)
+    uses it when in scope, ``fast=True`` requires it (a ``ValueError`` with the reason
+    otherwise), ``fast=False`` turns it off; ``fast_parallel=True`` runs the worlds
+    over numba's threads (``prange``).
+
+    The compiled step does, per world, what ``OrchardEnv._advance`` does: the action
+    parse and mask check, ``OrchardWorld.step`` (the drive kernel ``world_drive``,
+    beacons and the end-of-work announcement, the ACTIVATED broadcasts, the delivery
+    and the known-task updates) and the observation (the ``proximity`` and
+    ``observe`` kernels), the rewards and the truncation. The radio's messages in
+    flight are a ring buffer per world (one row per broadcast, delivered to every
+    robot ``fixed_steps`` later, message-major, as ``Radio.send`` / ``collect``
+    order them). A world whose step has an event that needs the numpy random
+    generator or the task table's bookkeeping (a basket becomes full, or a loading /
+    unloading timer runs out) is left untouched by the compiled call and stepped by
+    the single env's own Python code (``OrchardEnv._advance``), whose radio is a
+    ``RingRadio`` over the same ring buffer, so messages keep their order. The clock
+    ``t = round(t + dt, 9)`` is precomputed with Python's ``round``. The scalars the
+    compiled steps advance (time, step, counters) are written back to the world
+    objects before each Python step, ``metrics()``, ``call`` and ``get_attr``; other
+    per-step attributes of a world (``step_events``, ``per_robot_events``) are only
+    current after its Python steps.
+
+    Parity: every float operation in the compiled step is the Python code's, in the
+    same order (no ``fastmath``, sums written out; :mod:`alliance_marl.envs.core.kernels`),
+    so env ``b`` of a batch gives the same observations, rewards, terminations,
+    truncations and ``metrics()`` (every key, radio counters included) as the single
+    env with the same seed and actions, bit for bit.
+    ``tests/envs/test_vector.py::test_env_b_of_a_batch_is_the_single_env_run_alone``
+    checks this on full rollouts across episode ends (small preset, the default preset
+    with ``B=8`` serial and parallel, individual rewards with latency, and the fast path
+    off), and ``test_fast_path_runs_in_scope_only`` that the compiled step really runs
+    (and hands events to Python) in scope and is off outside it.
 """
 
 from __future__ import annotations

@@ -55,6 +55,8 @@ CASES = {  # name: (module, preset, overrides, B, vector-env options)
     "orchard_v0": ("orchard_v0", "small", {"max_time": 40.0}, 3, {}),
     "orchard_v0-per-world": ("orchard_v0", "small", {"max_time": 40.0}, 3, {"fast": False}),
     "orchard_v0-default-B8": ("orchard_v0", "default", {"max_time": 40.0}, 8, {}),
+    "orchard_v0-default-B8-parallel": ("orchard_v0", "default", {"max_time": 40.0}, 8,
+                                       {"fast_parallel": True}),
     "orchard_v0-default-individual": ("orchard_v0", "default", {
         "max_time": 60.0, "reward": {"shared": False}, "latency": 0.35}, 4, {}),
     "timed_tasks_v0": ("timed_tasks_v0", "thesis-1", {"n_robots": 3, "n_tasks": 4}, 3, {}),

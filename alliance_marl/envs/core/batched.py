@@ -344,8 +344,8 @@ def step_world_py(w, b, acts, times, out, rewards, invalid):
     parse_actions_py(acts[b], w[W_MASK], w[W_SLOTS], w[W_N_SLOTS], kind, tid, valid, invalid[b])
     robot_hits = np.zeros(n)
     new, n_invalid, hits, n_starts, n_done = _world_drive(
-        kind, tid, valid, w[W_NO_TWIST], False, w[W_ACTIVE], w[W_PRESENT], w[W_PRESENT], w[W_SENSED],
-        w[W_PROX], w[W_POSE], w[W_PICKER_XY], robot_hits, t, *w[W_DRIVE])
+        kind, tid, valid, w[W_NO_TWIST], False, w[W_ACTIVE], w[W_PRESENT], w[W_PRESENT],
+        w[W_SENSED], w[W_PROX], w[W_POSE], w[W_PICKER_XY], robot_hits, t, *w[W_DRIVE])
     w[W_POSE][:, :] = new
     w[W_WI][WI_INVALID] += n_invalid
     w[W_WI][WI_NSTARTS] = n_starts
