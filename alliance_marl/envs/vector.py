@@ -464,6 +464,7 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         """A tuple of every env's frame (``render_mode="rgb_array"``), else None."""
         if self.render_mode is None:
             return None
+        self._sync()
         return tuple(e.render() for e in self.envs)
 
     def close_extras(self, **kwargs: Any) -> None:

@@ -113,10 +113,10 @@ def test_fast_path_runs_in_scope_only():
     assert venv.fast_path and venv.fast_path_reason is None
     obs, _ = venv.reset(seed=0)
     rng = np.random.default_rng(0)
-    for _ in range(200):
+    for _ in range(900):  # 90 s: baskets fill after about 60 s
         obs, *_ = venv.step(venv.sample_masked(obs, rng))
     fp = venv._fast
-    assert fp.compiled_steps > 0 and fp.python_steps > 0  # beacons go to Python
+    assert fp.compiled_steps > 0 and fp.python_steps > 0  # full baskets go to Python
     assert fp.compiled_steps > 10 * fp.python_steps
     assert all(type(e.world.radio).__name__ == "RingRadio" for e in venv.envs)
     for ov, why in (({"loss_prob": 0.3}, "radio"), ({"jitter": 0.2}, "radio"),

@@ -6,14 +6,17 @@ mask check, ``OrchardWorld.step`` and the observation. For a world in scope (see
 :func:`out_of_scope`) most steps have no event that needs the numpy random generator
 or the task table's bookkeeping, and :func:`batch_step_py` runs them for all worlds at
 once, calling the same compiled kernels as the single env (``world_drive``,
-``proximity``, ``observe``) and replacing the Python rest of the step by small
-compiled functions with the same operations in the same order:
+``proximity``, ``observe_into``, the body of ``observe``) and replacing the Python
+rest of the step by small compiled functions with the same operations in the same
+order (inlined into :func:`step_world_py`):
 
-- :func:`parse_actions_py`: ``OrchardEnv._advance``'s action parse and mask check;
 - :func:`python_due_py`: whether the step has a rare event; the world is then left
   untouched and :meth:`FastPath.python_step` runs the single env's own Python step for
-  it (a basket becomes full, a beacon is due, the end-of-work announcement, or a
-  loading / unloading timer runs out, whose completion draws the next fill time);
+  it (a basket becomes full: publishing draws its amount; or a loading / unloading
+  timer runs out: the completion draws the picker's next fill time);
+- :func:`parse_actions_py`: ``OrchardEnv._advance``'s action parse and mask check;
+- :func:`announce_py`: the rest of ``OrchardWorld._publish`` (beacons, the end-of-work
+  announcement), which draws nothing;
 - :func:`broadcast_py`: ``OrchardWorld._broadcast`` (ACTIVATED at each robot's period);
 - :func:`ring_send_py` / :func:`deliver_py`: the ideal radio as a ring buffer of
   broadcasts, one row per message, each delivered to every robot ``fixed_steps`` steps
@@ -21,7 +24,7 @@ compiled functions with the same operations in the same order:
   ``OrchardWorld._deliver`` / ``_deliver_news`` (announcements make tasks known,
   FINISHED about a collection forgets them);
 - :func:`observe_world_py`: ``OrchardEnv._observe_arrays`` (rays and the observation
-  kernel) written into the batch arrays; :func:`rewards_py`: the reward sums.
+  kernel) written straight into the batch arrays; :func:`rewards_py`: the reward sums.
 
 The Python step of a world talks to the same ring buffer through :class:`RingRadio`
 (the ``Radio`` interface), so messages keep their order whichever side sends them.
@@ -362,7 +365,9 @@ def step_world_py(w, b, acts, times, out, rewards, invalid):
 def batch_step_py(worlds, go, acts, times, o_self, o_prox, o_tasks, o_bases, o_inbox,
                   o_mask, o_time, rewards, trunc, invalid):
     """Step every world ``b`` with ``go[b]`` (see :func:`step_world_py`); the ``o_*``
-    are the batch observation arrays in ARRAY_KEYS order."""
+    are the batch observation arrays in ARRAY_KEYS order. The loop body itself writes
+    the time and the truncation flag: written from the inlined step, the parallel loop
+    (numba 0.68) lost the time; tests/envs/test_vector.py runs both loops."""
     for b in _prange(len(worlds)):
         if go[b]:
             w = worlds.getitem_unchecked(b)

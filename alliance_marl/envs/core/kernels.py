@@ -10,7 +10,9 @@ the loops below compiled by numba (``pip install 'alliance_marl[fast]'``):
   the navigator and the motion step (targets, commands, motion, collision counts,
   arrivals, loading / unloading timers, phases; ``OrchardWorld._drive``); a step on
   which a timer runs out hands the completions back to the Python code;
-- the orchard's batch observation arrays (``OrchardEnv._observe``);
+- the orchard's batch observation arrays (``OrchardEnv._observe``; ``observe_into``
+  writes them into given arrays, as the vector env's fast path does,
+  :mod:`alliance_marl.envs.core.batched`);
 - the timed-task env's observation arrays (``TimedTasksEnv._observe``);
 - the whole timed-task step (world and observation arrays) as one kernel when the
   episode has no faults and an ideal radio (``TimedWorld.step_fused``; other episodes
@@ -886,8 +888,9 @@ def use_compiled(cfg) -> bool:
 
 def kernel(name: str):
     """The compiled kernel ``"motion_step"``, ``"proximity"``, ``"navigate"``,
-    ``"world_drive"``, ``"observe"``, ``"timed_observe"``, ``"fill_inbox"`` or
-    ``"contact"`` (compiled, or loaded from numba's cache, on first call)."""
+    ``"world_drive"``, ``"observe"``, ``"observe_into"``, ``"timed_observe"``,
+    ``"fill_inbox"``, ``"fill_inbox_into"`` or ``"contact"`` (compiled, or loaded from
+    numba's cache, on first call)."""
     fn = _compiled.get(name)
     if fn is None:
         import numba
