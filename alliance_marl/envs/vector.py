@@ -90,10 +90,10 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
     the single env's own Python code (``OrchardEnv._advance``), whose radio is a
     ``RingRadio`` over the same ring buffer, so messages keep their order. The clock
     ``t = round(t + dt, 9)`` is precomputed with Python's ``round``. The scalars the
-    compiled steps advance (time, step, counters) are written back to the world
-    objects before each Python step, ``metrics()``, ``call`` and ``get_attr``; other
-    per-step attributes of a world (``step_events``, ``per_robot_events``) are only
-    current after its Python steps.
+    compiled steps advance (time, step, counters) live in the batch, and each world
+    object reads them there (``core.batched.FastWorld``), so ``venv.envs[b]`` and its
+    ``metrics()`` are current after every step; the per-step reward terms of a world
+    (``step_events``, ``per_robot_events``) are only current after its Python steps.
 
     Parity: every float operation in the compiled step is the Python code's, in the
     same order (no ``fastmath``, sums written out; :mod:`alliance_marl.envs.core.kernels`),

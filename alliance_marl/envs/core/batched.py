@@ -29,8 +29,9 @@ order (inlined into :func:`step_world_py`):
 The Python step of a world talks to the same ring buffer through :class:`RingRadio`
 (the ``Radio`` interface), so messages keep their order whichever side sends them.
 The world's scalars that the compiled steps advance (time, step, counters) live in
-the ``wi`` / ``wf`` rows of the batch and are written back to the Python objects
-(:meth:`FastPath.to_python`) before a Python step and before ``metrics()``.
+the ``wi`` / ``wf`` rows of the batch; the world becomes a :class:`FastWorld`, whose
+attributes of those names are properties over the rows, so it is current after every
+step.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ import numpy as np
 from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core import radio as rd
 from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
-from alliance_marl.envs.core.world import END_OF_WORK
+from alliance_marl.envs.core.world import END_OF_WORK, OrchardWorld
 from alliance_marl.envs.obs_layout import (
     PHASE_LOADING,
     PHASE_UNLOADING,
@@ -537,6 +538,44 @@ class RingRadio:
 
 
 # ---------------------------------------------------------------- the fast path
+_RING_FIELDS = [WI_MSG_SENT, WI_MSG_DELIVERED, WI_ANN_SENT, WI_ANN_DELIVERED, WI_HEAD,
+                WI_TAIL, WI_NSTARTS, WI_PYTHON, WI_ERROR]
+
+
+def _scalar(name: str, row: str, i: int, kind: type) -> property:
+    def get(self):
+        return kind(getattr(self, row)[i])
+
+    def put(self, value) -> None:
+        getattr(self, row)[i] = value
+
+    return property(get, put, doc=f"``{name}``, kept in the fast path's batch row")
+
+
+class FastWorld(OrchardWorld):
+    """An :class:`OrchardWorld` of a fast-path batch: the scalars that the compiled
+    step advances (time, step, counters, the next beacon, whether the end of work was
+    announced) are properties over its rows of ``FastPath.wi`` / ``wf``, so the world
+    object is current after every step, whichever side ran it."""
+
+    t = _scalar("t", "_fast_wf", WF_T, float)
+    next_beacon = _scalar("next_beacon", "_fast_wf", WF_NEXT_BEACON, float)
+    k = _scalar("k", "_fast_wi", WI_K, int)
+    invalid_actions = _scalar("invalid_actions", "_fast_wi", WI_INVALID, int)
+    dropped_inbox = _scalar("dropped_inbox", "_fast_wi", WI_DROPPED, int)
+    _eow_sent = _scalar("_eow_sent", "_fast_wi", WI_EOW_SENT, bool)
+    SCALARS = ("t", "next_beacon", "k", "invalid_actions", "dropped_inbox", "_eow_sent")
+
+    @classmethod
+    def adopt(cls, wd: OrchardWorld, wi: np.ndarray, wf: np.ndarray) -> None:
+        """Make ``wd`` a FastWorld over the rows ``wi``, ``wf`` (values kept)."""
+        values = {name: wd.__dict__.pop(name) for name in cls.SCALARS}
+        wd.__class__ = cls
+        wd._fast_wi, wd._fast_wf = wi, wf
+        for name, v in values.items():
+            setattr(wd, name, v)
+
+
 class FastPath:
     """The compiled batch step of a vector env's worlds (module docstring)."""
 
@@ -574,8 +613,9 @@ class FastPath:
         """World ``b`` was just reset: adopt its arrays and give it the ring radio."""
         env = self.envs[b]
         wd, be = env.world, env.world.backend
-        self.wi[b] = 0
-        self.wf[b] = 0.0
+        if not isinstance(wd, FastWorld):  # its scalars move into the batch rows
+            FastWorld.adopt(wd, self.wi[b], self.wf[b])
+        self.wi[b, _RING_FIELDS] = 0
         self.seq[b] = 0
         w = WorldArrays(
             drive=wd._drive_args, pose=be.pose, picker_xy=be.picker_xy, sensed=env._pose,
@@ -607,14 +647,9 @@ class FastPath:
             self._list[b] = tuple(w)
 
     def to_python(self, b: int) -> None:
-        """Write the scalars the compiled steps advanced back to world ``b``'s objects."""
-        wd, wi = self.envs[b].world, self.wi[b]
-        wd.t = float(self.wf[b, WF_T])
-        wd.k = int(wi[WI_K])
-        wd.invalid_actions = int(wi[WI_INVALID])
-        wd.dropped_inbox = int(wi[WI_DROPPED])
-        wd.next_beacon = float(self.wf[b, WF_NEXT_BEACON])
-        wd._eow_sent = bool(wi[WI_EOW_SENT])
+        """Bring world ``b``'s Python objects up to date (its own scalars live in the
+        batch rows, :class:`FastWorld`; the pickers' clock is set here)."""
+        wd = self.envs[b].world
         wd.pickers.t = wd.t
 
     def from_python(self, b: int) -> None:
@@ -622,15 +657,9 @@ class FastPath:
         arrays the compiled step holds as the ones the world and env use."""
         env = self.envs[b]
         wd, wi, wf = env.world, self.wi[b], self.wf[b]
-        wf[WF_T] = wd.t
-        wi[WI_K] = wd.k
-        wi[WI_INVALID] = wd.invalid_actions
-        wi[WI_DROPPED] = wd.dropped_inbox
-        wi[WI_NPUB] = wd.tasks.n
+        wi[WI_NPUB] = wd.tasks.n  # these change only in the Python steps
         wi[WI_NCOMP] = wd.tasks.n_completed
         wi[WI_WORK_DONE] = wd.work_done
-        wi[WI_EOW_SENT] = wd._eow_sent
-        wf[WF_NEXT_BEACON] = wd.next_beacon
         wf[WF_NEXT_FULL] = wd.pickers.next_full
         w = self._entries[b]
         if w is None:
