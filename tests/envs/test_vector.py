@@ -59,6 +59,9 @@ CASES = {  # name: (module, preset, overrides, B, vector-env options)
                                        {"fast_parallel": True}),
     "orchard_v0-default-individual": ("orchard_v0", "default", {
         "max_time": 60.0, "reward": {"shared": False}, "latency": 0.35}, 4, {}),
+    "orchard_v0-episodes-end": ("orchard_v0", "small", {  # work done: end-of-work news
+        "n_pickers": 2, "baskets_per_picker": 1, "fill_time_mean": 20.0,
+        "fill_time_std": 5.0, "max_time": 60.0}, 3, {}),
     "timed_tasks_v0": ("timed_tasks_v0", "thesis-1", {"n_robots": 3, "n_tasks": 4}, 3, {}),
 }
 
