@@ -222,6 +222,49 @@ def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int
                       f"{vec / single:>6.2f}")
 
 
+def time_vmas(scenario: str, num_envs: int, n_agents: int, env_steps: int,
+               seed: int = 0) -> float:
+    """Env-steps/s of a VMAS scenario on torch CPU (``B`` env-steps per ``step``), with
+    random actions drawn before the timing. Needs ``pip install vmas``."""
+    import torch
+    import vmas
+
+    env = vmas.make_env(scenario, num_envs=num_envs, device="cpu", continuous_actions=True,
+                        n_agents=n_agents, seed=seed)
+    env.reset()
+    calls = max(1, env_steps // num_envs)
+    acts = [[env.get_random_action(a) for a in env.agents] for _ in range(8)]
+    with torch.no_grad():
+        for i in range(min(20, calls)):  # warm-up
+            env.step(acts[i % 8])
+        t0 = time.perf_counter()
+        for i in range(calls):
+            env.step(acts[i % 8])
+    return calls * num_envs / (time.perf_counter() - t0)
+
+
+def vmas_rows(num_envs: list[int], steps: int, seed: int, repeat: int) -> None:
+    """VMAS ``transport`` (4 agents) at each ``B``, torch CPU, beside the orchard vector
+    env's fast path with 3 robots measured in the same run."""
+    from alliance_marl.envs import orchard_v0
+
+    try:
+        import vmas  # noqa: F401
+    except ImportError:
+        print("VMAS comparison skipped: pip install vmas")
+        return
+    print(f"VMAS transport (4 agents, torch CPU, {__import__('torch').get_num_threads()} "
+          "threads) beside orchard_v0 vector_env (3 robots, default preset, fast path), "
+          "same run")
+    print(f"{'B':>6} {'VMAS env-steps/s':>17} {'orchard env-steps/s':>20} {'ratio':>6}")
+    for b in num_envs:
+        vm = max(time_vmas("transport", b, 4, steps, seed) for _ in range(repeat))
+        venv = orchard_v0.vector_env(b, "default", n_robots=3)
+        orc = max(time_vector(venv, steps, seed) for _ in range(repeat))
+        venv.close()
+        print(f"{b:>6} {vm:>17,.0f} {orc:>20,.0f} {orc / vm:>6.2f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     from alliance_marl.envs import orchard_v0
 
@@ -248,6 +291,9 @@ def main(argv: list[str] | None = None) -> int:
                         "single env (with --alliance: batched policies beside single ones)")
     p.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 256],
                    help="with --vector: batch sizes B")
+    p.add_argument("--vmas", action="store_true",
+                   help="with --vector: also VMAS transport (4 agents) at each --num-envs "
+                        "beside the orchard's fast path (needs pip install vmas)")
     p.add_argument("--fast-parallel", action="store_true",
                    help="with --vector: the fast path over numba's threads (prange)")
     args = p.parse_args(argv)
@@ -258,6 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.vector:
         vector_table(args.robots, args.num_envs, args.preset, args.steps, args.seed,
                      args.repeat, args.alliance, tuple(args.policies), args.fast_parallel)
+        if args.vmas:
+            vmas_rows(args.num_envs, args.steps, args.seed, args.repeat)
         return 0
     if args.alliance:
         alliance_table(args.robots, args.steps, args.seed, args.repeat, args.kernels,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 
 import pytest
 
@@ -83,9 +84,9 @@ def test_new_conditions_complete_on_the_default_orchard():
                                                                "alliance-eta")]["T_mission"]
 
 
-def test_compare_cli_bad_condition():
-    with pytest.raises(SystemExit, match="unknown.*'no-such'.*no-faults"):
-        cli_main(["compare", "--conditions", "no-such", "--seeds", "1"])
+def test_compare_cli_bad_condition(capsys):
+    assert cli_main(["compare", "--conditions", "no-such", "--seeds", "1"]) == 2
+    assert re.search(r"unknown condition 'no-such'.*no-faults", capsys.readouterr().err)
 
 
 def test_tuned_policy_uses_the_shipped_constants():

@@ -43,15 +43,15 @@ import numpy as np
 
 from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core import radio as rd
-from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
-from alliance_marl.envs.core.world import END_OF_WORK, OrchardWorld
-from alliance_marl.envs.obs_layout import (
+from alliance_marl.envs.core.obs_layout import (
     PHASE_LOADING,
     PHASE_UNLOADING,
     TARGET_BASE,
     TARGET_NONE,
     TARGET_TASK,
 )
+from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
+from alliance_marl.envs.core.world import END_OF_WORK, OrchardWorld
 
 # world scalars in ``wi`` (int64) and ``wf`` (float64), one row per world
 (WI_K, WI_NPUB, WI_NCOMP, WI_INVALID, WI_DROPPED, WI_MSG_SENT, WI_MSG_DELIVERED,
@@ -432,9 +432,7 @@ def _clone(fn, name):
 # ---------------------------------------------------------------- scope
 def out_of_scope(env) -> str | None:
     """Why the fast path cannot run ``env`` (an ``OrchardEnv``), or None."""
-    from alliance_marl.envs.orchard_v0 import OrchardEnv
-
-    if not isinstance(env, OrchardEnv):
+    if getattr(env, "metadata", {}).get("name") != "orchard_v0":
         return "not an orchard env"
     cfg, wd = env.config, env.world
     checks = [
