@@ -220,7 +220,8 @@ class OrchardEnv(ParallelEnv):
         arrays, rew, done, trunc, info, bad = self._advance(a_idx, twist)
         obs = self._pack(*arrays)
         agents = self.agents
-        rewards = dict(zip(agents, rew, strict=True))
+        rewards = (dict.fromkeys(agents, rew[0]) if self.config.reward.shared
+                   else dict(zip(agents, rew, strict=True)))
         terminations = dict.fromkeys(agents, done)
         truncations = dict.fromkeys(agents, trunc)
         infos = {a: info for a in agents}
