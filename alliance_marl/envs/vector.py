@@ -109,7 +109,7 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -357,21 +357,12 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         acts, twist = self._check_actions(actions)
         if self._fast is not None:
             return self._step_fast(acts)
-        B, R = self.num_envs, self.n_agents
-        obs = self._empty()
-        rewards = np.zeros((B, R), dtype=np.float64)
-        term = np.zeros(B, dtype=bool)
-        trunc = np.zeros(B, dtype=bool)
-        invalid = np.zeros((B, R), dtype=bool)
+        obs, rewards, term, trunc, invalid = self._new_step_arrays()
         infos: dict[str, Any] = {}
-        mode = self.autoreset_mode
         rows = acts.tolist()
         for b, env in enumerate(self.envs):
             if self._ended[b]:
-                if mode == AutoresetMode.DISABLED:
-                    raise RuntimeError(
-                        f"env {b} ended and autoreset_mode is 'disabled': reset it with "
-                        "reset(options={'reset_mask': mask}) before stepping")
+                self._check_autoreset(b)
                 self._write(obs, b, self._reset_one(b, None))  # action ignored
                 self._ended[b] = False
                 self.episode_start[b] = True
@@ -384,38 +375,58 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
             for i, _ in bad:
                 invalid[b, i] = True
             if done or tr:
-                env.agents = []
-                m = env.metrics()
-                infos = self._add_info(infos, {"metrics": m}, b)
-                if mode == AutoresetMode.SAME_STEP:
-                    infos = self._add_info(infos, {"final_obs": self._one(arrays),
-                                                   "final_info": {"metrics": m}}, b)
-                    arrays = self._reset_one(b, None)
-                    self.episode_start[b] = True
-                else:
-                    self._ended[b] = True
+                infos, restart = self._end_episode(b, infos,
+                                                   lambda a=arrays: self._one(a))
+                if restart is not None:
+                    arrays = restart
             self._write(obs, b, arrays)
+        return self._finish_step(obs, rewards, term, trunc, invalid, infos)
+
+    def _new_step_arrays(self) -> tuple:
+        """Fresh ``(obs, rewards, terminated, truncated, invalid)`` arrays for a step."""
+        B, R = self.num_envs, self.n_agents
+        return (self._empty(), np.zeros((B, R), dtype=np.float64), np.zeros(B, dtype=bool),
+                np.zeros(B, dtype=bool), np.zeros((B, R), dtype=bool))
+
+    def _check_autoreset(self, b: int) -> None:
+        """Stepping env ``b``, which ended, is an error in ``disabled`` mode."""
+        if self.autoreset_mode == AutoresetMode.DISABLED:
+            raise RuntimeError(
+                f"env {b} ended and autoreset_mode is 'disabled': reset it with "
+                "reset(options={'reset_mask': mask}) before stepping")
+
+    def _end_episode(self, b: int, infos: dict[str, Any], final_obs: Callable[[], dict]
+                     ) -> tuple[dict[str, Any], tuple | None]:
+        """Env ``b``'s episode ended this step: its metrics go into ``infos``; in
+        ``same_step`` mode ``final_obs()`` (its final observation) too, and env ``b`` is
+        reset (returns its first observation arrays, else None: it waits for its
+        autoreset)."""
+        env = self.envs[b]
+        env.agents = []
+        m = env.metrics()
+        infos = self._add_info(infos, {"metrics": m}, b)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            infos = self._add_info(infos, {"final_obs": final_obs(),
+                                           "final_info": {"metrics": m}}, b)
+            self.episode_start[b] = True
+            return infos, self._reset_one(b, None)
+        self._ended[b] = True
+        return infos, None
+
+    def _finish_step(self, obs, rewards, term, trunc, invalid, infos):
         infos["invalid_action"] = invalid
-        infos["_invalid_action"] = np.ones(B, dtype=bool)
+        infos["_invalid_action"] = np.ones(self.num_envs, dtype=bool)
         self._last = obs
         return obs, rewards, term, trunc, infos
 
     def _step_fast(self, acts: np.ndarray):
         """:meth:`step` with the compiled batch step (module docstring, Fast path)."""
-        B, R = self.num_envs, self.n_agents
         fp = self._fast
-        obs = self._empty()
-        rewards = np.zeros((B, R), dtype=np.float64)
-        term = np.zeros(B, dtype=bool)
-        trunc = np.zeros(B, dtype=bool)
-        invalid = np.zeros((B, R), dtype=bool)
+        obs, rewards, term, trunc, invalid = self._new_step_arrays()
         infos: dict[str, Any] = {}
-        mode = self.autoreset_mode
         ended = np.flatnonzero(self._ended)
-        if len(ended) and mode == AutoresetMode.DISABLED:
-            raise RuntimeError(
-                f"env {int(ended[0])} ended and autoreset_mode is 'disabled': reset it with "
-                "reset(options={'reset_mask': mask}) before stepping")
+        if len(ended):
+            self._check_autoreset(int(ended[0]))
         go = ~self._ended
         for b in ended.tolist():
             self._write(obs, b, self._reset_one(b, None))  # action ignored
@@ -430,23 +441,12 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
                 invalid[b, i] = True
             self._write(obs, b, arrays)
         for b in np.flatnonzero(term | trunc).tolist():
-            env = self.envs[b]
             fp.to_python(b)
-            env.agents = []
-            m = env.metrics()
-            infos = self._add_info(infos, {"metrics": m}, b)
-            if mode == AutoresetMode.SAME_STEP:
-                final = {k: obs[k][b].copy() for k in self.obs_keys}
-                infos = self._add_info(infos, {"final_obs": final,
-                                               "final_info": {"metrics": m}}, b)
-                self._write(obs, b, self._reset_one(b, None))
-                self.episode_start[b] = True
-            else:
-                self._ended[b] = True
-        infos["invalid_action"] = invalid
-        infos["_invalid_action"] = np.ones(B, dtype=bool)
-        self._last = obs
-        return obs, rewards, term, trunc, infos
+            infos, restart = self._end_episode(
+                b, infos, lambda b=b: {k: obs[k][b].copy() for k in self.obs_keys})
+            if restart is not None:
+                self._write(obs, b, restart)
+        return self._finish_step(obs, rewards, term, trunc, invalid, infos)
 
     # ------------------------------------------------------------------ extras
     def sample_masked(self, obs: Mapping[str, np.ndarray],
