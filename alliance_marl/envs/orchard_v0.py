@@ -98,8 +98,8 @@ from alliance_marl.envs.spaces import (
     TargetTwistSpace,
     check_discrete_action,
     check_twist_action,
-    flag_invalid,
     observation_space,
+    step_dicts,
     time_array,
 )
 
@@ -219,14 +219,9 @@ class OrchardEnv(ParallelEnv):
                 a_idx[i], twist[i] = check_twist_action(agent, act, nt, space)
         arrays, rew, done, trunc, info, bad = self._advance(a_idx, twist)
         obs = self._pack(*arrays)
-        agents = self.agents
-        rewards = (dict.fromkeys(agents, rew[0]) if self.config.reward.shared
-                   else dict(zip(agents, rew, strict=True)))
-        terminations = dict.fromkeys(agents, done)
-        truncations = dict.fromkeys(agents, trunc)
-        infos = {a: info for a in agents}
-        if bad:
-            flag_invalid(infos, info, [(self.possible_agents[i], a) for i, a in bad])
+        rewards, terminations, truncations, infos = step_dicts(
+            self.agents, self.possible_agents, rew, self.config.reward.shared, done, trunc,
+            info, bad)
         if done or trunc:
             self.agents = []
         if self.render_mode == "human":

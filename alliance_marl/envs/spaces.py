@@ -130,8 +130,19 @@ class MaskFeedback:
                           "infos[agent]['invalid_action'])", InvalidActionWarning, stacklevel=3)
 
 
-def flag_invalid(infos: dict[str, dict], info: dict, bad: list[tuple[str, int]]) -> None:
-    """Give each agent of ``bad`` its own info dict with ``invalid_action=True``."""
-    for agent, _ in bad:
-        if agent in infos:
-            infos[agent] = {**info, "invalid_action": True}
+def step_dicts(agents: list[str], possible_agents: list[str], rew: list[float],
+               shared: bool, done: bool, trunc: bool, info: dict,
+               bad: list[tuple[int, int]]) -> tuple[dict, dict, dict, dict]:
+    """A PettingZoo step's ``(rewards, terminations, truncations, infos)`` for
+    ``agents`` from an env's ``_advance`` results (``rew`` one reward per robot, all
+    equal when ``shared``). Every agent shares ``info``, except the robots of ``bad``
+    (``(robot, action)`` outside the mask), which get their own copy with
+    ``invalid_action=True``."""
+    rewards = (dict.fromkeys(agents, rew[0]) if shared
+               else dict(zip(agents, rew, strict=True)))
+    infos = {a: info for a in agents}
+    for i, _ in bad:
+        a = possible_agents[i]
+        if a in infos:
+            infos[a] = {**info, "invalid_action": True}
+    return rewards, dict.fromkeys(agents, done), dict.fromkeys(agents, trunc), infos

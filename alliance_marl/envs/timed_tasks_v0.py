@@ -121,8 +121,8 @@ from alliance_marl.envs.core.timed import TimedWorld
 from alliance_marl.envs.spaces import (
     MaskFeedback,
     check_discrete_action,
-    flag_invalid,
     observation_space,
+    step_dicts,
     time_array,
 )
 from alliance_marl.envs.timed_config import TIMED_PRESETS, TimedTasksConfig, timed_preset
@@ -219,13 +219,9 @@ class TimedTasksEnv(ParallelEnv):
             a_idx[i] = check_discrete_action(agent, act, nt, space)
         arrays, rew, done, trunc, info, bad = self._advance(a_idx, None)
         obs = self._pack(*arrays)
-        agents = self.agents
-        rewards = dict(zip(agents, rew, strict=True))
-        terminations = dict.fromkeys(agents, done)
-        truncations = dict.fromkeys(agents, trunc)
-        infos = {a: info for a in agents}
-        if bad:
-            flag_invalid(infos, info, [(self.possible_agents[i], a) for i, a in bad])
+        rewards, terminations, truncations, infos = step_dicts(
+            self.agents, self.possible_agents, rew, self.config.reward.shared, done, trunc,
+            info, bad)
         if done or trunc:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
