@@ -54,9 +54,10 @@ FORMAT_VERSION = 2
 MAX_BYTES = 64 * 2**20
 """Largest decompressed size of a checkpoint's entries [bytes] (the shipped ones are
 below 1 MB)."""
-KINDS = ("rl-params", "marl")
+KINDS = ("rl-params", "marl", "mappo", "ippo")
 ROWS = "ppo_rows"
-ALGOS = (*ACTOR_PREFIX, ROWS)
+SET = "set_ppo"
+ALGOS = (*ACTOR_PREFIX, ROWS, SET)
 META_KEY = "__meta__"
 PREFIX = "sb3/"
 
@@ -174,6 +175,39 @@ def save_checkpoint(path: str | os.PathLike, model: Any, kind: str,
     return p
 
 
+def save_arrays(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], *, kind: str,
+                algo: str, activation: str, net_arch: Mapping[str, Any],
+                config: Mapping[str, Any], n_targets: int,
+                training: Mapping[str, Any] | None = None,
+                evaluation: Mapping[str, Any] | None = None) -> str:
+    """Write a checkpoint of plain named arrays (networks trained outside SB3, e.g.
+    ``set_ppo``: the MAPPO / IPPO set network, :mod:`alliance_marl.train.mappo`)."""
+    from alliance_marl import __version__
+
+    if kind not in KINDS or algo not in ALGOS:
+        raise ValueError(f"checkpoint kind {kind!r} / algo {algo!r}: expected one of "
+                         f"{KINDS} / {ALGOS}")
+    arrays = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
+    meta = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind, "algo": algo,
+        "activation": activation, "net_arch": _json_safe(net_arch),
+        "spaces": {"observation": {"type": "Features"},
+                   "action": describe_space(spaces.Discrete(int(n_targets)))},
+        "config": _json_safe(config), "training": _json_safe(training or {}),
+        "evaluation": _json_safe(evaluation or {}), "extra": {},
+        "package_version": __version__,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "tensors": {k: list(a.shape) for k, a in arrays.items()},
+        "sha256": _digest(arrays),
+    }
+    p = os.fspath(path)
+    if not p.endswith(".npz"):
+        p += ".npz"
+    os.makedirs(os.path.dirname(os.path.abspath(p)), exist_ok=True)
+    _write(p, meta, arrays)
+    return p
+
+
 def _json_safe(x: Any) -> Any:
     if isinstance(x, Mapping):
         return {str(k): _json_safe(v) for k, v in x.items()}
@@ -212,13 +246,34 @@ class Checkpoint:
         return self.meta["config"]
 
     def observation_space(self) -> spaces.Space:
+        if self.algo == SET:
+            raise CheckpointError(f"{self.path}: a set_ppo network reads event features "
+                                  "(alliance_marl.train.events), not one Box")
         return space_from_description(self.meta["spaces"]["observation"])
 
     def action_space(self) -> spaces.Space:
         return space_from_description(self.meta["spaces"]["action"])
 
-    def actor(self) -> MlpActor | RowActor:
-        """The deterministic actor in numpy (see :mod:`alliance_marl.train.nets`)."""
+    def actor(self) -> MlpActor | RowActor | Any:
+        """The deterministic actor in numpy (see :mod:`alliance_marl.train.nets`;
+        ``set_ppo``: :class:`~alliance_marl.train.set_nets.SetActorNumpy`)."""
+        if self.algo == SET:
+            from alliance_marl.train.set_nets import SetActorNumpy
+
+            params = {k[len("actor/"):]: v for k, v in self.arrays.items()
+                      if k.startswith("actor/")}
+            try:
+                actor = SetActorNumpy(params)
+            except (ValueError, KeyError) as exc:
+                raise CheckpointError(f"{self.path}: cannot rebuild the actor: {exc}"
+                                      ) from None
+            arch = self.meta.get("net_arch") or {}
+            if (actor.n_self, actor.n_task, actor.n_base, actor.hidden) != (
+                    arch.get("n_self"), arch.get("n_task"), arch.get("n_base"),
+                    arch.get("hidden")):
+                raise CheckpointError(f"{self.path}: actor weights do not match net_arch "
+                                      f"{arch}")
+            return actor
         try:
             if self.algo == ROWS:
                 arch = self.meta.get("net_arch") or {}
