@@ -13,6 +13,10 @@
                                   [--val-every N] [--val-seeds N] [--out PATH] ...
     alliance-marl train marl --timesteps N --env NAME --seed S [S ...] [--out PATH]
                              [--action-repeat K] ...
+    alliance-marl train mappo|ippo [--steps N] [--num-envs B] [--rollout-steps T]
+                                   [--seed S [S ...]] [--out PATH] [--preset P]
+                                   [--set key=value ...] [--workers W]
+                                   [--backend local|ray [--address A]] ...
     alliance-marl train tune --trials N [--tune-seeds 0 1 2] [--out best.json] ...
     alliance-marl train l-alliance-curve [--preset P] [--estimator class|regression]
                                          [--missions 0 1 2 3 5 8] [--out curve.csv]
@@ -141,6 +145,13 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     _common(m, 20000)
     m.set_defaults(func=cmd_marl)
 
+    for algo, what in (("mappo", "centralised critic on state()"),
+                       ("ippo", "local critic on the robot's own features")):
+        a = ts.add_parser(algo, help=f"train {algo.upper()} ({what}) on events over the "
+                          "batched orchard (TorchRL's PPO loss)")
+        _mappo_args(a)
+        a.set_defaults(func=cmd_mappo, algo=algo)
+
     u = ts.add_parser("tune", help="Optuna over constant ALLIANCE parameters")
     u.add_argument("--trials", type=int, default=20)
     u.add_argument("--tune-seeds", type=int, nargs="+", default=[0, 1, 2],
@@ -205,6 +216,84 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     return t
 
 
+def _mappo_args(a: argparse.ArgumentParser) -> None:
+    from alliance_marl.train.mappo import MappoConfig
+
+    d = MappoConfig()
+    a.add_argument("--steps", type=int, default=d.total_env_steps,
+                   help=f"env steps of the run (default {d.total_env_steps:,})")
+    a.add_argument("--preset", default=d.preset, help="orchard preset")
+    a.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="env config override, repeatable")
+    a.add_argument("--seed", type=int, nargs="+", default=[0],
+                   help="training seed(s); several = several runs")
+    a.add_argument("--out", default=None, help="checkpoint path without .npz (one seed) "
+                   "or directory (several seeds); default ./<algo>-orchard")
+    for name, typ, help_ in (
+            ("num_envs", int, "orchards stepped together"),
+            ("rollout_steps", int, "env steps per orchard per iteration"),
+            ("epochs", int, "PPO epochs per iteration"),
+            ("minibatch", int, "decisions per gradient step"),
+            ("lr", float, "Adam learning rate"),
+            ("lr_schedule", str, "constant or linear (to 0 at --steps)"),
+            ("select", str, "best (lowest validation mu(T_task)) or last"),
+            ("gamma", float, "discount per second of sim time"),
+            ("lmbda", float, "GAE lambda (per decision)"),
+            ("clip", float, "PPO clip range"),
+            ("entropy_coef", float, "entropy bonus"),
+            ("hidden", int, "width of the set network"),
+            ("critic_hidden", int, "width of the MAPPO critic's MLP"),
+            ("tau", float, "how long a heard claim counts [s]"),
+            ("idle_period", float, "re-decision period of a robot holding nothing [s]"),
+            ("eval_every", int, "iterations between validations"),
+            ("eval_seeds", int, "validation seeds (5000, 5001, ...); 0 = none"),
+            ("torch_threads", int, "torch threads per run")):
+        a.add_argument("--" + name.replace("_", "-"), dest=name, type=typ,
+                       default=getattr(d, name), help=f"{help_} (default {getattr(d, name)})")
+    a.add_argument("--workers", type=int, default=1, help="parallel runs (local backend)")
+    a.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="run the seeds as Ray tasks with --backend ray")
+    a.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
+    a.add_argument("--json", action="store_true", help="print the results as JSON")
+    a.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def cmd_mappo(args: argparse.Namespace) -> int:
+    from alliance_marl.eval.sweep import run_jobs
+    from alliance_marl.train.mappo import MappoConfig
+
+    fields = ("num_envs", "rollout_steps", "epochs", "minibatch", "lr", "lr_schedule",
+              "select", "gamma", "lmbda",
+              "clip", "entropy_coef", "hidden", "critic_hidden", "tau", "idle_period",
+              "eval_every", "eval_seeds", "torch_threads")
+    seeds = list(args.seed)
+    jobs = []
+    for s in seeds:
+        cfg = {"algo": args.algo, "preset": args.preset, "overrides": _parse_set(args.set),
+               "total_env_steps": args.steps, "seed": s,
+               **{k: getattr(args, k) for k in fields}}
+        MappoConfig(**cfg)  # refuse bad settings before any run starts
+        if len(seeds) == 1:
+            out = args.out or f"{args.algo}-orchard"
+        else:
+            out = os.path.join(args.out or ".", f"{args.algo}-orchard-s{s}")
+        if out.endswith(".npz"):
+            out = out[:-4]
+        jobs.append({"kind": "mappo", "config": cfg, "out": out, "progress": not args.quiet})
+    results = run_jobs(jobs, workers=args.workers, backend=args.backend,
+                       address=args.address, desc="training runs", fn=run_train_job)
+    if args.json:
+        print(json.dumps(results, default=str))
+        return 0
+    for r in results:
+        print(f"checkpoint {r['checkpoint']}: {r['env_steps']:,} env steps, "
+              f"{r['samples']:,} decisions, {r['wall_s']:.0f} s wall "
+              f"({r['env_steps_per_s']:,.0f} env steps/s); validation mu(T_task) "
+              f"{r.get('val_T_task_mean', float('nan')):.1f} s, F_ratio "
+              f"{r.get('val_F_ratio', float('nan')):.1f} %; curve {r['curve_csv']}")
+    return 0
+
+
 # --------------------------------------------------------------------------- jobs
 
 
@@ -214,6 +303,11 @@ def run_train_job(job: dict[str, Any]) -> dict[str, Any]:
     from alliance_marl.train.train import train_marl, train_params
 
     kind = job.pop("kind")
+    if kind == "mappo":
+        from alliance_marl.train.mappo import MappoConfig, train_mappo
+
+        return train_mappo(MappoConfig(**job["config"]), job["out"],
+                           log=print if job.get("progress", True) else None)
     if kind == "params":
         return train_params(**job)
     if kind == "marl":
