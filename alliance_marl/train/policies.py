@@ -37,6 +37,13 @@
     choosing targets (masked argmax), each held for ``action_repeat`` steps and, as
     in training with ``commit``, kept until done, gone or masked out.
 
+``mappo[:PATH]`` / ``ippo[:PATH]`` — :class:`SetPolicy`
+    The shared actor trained by :mod:`alliance_marl.train.mappo` (MAPPO: centralised
+    critic on ``state()`` in training; IPPO: local critic). Each robot decides on its
+    own events (:class:`~alliance_marl.train.events.EventTeam`) from its own
+    observation, takes the masked argmax of the permutation-invariant network and
+    holds that target until its next decision. Decentralised; the critic is not used.
+
 Without ``PATH`` the checkpoint shipped in ``alliance_marl/train/checkpoints/`` for
 the env is used. Inference is numpy only (no torch needed); checkpoints load
 without pickle (:mod:`alliance_marl.train.checkpoint`).
@@ -53,7 +60,8 @@ import numpy as np
 from alliance_marl.policies.base import TeamPolicy
 from alliance_marl.train.checkpoint import Checkpoint, load_checkpoint
 
-__all__ = ["RLParamsPolicy", "RLTaskParamsPolicy", "MarlPolicy", "FACTORIES", "default_checkpoint",
+__all__ = ["RLParamsPolicy", "RLTaskParamsPolicy", "MarlPolicy", "SetPolicy", "FACTORIES",
+           "default_checkpoint",
            "CHECKPOINT_DIR", "SHIPPED"]
 
 CHECKPOINT_DIR = os.path.join(os.path.dirname(__file__), "checkpoints")
@@ -61,6 +69,8 @@ SHIPPED = {
     ("rl-params", "orchard_v0"): "rl-params-orchard.npz",
     ("rl-params-literal", "orchard_v0"): "rl-params-literal-orchard.npz",
     ("marl", "orchard_v0"): "marl-orchard.npz",
+    ("mappo", "orchard_v0"): "mappo-orchard.npz",
+    ("ippo", "orchard_v0"): "ippo-orchard.npz",
     ("tuned", "orchard_v0"): "tuned-constants-orchard.json",
     ("es-params", "orchard_v0"): "es-params-orchard.json",
 }
@@ -315,6 +325,64 @@ class MarlPolicy(TeamPolicy):
                 "action_repeat": self.action_repeat, "commit": self.commit}
 
 
+class SetPolicy(TeamPolicy):
+    """A MAPPO / IPPO actor on events (see the module docstring)."""
+
+    def __init__(self, env: Any, checkpoint: Checkpoint, *, allow_other_env: bool = False
+                 ) -> None:
+        from alliance_marl.train.events import EventTeam, team_layout
+
+        if checkpoint.kind not in ("mappo", "ippo"):
+            raise ValueError(f"{checkpoint.path} is a {checkpoint.kind!r} checkpoint, "
+                             "expected 'mappo' or 'ippo'")
+        _check_env(checkpoint, env, allow_other_env)
+        self.checkpoint = checkpoint
+        self.actor = checkpoint.actor()
+        settings = checkpoint.config.get("mappo", {})
+        tau, idle = settings.get("tau"), settings.get("idle_period")
+        for name, v in (("tau", tau), ("idle_period", idle)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= 1e4:
+                raise ValueError(f"{checkpoint.path}: {name} = {v!r}: expected a number "
+                                 "in (0, 10000]")
+        self.possible_agents = list(env.possible_agents)
+        self.team = EventTeam(team_layout(env), 1, tau=float(tau), idle_period=float(idle))
+        self._start = True
+
+    def reset(self, seed: int | None = None) -> None:
+        self.team.reset()
+        self._start = True
+
+    def act(self, observations: Mapping[str, Any]) -> dict[str, Any]:
+        agents = self.possible_agents
+        if any(a not in observations for a in agents):
+            missing = [a for a in agents if a not in observations]
+            raise ValueError(f"{self.checkpoint.kind}: observations lack agents {missing}")
+        obs = self.team.stack(observations, agents)
+        deciding = self.team.observe(obs, np.array([self._start]))
+        self._start = False
+        if deciding.any():
+            b, i = np.nonzero(deciding)
+            a, _ = self.actor.act(self.team.features(obs, b, i))
+            self.team.choose(obs, b, i, a)
+        acts = self.team.actions(obs)[0]
+        return {a: int(acts[k]) for k, a in enumerate(agents)}
+
+    def record(self) -> dict[str, Any]:
+        return {"policy": self.checkpoint.kind, "checkpoint": self.checkpoint.path,
+                "sha256": self.checkpoint.meta["sha256"], "algo": self.checkpoint.algo,
+                "tau": self.team.tau, "idle_period": self.team.idle_period}
+
+
+def _mappo(env: Any, path: str | None = None, **kw: Any) -> SetPolicy:
+    return SetPolicy(env, load_checkpoint(path or default_checkpoint("mappo", env),
+                                          kind="mappo"), **kw)
+
+
+def _ippo(env: Any, path: str | None = None, **kw: Any) -> SetPolicy:
+    return SetPolicy(env, load_checkpoint(path or default_checkpoint("ippo", env),
+                                          kind="ippo"), **kw)
+
+
 def _rl_params(env: Any, path: str | None = None, **kw: Any) -> TeamPolicy:
     ck = load_checkpoint(path or default_checkpoint("rl-params", env), kind="rl-params")
     if ck.algo == "ppo_rows":
@@ -364,7 +432,7 @@ def _es_params(env: Any, path: str | None = None, function: Mapping[str, Any] | 
 
 FACTORIES: dict[str, Callable[..., TeamPolicy]] = {
     "rl-params": _rl_params, "rl-params-literal": _rl_params_literal, "marl": _marl,
-    "tuned": _tuned, "es-params": _es_params}
+    "tuned": _tuned, "es-params": _es_params, "mappo": _mappo, "ippo": _ippo}
 """``factory(env, path=None, **kw)`` by registry name. Each is declared as an entry
 point of the group ``alliance_marl.policies`` in ``setup.cfg``, through which the
 registry (:mod:`alliance_marl.policies.registry`, which does not import this package)

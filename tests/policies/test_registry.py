@@ -16,7 +16,7 @@ from alliance_marl.envs.config import UnknownName
 from alliance_marl.policies import registry
 from alliance_marl.policies.baselines import GreedyPolicy
 
-LEARNED = {"rl-params", "rl-params-literal", "marl", "tuned", "es-params"}
+LEARNED = {"rl-params", "rl-params-literal", "marl", "tuned", "es-params", "mappo", "ippo"}
 
 
 def make_greedy(env, **kw):

@@ -125,7 +125,7 @@ def test_register_names():
 
     from alliance_marl.policies.registry import ENTRY_POINT_GROUP, list_policies, plugin_policies
 
-    names = {"rl-params", "rl-params-literal", "marl", "tuned", "es-params"}
+    names = {"rl-params", "rl-params-literal", "marl", "tuned", "es-params", "mappo", "ippo"}
     assert set(FACTORIES) == names
     cfg = configparser.ConfigParser()
     cfg.read(os.path.join(os.path.dirname(__file__), "..", "..", "setup.cfg"))
