@@ -265,6 +265,62 @@ def vmas_rows(num_envs: list[int], steps: int, seed: int, repeat: int) -> None:
         print(f"{b:>6} {vm:>17,.0f} {orc:>20,.0f} {orc / vm:>6.2f}")
 
 
+def mappo_rows(num_envs: list[int], preset: str, steps: int, seed: int, repeat: int,
+               algos: tuple[str, ...] = ("mappo", "ippo")) -> None:
+    """MAPPO / IPPO training throughput beside the raw vector env, in the same run:
+    random masked actions on ``vector_env`` (every robot acts every step), the
+    event-driven collector with the numpy actor (no learning), and whole training
+    iterations (collection plus PPO updates, no validation). Needs the train extra."""
+    import tempfile
+
+    from alliance_marl.envs import orchard_v0
+    from alliance_marl.train.events import EventTeam, team_layout
+    from alliance_marl.train.mappo import (
+        EventCollector,
+        MappoConfig,
+        _torch_modules,
+        actor_arrays,
+        train_mappo,
+    )
+    from alliance_marl.train.set_nets import SetActorNumpy
+
+    print(f"orchard_v0 preset={preset}, {steps} env-steps per row, best of {repeat}; "
+          "ratio = against the raw vector env (random masked actions) in the same run")
+    print(f"{'B':>5} {'what':>26} {'env-steps/s':>12} {'ratio':>6}")
+    for b in num_envs:
+        venv = orchard_v0.vector_env(b, preset)
+        raw = max(time_vector(venv, steps, seed) for _ in range(repeat))
+        print(f"{b:>5} {'vector env, random':>26} {raw:>12,.0f} {1.0:>6.2f}")
+        layout = team_layout(venv.envs[0])
+        cfg = MappoConfig(num_envs=b, preset=preset)
+        rows = max(1, steps // b)
+
+        def collect(venv=venv, layout=layout, b=b, cfg=cfg, rows=rows) -> float:
+            team = EventTeam(layout, b)
+            col = EventCollector(venv, team, gamma=cfg.gamma, centralised=True,
+                                 rng=np.random.default_rng(seed))
+            net = _torch_modules(cfg, layout, col.state_dim)[0]
+            actor = SetActorNumpy(actor_arrays(net))
+            col.start(seed)
+            t0 = time.perf_counter()
+            col.collect(rows, actor)
+            return col.env_steps / (time.perf_counter() - t0)
+
+        ev = max(collect() for _ in range(repeat))
+        print(f"{b:>5} {'event collector (mappo)':>26} {ev:>12,.0f} {ev / raw:>6.2f}")
+        venv.close()
+        for algo in algos:
+            best = 0.0
+            for _ in range(repeat):
+                with tempfile.TemporaryDirectory() as d:
+                    r = train_mappo(MappoConfig(algo=algo, preset=preset, num_envs=b,
+                                                rollout_steps=min(1024, rows),
+                                                total_env_steps=steps, eval_seeds=0,
+                                                seed=seed), d + "/m", log=None)
+                best = max(best, r["env_steps_per_s"])
+            print(f"{b:>5} {algo + ' training':>26} {best:>12,.0f} {best / raw:>6.2f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     from alliance_marl.envs import orchard_v0
 
@@ -294,6 +350,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vmas", action="store_true",
                    help="with --vector: also VMAS transport (4 agents) at each --num-envs "
                         "beside the orchard's fast path (needs pip install vmas)")
+    p.add_argument("--mappo", action="store_true",
+                   help="instead: MAPPO / IPPO training env-steps/s (collection plus "
+                        "updates) beside the raw vector env, at each --num-envs "
+                        "(needs the train extra)")
     p.add_argument("--fast-parallel", action="store_true",
                    help="with --vector: the fast path over numba's threads (prange)")
     args = p.parse_args(argv)
@@ -301,6 +361,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--repeat {args.repeat}: expected >= 1")
     if any(b < 1 for b in args.num_envs):
         p.error(f"--num-envs {args.num_envs}: expected counts >= 1")
+    if args.mappo:
+        mappo_rows(args.num_envs, args.preset, args.steps, args.seed, args.repeat)
+        return 0
     if args.vector:
         vector_table(args.robots, args.num_envs, args.preset, args.steps, args.seed,
                      args.repeat, args.alliance, tuple(args.policies), args.fast_parallel)
