@@ -245,6 +245,8 @@ def _mappo_args(a: argparse.ArgumentParser) -> None:
             ("critic_hidden", int, "width of the MAPPO critic's MLP"),
             ("tau", float, "how long a heard claim counts [s]"),
             ("idle_period", float, "re-decision period of a robot holding nothing [s]"),
+            ("mission_cost", float, "training reward per second until the mission ends "
+             "(subtracted)"),
             ("eval_every", int, "iterations between validations"),
             ("eval_seeds", int, "validation seeds (5000, 5001, ...); 0 = none"),
             ("torch_threads", int, "torch threads per run")):
@@ -265,6 +267,7 @@ def cmd_mappo(args: argparse.Namespace) -> int:
     fields = ("num_envs", "rollout_steps", "epochs", "minibatch", "lr", "lr_schedule",
               "select", "gamma", "lmbda",
               "clip", "entropy_coef", "hidden", "critic_hidden", "tau", "idle_period",
+              "mission_cost",
               "eval_every", "eval_seeds", "torch_threads")
     seeds = list(args.seed)
     jobs = []

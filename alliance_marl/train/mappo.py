@@ -18,7 +18,10 @@ Decisions (semi-Markov)
     steps with no choice cost no sample. Sample ``k`` of a robot holds its features,
     the chosen target and its log-probability, the team reward summed from the
     decision to the robot's next decision with per-step discount (``gamma`` is per
-    second, so a step of ``dt`` is discounted by ``gamma ** dt``), and
+    second, so a step of ``dt`` is discounted by ``gamma ** dt``), minus
+    ``mission_cost`` per second until the episode ends (0 by default: the env's reward
+    as it is; a positive cost rewards ending the mission, i.e. delivering the last
+    loads, sooner), and
     ``gamma ** Δt`` over the time Δt to the next decision. Advantages are GAE over
     each robot's decisions with those per-sample discounts; a robot's last decision
     of an episode is terminal (or bootstrapped from the final state when the episode
@@ -80,15 +83,15 @@ class MappoConfig:
     algo: str = "mappo"
     preset: str = "default"
     overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    total_env_steps: int = 5_000_000
+    total_env_steps: int = 15_000_000
     num_envs: int = 64
     rollout_steps: int = 1024
     gamma: float = 0.99
     lmbda: float = 0.95
     lr: float = 3e-4
     lr_schedule: str = "linear"
-    epochs: int = 4
-    minibatch: int = 1024
+    epochs: int = 5
+    minibatch: int = 512
     clip: float = 0.2
     entropy_coef: float = 0.01
     critic_coef: float = 0.5
@@ -97,9 +100,11 @@ class MappoConfig:
     critic_hidden: int = 128
     tau: float = 2.0
     idle_period: float = 5.0
-    eval_every: int = 5
+    mission_cost: float = 0.0
+    eval_every: int = 10
     eval_seeds: int = 8
     select: str = "best"
+    references: tuple[str, ...] = ("alliance", "greedy")
     seed: int = 0
     torch_threads: int = 1
 
@@ -112,6 +117,10 @@ class MappoConfig:
         if self.select not in ("best", "last"):
             raise ConfigError(f"select = {self.select!r}: expected 'best' (the actor of "
                               "the best validation) or 'last'")
+        if not (isinstance(self.references, (tuple, list))
+                and all(isinstance(r, str) for r in self.references)):
+            raise ConfigError(f"references = {self.references!r}: expected registry "
+                              "policy names")
         if not isinstance(self.preset, str):
             raise ConfigError(f"preset = {self.preset!r}: expected a preset name")
         if not isinstance(self.overrides, Mapping):
@@ -132,7 +141,7 @@ class MappoConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name} = {v!r}: expected a finite number > 0")
-        for name in ("entropy_coef", "critic_coef"):
+        for name in ("entropy_coef", "critic_coef", "mission_cost"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"{name} = {v!r}: expected a finite number >= 0")
@@ -143,6 +152,7 @@ class MappoConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["overrides"] = dict(self.overrides)
+        d["references"] = list(self.references)
         return d
 
 
@@ -153,13 +163,14 @@ class EventCollector:
     otherwise the actor's own features (IPPO)."""
 
     def __init__(self, venv: Any, team: EventTeam, *, gamma: float, centralised: bool,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, mission_cost: float = 0.0) -> None:
         self.venv, self.team, self.rng = venv, team, rng
         self.centralised = bool(centralised)
         B, R = team.B, team.R
         self.B, self.R = B, R
         dt = float(venv.envs[0].unwrapped.config.dt)
         self.gamma_step = float(gamma) ** dt
+        self.step_cost = float(mission_cost) * dt
         self.state_dim = int(venv.envs[0].unwrapped.state_space.shape[0])
         S, T, nb, nt = self.state_dim, team.n_slots, team.n_bases, team.n_targets
         self.p_self = np.zeros((B, R, N_SELF_F), np.float32)
@@ -259,7 +270,7 @@ class EventCollector:
             real = ~venv.awaiting_reset
             obs, rew, term, trunc, infos = venv.step(acts)
             self.env_steps += int(real.sum())
-            rew = np.where(real[:, None], rew, 0.0)
+            rew = np.where(real[:, None], rew - self.step_cost, 0.0)
             self.p_ret += np.where(self.p_open, self.p_disc * rew, 0.0)
             self.p_disc = np.where(self.p_open, self.p_disc * self.gamma_step, self.p_disc)
             self.episode_return += rew[:, 0]
@@ -466,7 +477,7 @@ def train_mappo(cfg: MappoConfig, out: str, *, log: Callable[[str], None] | None
     layout = team_layout(venv.envs[0])
     team = EventTeam(layout, cfg.num_envs, tau=cfg.tau, idle_period=cfg.idle_period)
     col = EventCollector(venv, team, gamma=cfg.gamma, centralised=cfg.algo == "mappo",
-                         rng=rng)
+                         rng=rng, mission_cost=cfg.mission_cost)
     net, actor, critic_net, critic = _torch_modules(cfg, layout, col.state_dim)
     loss = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy_coef,
                        critic_coeff=cfg.critic_coef, normalize_advantage=True,
@@ -476,6 +487,7 @@ def train_mappo(cfg: MappoConfig, out: str, *, log: Callable[[str], None] | None
     opt = torch.optim.Adam(loss.parameters(), lr=cfg.lr)
     col.start(seed=cfg.seed * 1000 + 1)
     val_seeds = [VALIDATION_SEED + k for k in range(cfg.eval_seeds)]
+    refs = reference_rows(cfg, val_seeds) if cfg.eval_seeds else {}
     curve: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     it, samples = 0, 0
@@ -504,7 +516,7 @@ def train_mappo(cfg: MappoConfig, out: str, *, log: Callable[[str], None] | None
             "wall_s": round(time.perf_counter() - t0, 2),
             "train_return": _mean([e["return"] for e in eps]),
             "train_T_task_mean": _mean([e.get("T_task_mean", math.nan) for e in eps]),
-            "episodes": len(eps), **stats}
+            "episodes": len(eps), **stats, **refs}
         done = col.env_steps >= cfg.total_env_steps
         if cfg.eval_seeds and (it % cfg.eval_every == 0 or done or it == 1):
             ms = evaluate_actor(SetActorNumpy(actor_arrays(net)), preset=cfg.preset,
@@ -547,6 +559,21 @@ def train_mappo(cfg: MappoConfig, out: str, *, log: Callable[[str], None] | None
 def _critic_arrays(critic_net: Any) -> dict[str, np.ndarray]:
     return {k: v.detach().cpu().numpy().astype(np.float32)
             for k, v in critic_net.state_dict().items()}
+
+
+def reference_rows(cfg: MappoConfig, seeds: list[int]) -> dict[str, float]:
+    """μ(T_task) of each ``cfg.references`` policy on the validation seeds, for the
+    curve's reference lines (``ref_<name>_T_task_mean``)."""
+    from alliance_marl.policies.registry import check_policy_name
+    from alliance_marl.policies.rollout import run_episode
+
+    out = {}
+    for name in cfg.references:
+        check_policy_name(name)
+        ms = [run_episode(name, "orchard_v0", cfg.preset, seed=s, overrides=cfg.overrides)
+              for s in seeds]
+        out[f"ref_{name}_T_task_mean"] = _mean([m["T_task_mean"] for m in ms])
+    return out
 
 
 def _mean(xs: list[float]) -> float:
@@ -640,7 +667,16 @@ def write_curve(out: str, rows: list[Mapping[str, Any]], algo: str) -> tuple[str
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     vs = [(r["env_steps"], r["val_T_task_mean"]) for r in rows if "val_T_task_mean" in r]
     if vs:
-        ax[0].plot([v[0] for v in vs], [v[1] for v in vs], marker="o")
+        ax[0].plot([v[0] for v in vs], [v[1] for v in vs], marker="o", label=algo)
+        later = [v[1] for v in vs[1:]] or [vs[0][1]]
+        refs = {k[4:-12]: v for k, v in rows[0].items()
+                if k.startswith("ref_") and k.endswith("_T_task_mean")}
+        for (name, v), style in zip(refs.items(), ("--", ":", "-."), strict=False):
+            ax[0].axhline(v, color="gray", linestyle=style, label=f"{name} (same seeds)")
+        lo = min(later + list(refs.values()))
+        hi = max(later + list(refs.values()))
+        ax[0].set_ylim(lo - 0.1 * (hi - lo) - 1, hi + 0.1 * (hi - lo) + 1)
+        ax[0].legend(fontsize=8)
     ax[0].set_xlabel("env steps")
     ax[0].set_ylabel("validation μ(T_task) [s]")
     ax[1].plot(steps, [r["train_return"] for r in rows])

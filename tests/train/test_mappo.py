@@ -172,10 +172,28 @@ def test_tiny_run_writes_a_curve_and_a_checkpoint(trained):
     assert all(int(r["env_steps"]) > 0 for r in rows)
     vals = [float(r["val_T_task_mean"]) for r in rows if r.get("val_T_task_mean")]
     assert vals and all(v == v for v in vals)
+    # the reference policies, on the same validation seeds, for the plot's lines
+    assert float(rows[0]["ref_alliance_T_task_mean"]) > 0
+    assert float(rows[0]["ref_greedy_T_task_mean"]) > 0
     from alliance_marl.train.checkpoint import load_checkpoint
 
     ck = load_checkpoint(res["checkpoint"], kind=algo)
     assert ck.algo == "set_ppo" and ck.meta["training"]["env_steps"] == res["env_steps"]
+
+
+def test_training_is_deterministic(tmp_path):
+    """The same config and seed give the same weights, bit for bit (one torch thread)."""
+    pytest.importorskip("torchrl")
+    from alliance_marl.train.checkpoint import load_checkpoint
+    from alliance_marl.train.mappo import MappoConfig, train_mappo
+
+    cfg = MappoConfig(algo="mappo", **{**TINY, "eval_seeds": 0})
+    runs = [load_checkpoint(train_mappo(cfg, str(tmp_path / f"r{k}"), log=None)["checkpoint"])
+            for k in range(2)]
+    assert runs[0].meta["sha256"] == runs[1].meta["sha256"]
+    other = MappoConfig(algo="mappo", **{**TINY, "eval_seeds": 0, "seed": 1})
+    third = load_checkpoint(train_mappo(other, str(tmp_path / "s1"), log=None)["checkpoint"])
+    assert third.meta["sha256"] != runs[0].meta["sha256"]
 
 
 def test_checkpoint_acts_through_the_registry_like_the_batch(trained):
