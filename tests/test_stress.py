@@ -30,7 +30,8 @@ from alliance_marl.policies.registry import make_policy
 pytestmark = pytest.mark.stress
 EXAMPLES = int(os.environ.get("STRESS_EXAMPLES", "12"))
 POLICIES = ("alliance", "alliance-eta", "l-alliance", "greedy", "random", "hungarian-oracle",
-            "auction-centralised", "es-params", "tuned", "rl-params", "rl-params-literal")
+            "auction-centralised", "es-params", "tuned", "rl-params", "rl-params-literal",
+            "mappo", "ippo")
 """Every registered policy except ``marl`` and version-1 ``rl-params`` files, whose
 networks take the default orchard's fixed-size feature vector."""
 ALLIANCE_LIKE = ("alliance", "alliance-eta", "l-alliance", "es-params", "tuned")

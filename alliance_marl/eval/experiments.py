@@ -27,7 +27,7 @@ baselines                 orchard: ALLIANCE and the classical baselines with no 
                           30 % loss and one robot failing at t = 300 s
 compare                   the main comparison (``alliance-marl compare``): alliance,
                           alliance-eta, es-params, l-alliance, tuned constants, rl-params,
-                          marl and every baseline under the ``baselines`` conditions plus
+                          mappo, ippo and every baseline under the ``baselines`` conditions plus
                           ``slow-robot`` and ``central-fails``, held-out seeds from 10 000
 ========================= ================================================================
 
@@ -275,7 +275,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
         "ALLIANCE, its distance rule, L-ALLIANCE, tuned constants, the learned policies "
         "(shipped artefacts) and the baselines on held-out seeds.",
         policies=("alliance", "alliance-eta", "es-params", "l-alliance", "tuned",
-                  "rl-params", "rl-params-literal", "marl", *BASELINES),
+                  "rl-params", "rl-params-literal", "mappo", "ippo", *BASELINES),
         conditions=COMPARE_CONDITIONS, seed0=HELD_OUT_SEED0,
         policy_kwargs={"l-alliance": L_ALLIANCE_LEARNING}),
     Experiment(

@@ -16,7 +16,7 @@ from alliance_marl.train.tuning_env import TRAIN_SEED_LIMIT
 def test_compare_covers_every_policy_and_condition():
     e = EXPERIMENTS["compare"]
     assert set(e.policies) == {"alliance", "alliance-eta", "es-params", "l-alliance", "tuned",
-                               "rl-params", "rl-params-literal", "marl", "greedy",
+                               "rl-params", "rl-params-literal", "mappo", "ippo", "greedy",
                                "hungarian-oracle",
                                "auction-centralised", "random"}
     assert [c.name for c in e.conditions] == ["no-faults", "loss-30", "one-fails",
