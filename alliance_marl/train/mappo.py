@@ -47,8 +47,11 @@ Validation runs the deterministic actor (masked argmax) on seeds 5000+ every
 return against env steps) goes to ``<out>-curve.csv`` and ``.png``. The checkpoint
 (``<out>.npz``, :mod:`alliance_marl.train.checkpoint`) holds the actor's weights
 and the critic's. With ``select="best"`` (the default) they are those of the
-validation with the lowest μ(T_task) among those that completed every task
-(validation seeds only; the comparison's held-out seeds are 10000+); the metadata
+validation with the lowest μ(T_task) among those that completed every task and ended
+every episode with every apple delivered (``val_undelivered``: the share of
+validation episodes cut at ``max_time`` with apples still on board), falling back to
+the fewest such episodes (validation seeds only; the comparison's held-out seeds are
+10000+); the metadata
 records which iteration and env step that was. The learning rate decays linearly to
 0 over ``total_env_steps`` (``lr_schedule="linear"``).
 """
@@ -493,7 +496,7 @@ def train_mappo(cfg: MappoConfig, out: str, *, log: Callable[[str], None] | None
     it, samples = 0, 0
     t_collect = t_update = 0.0
     last_val: dict[str, float] = {}
-    best: tuple[float, int, int, dict, dict, dict] | None = None
+    best: tuple[Any, int, int, dict, dict, dict] | None = None
     while col.env_steps < cfg.total_env_steps:
         it += 1
         if cfg.lr_schedule == "linear":
@@ -524,10 +527,14 @@ def train_mappo(cfg: MappoConfig, out: str, *, log: Callable[[str], None] | None
                                 idle_period=cfg.idle_period)
             last_val = {"val_T_task_mean": _mean([m["T_task_mean"] for m in ms]),
                         "val_F_ratio": _mean([m["F_ratio"] for m in ms]),
-                        "val_T_mission": _mean([m["T_mission"] for m in ms])}
+                        "val_T_mission": _mean([m["T_mission"] for m in ms]),
+                        "val_undelivered": _mean([float(m["apples_on_board"] > 0)
+                                                  for m in ms])}
             row.update(last_val)
-            key = last_val["val_T_task_mean"] if last_val["val_F_ratio"] >= 100.0 - 1e-9 \
-                else math.inf  # an actor that leaves tasks undone is never selected
+            # an actor that leaves tasks undone, or apples on board when the episode
+            # is cut at max_time, is selected only if no validation did better on that
+            key = (last_val["val_F_ratio"] < 100.0 - 1e-9, last_val["val_undelivered"],
+                   last_val["val_T_task_mean"])
             if best is None or key < best[0] or cfg.select == "last":
                 best = (key, it, col.env_steps, actor_arrays(net), _critic_arrays(critic_net),
                         dict(last_val))
@@ -540,7 +547,7 @@ def train_mappo(cfg: MappoConfig, out: str, *, log: Callable[[str], None] | None
     wall = time.perf_counter() - t0
     venv.close()
     if best is None or cfg.select == "last" and best[1] != it:
-        best = (math.nan, it, col.env_steps, actor_arrays(net), _critic_arrays(critic_net),
+        best = (None, it, col.env_steps, actor_arrays(net), _critic_arrays(critic_net),
                 dict(last_val))
     _, sel_it, sel_steps, actor_w, critic_w, sel_val = best
     training = {"algo": cfg.algo, "env_steps": col.env_steps, "samples": samples,
@@ -665,12 +672,13 @@ def write_curve(out: str, rows: list[Mapping[str, Any]], algo: str) -> tuple[str
         return csv_path, None
     steps = [r["env_steps"] for r in rows]
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    vs = [(r["env_steps"], r["val_T_task_mean"]) for r in rows if "val_T_task_mean" in r]
+    vs = [(r["env_steps"], r["val_T_task_mean"]) for r in rows
+          if "val_T_task_mean" in r and math.isfinite(r["val_T_task_mean"])]
     if vs:
         ax[0].plot([v[0] for v in vs], [v[1] for v in vs], marker="o", label=algo)
         later = [v[1] for v in vs[1:]] or [vs[0][1]]
         refs = {k[4:-12]: v for k, v in rows[0].items()
-                if k.startswith("ref_") and k.endswith("_T_task_mean")}
+                if k.startswith("ref_") and k.endswith("_T_task_mean") and math.isfinite(v)}
         for (name, v), style in zip(refs.items(), ("--", ":", "-."), strict=False):
             ax[0].axhline(v, color="gray", linestyle=style, label=f"{name} (same seeds)")
         lo = min(later + list(refs.values()))
