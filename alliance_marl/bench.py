@@ -274,7 +274,7 @@ def mappo_rows(num_envs: list[int], preset: str, steps: int, seed: int, repeat: 
     import tempfile
 
     from alliance_marl.envs import orchard_v0
-    from alliance_marl.train.events import EventTeam, team_layout
+    from alliance_marl.train.events import RobotEvents, team_layout
     from alliance_marl.train.mappo import (
         EventCollector,
         MappoConfig,
@@ -296,7 +296,7 @@ def mappo_rows(num_envs: list[int], preset: str, steps: int, seed: int, repeat: 
         rows = max(1, steps // b)
 
         def collect(venv=venv, layout=layout, b=b, cfg=cfg, rows=rows) -> float:
-            team = EventTeam(layout, b)
+            team = RobotEvents(layout, b)
             col = EventCollector(venv, team, gamma=cfg.gamma, centralised=True,
                                  rng=np.random.default_rng(seed))
             net = _torch_modules(cfg, layout, col.state_dim)[0]

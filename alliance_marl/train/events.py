@@ -1,8 +1,8 @@
 """Event-driven decisions and set features for end-to-end MARL on a batch of orchards.
 
-:class:`EventTeam` follows ``B`` orchards of ``R`` robots (the arrays of
+:class:`RobotEvents` follows ``B`` orchards of ``R`` robots (the arrays of
 :mod:`alliance_marl.envs.vector`, or one env's observations stacked by
-:meth:`EventTeam.stack`) and says, after every env step, which robots decide now.
+:meth:`RobotEvents.stack`) and says, after every env step, which robots decide now.
 Everything it reads is the robot's own observation: its ``self`` row, the tasks it
 knows, its bases, its action mask, the time and its inbox. It is decentralised: row
 ``(b, i)`` of every array it computes depends only on robot ``i``'s observations of
@@ -62,7 +62,7 @@ import numpy as np
 from alliance_marl.envs import obs_layout as L
 from alliance_marl.policies.field_map import field_map
 
-__all__ = ["EventTeam", "N_SELF_F", "N_TASK_F", "N_BASE_F", "team_layout"]
+__all__ = ["RobotEvents", "N_SELF_F", "N_TASK_F", "N_BASE_F", "team_layout"]
 
 N_SELF_F = 16
 N_TASK_F = 13
@@ -72,7 +72,7 @@ HOLD_NONE, HOLD_TASK, HOLD_BASE = 0, 1, 2
 
 
 def team_layout(env: Any) -> dict[str, Any]:
-    """The sizes and scales :class:`EventTeam` needs, from an orchard env (single or
+    """The sizes and scales :class:`RobotEvents` needs, from an orchard env (single or
     one world of a vector env): robots, slots, bases, targets, field size,
     ``max_time``."""
     u = getattr(env, "unwrapped", env)
@@ -91,7 +91,7 @@ def team_layout(env: Any) -> dict[str, Any]:
             "max_time": float(cfg.max_time), "field": field_map(cfg)}
 
 
-class EventTeam:
+class RobotEvents:
     """Holds, events and features of ``num_envs`` × ``n_robots`` robots (module
     docstring). ``tau`` [s]: how long a heard claim counts; ``idle_period`` [s]: how
     often a robot holding nothing re-decides without another event."""

@@ -14,7 +14,7 @@ The critic is used in training only; execution is decentralised (each robot's
 actor reads only its own observation, :mod:`alliance_marl.train.events`).
 
 Decisions (semi-Markov)
-    A robot decides on its own events (:class:`~alliance_marl.train.events.EventTeam`):
+    A robot decides on its own events (:class:`~alliance_marl.train.events.RobotEvents`):
     steps with no choice cost no sample. Sample ``k`` of a robot holds its features,
     the chosen target and its log-probability, the team reward summed from the
     decision to the robot's next decision with per-step discount (``gamma`` is per
@@ -68,7 +68,7 @@ from typing import Any
 import numpy as np
 
 from alliance_marl.envs.config import ConfigError
-from alliance_marl.train.events import N_BASE_F, N_SELF_F, N_TASK_F, EventTeam, team_layout
+from alliance_marl.train.events import N_BASE_F, N_SELF_F, N_TASK_F, RobotEvents, team_layout
 from alliance_marl.train.set_nets import SetActorNumpy
 
 __all__ = ["MappoConfig", "EventCollector", "train_mappo", "evaluate_actor",
@@ -165,7 +165,7 @@ class EventCollector:
     (module docstring). ``centralised``: critic inputs are ``state()`` rows (MAPPO);
     otherwise the actor's own features (IPPO)."""
 
-    def __init__(self, venv: Any, team: EventTeam, *, gamma: float, centralised: bool,
+    def __init__(self, venv: Any, team: RobotEvents, *, gamma: float, centralised: bool,
                  rng: np.random.Generator, mission_cost: float = 0.0) -> None:
         self.venv, self.team, self.rng = venv, team, rng
         self.centralised = bool(centralised)
@@ -310,7 +310,7 @@ def evaluate_actor(actor: SetActorNumpy, *, preset: str = "default",
     from alliance_marl.envs import orchard_v0
 
     venv = orchard_v0.vector_env(num_envs=len(seeds), preset=preset, **dict(overrides or {}))
-    team = EventTeam(team_layout(venv.envs[0]), len(seeds), tau=tau, idle_period=idle_period)
+    team = RobotEvents(team_layout(venv.envs[0]), len(seeds), tau=tau, idle_period=idle_period)
     obs, _ = venv.reset(seed=[int(s) for s in seeds])
     done = np.zeros(len(seeds), bool)
     result: list[dict[str, float] | None] = [None] * len(seeds)
@@ -478,7 +478,7 @@ def train_mappo(cfg: MappoConfig, out: str, *, log: Callable[[str], None] | None
     venv = orchard_v0.vector_env(num_envs=cfg.num_envs, preset=cfg.preset,
                                  **dict(cfg.overrides))
     layout = team_layout(venv.envs[0])
-    team = EventTeam(layout, cfg.num_envs, tau=cfg.tau, idle_period=cfg.idle_period)
+    team = RobotEvents(layout, cfg.num_envs, tau=cfg.tau, idle_period=cfg.idle_period)
     col = EventCollector(venv, team, gamma=cfg.gamma, centralised=cfg.algo == "mappo",
                          rng=rng, mission_cost=cfg.mission_cost)
     net, actor, critic_net, critic = _torch_modules(cfg, layout, col.state_dim)

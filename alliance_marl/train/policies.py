@@ -40,7 +40,7 @@
 ``mappo[:PATH]`` / ``ippo[:PATH]`` — :class:`SetPolicy`
     The shared actor trained by :mod:`alliance_marl.train.mappo` (MAPPO: centralised
     critic on ``state()`` in training; IPPO: local critic). Each robot decides on its
-    own events (:class:`~alliance_marl.train.events.EventTeam`) from its own
+    own events (:class:`~alliance_marl.train.events.RobotEvents`) from its own
     observation, takes the masked argmax of the permutation-invariant network and
     holds that target until its next decision. Decentralised; the critic is not used.
 
@@ -330,7 +330,7 @@ class SetPolicy(TeamPolicy):
 
     def __init__(self, env: Any, checkpoint: Checkpoint, *, allow_other_env: bool = False
                  ) -> None:
-        from alliance_marl.train.events import EventTeam, team_layout
+        from alliance_marl.train.events import RobotEvents, team_layout
 
         if checkpoint.kind not in ("mappo", "ippo"):
             raise ValueError(f"{checkpoint.path} is a {checkpoint.kind!r} checkpoint, "
@@ -345,7 +345,7 @@ class SetPolicy(TeamPolicy):
                 raise ValueError(f"{checkpoint.path}: {name} = {v!r}: expected a number "
                                  "in (0, 10000]")
         self.possible_agents = list(env.possible_agents)
-        self.team = EventTeam(team_layout(env), 1, tau=float(tau), idle_period=float(idle))
+        self.team = RobotEvents(team_layout(env), 1, tau=float(tau), idle_period=float(idle))
         self._start = True
 
     def reset(self, seed: int | None = None) -> None:

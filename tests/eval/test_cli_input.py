@@ -45,6 +45,7 @@ def test_workers_accepts_auto():
     assert workers_arg("auto") is None and workers_arg("3") == 3
 
 
+@pytest.mark.xdist_group("ray")
 def test_an_unanswering_ray_address_fails_fast(tmp_path, capsys):
     import time
 

@@ -92,6 +92,7 @@ def test_local_pool_matches_in_process():
     assert json.dumps(strip(a), default=str) == json.dumps(strip(b), default=str)
 
 
+@pytest.mark.xdist_group("ray")
 @pytest.mark.slow
 def test_ray_backend_matches_local():
     ray = pytest.importorskip("ray")

@@ -12,7 +12,7 @@ import pytest
 from alliance_marl.envs import obs_layout as L
 from alliance_marl.envs import orchard_v0
 from alliance_marl.envs.config import ConfigError
-from alliance_marl.train.events import EventTeam, team_layout
+from alliance_marl.train.events import RobotEvents, team_layout
 
 BUSY = {"fill_time_mean": 3.0, "fill_time_std": 1.0}
 """Baskets within seconds, so that short runs have tasks and decisions."""
@@ -20,7 +20,7 @@ BUSY = {"fill_time_mean": 3.0, "fill_time_std": 1.0}
 
 def _rollout(B=3, steps=400, seed=0, preset="small", **ov):
     venv = orchard_v0.vector_env(num_envs=B, preset=preset, **{**BUSY, **ov})
-    team = EventTeam(team_layout(venv.envs[0]), B)
+    team = RobotEvents(team_layout(venv.envs[0]), B)
     obs, _ = venv.reset(seed=seed)
     rng = np.random.default_rng(seed)
     for _ in range(steps):
@@ -236,19 +236,24 @@ def test_only_the_mappo_critic_sees_the_state(trained):
         assert "state" not in critic.in_keys
 
 
+@pytest.mark.xdist_group("ray")
+@pytest.mark.slow
 def test_cli_runs_seeds_on_ray(tmp_path):
-    """``alliance-marl train mappo --backend ray`` on a local Ray instance: one run per
+    """``alliance-marl train ippo --backend ray`` on a local Ray instance: one run per
     seed, the same flags."""
-    pytest.importorskip("ray")
+    ray = pytest.importorskip("ray")
     pytest.importorskip("torchrl")
     from alliance_marl.cli import main
 
-    rc = main(["train", "ippo", "--steps", "600", "--preset", "small",
-               "--set", "fill_time_mean=3.0", "--set", "fill_time_std=1.0",
-               "--set", "max_time=30.0", "--num-envs", "2", "--rollout-steps", "150",
-               "--minibatch", "16", "--epochs", "1", "--eval-seeds", "1",
-               "--seed", "0", "1", "--out", str(tmp_path), "--backend", "ray",
-               "--quiet"])
+    try:
+        rc = main(["train", "ippo", "--steps", "600", "--preset", "small",
+                   "--set", "fill_time_mean=3.0", "--set", "fill_time_std=1.0",
+                   "--set", "max_time=30.0", "--num-envs", "2", "--rollout-steps", "150",
+                   "--minibatch", "16", "--epochs", "1", "--eval-seeds", "1",
+                   "--seed", "0", "1", "--out", str(tmp_path), "--backend", "ray",
+                   "--quiet"])
+    finally:
+        ray.shutdown()
     assert rc == 0
     for s in (0, 1):
         assert (tmp_path / f"ippo-orchard-s{s}.npz").is_file()
