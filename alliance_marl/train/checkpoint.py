@@ -144,35 +144,17 @@ def save_checkpoint(path: str | os.PathLike, model: Any, kind: str,
                     extra: Mapping[str, Any] | None = None) -> str:
     """Write ``model`` (an SB3 PPO / SAC / MaskablePPO) to ``path`` (``.npz`` added
     if missing) with its metadata; returns the path written."""
-    from alliance_marl import __version__
-
-    if kind not in KINDS:
-        raise ValueError(f"checkpoint kind {kind!r}: expected one of {KINDS}")
     algo = _algo_name(model)
     if algo not in ALGOS:
         raise ValueError(f"cannot checkpoint a {type(model).__name__}: expected PPO, SAC "
                          "or MaskablePPO")
     sd = model.policy.state_dict()
-    arrays = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in sd.items()
-              if v.dtype.is_floating_point}
-    meta = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind, "algo": algo,
-        "activation": _activation(model), "net_arch": _net_arch(model),
-        "spaces": {"observation": describe_space(model.observation_space),
-                   "action": describe_space(model.action_space)},
-        "config": _json_safe(config), "training": _json_safe(training or {}),
-        "evaluation": _json_safe(evaluation or {}), "extra": _json_safe(extra or {}),
-        "package_version": __version__,
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "tensors": {k: list(a.shape) for k, a in arrays.items()},
-        "sha256": _digest(arrays),
-    }
-    p = os.fspath(path)
-    if not p.endswith(".npz"):
-        p += ".npz"
-    os.makedirs(os.path.dirname(os.path.abspath(p)), exist_ok=True)
-    _write(p, meta, arrays)
-    return p
+    arrays = {k: v.detach().cpu() for k, v in sd.items() if v.dtype.is_floating_point}
+    return _save(path, {k: v.numpy() for k, v in arrays.items()}, kind=kind, algo=algo,
+                 activation=_activation(model), net_arch=_net_arch(model),
+                 spaces_={"observation": describe_space(model.observation_space),
+                          "action": describe_space(model.action_space)},
+                 config=config, training=training, evaluation=evaluation, extra=extra)
 
 
 def save_arrays(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], *, kind: str,
@@ -182,19 +164,29 @@ def save_arrays(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], *, ki
                 evaluation: Mapping[str, Any] | None = None) -> str:
     """Write a checkpoint of plain named arrays (networks trained outside SB3, e.g.
     ``set_ppo``: the MAPPO / IPPO set network, :mod:`alliance_marl.train.mappo`)."""
+    if algo not in ALGOS:
+        raise ValueError(f"checkpoint algo {algo!r}: expected one of {ALGOS}")
+    return _save(path, arrays, kind=kind, algo=algo, activation=activation,
+                 net_arch=_json_safe(net_arch),
+                 spaces_={"observation": {"type": "Features"},
+                          "action": describe_space(spaces.Discrete(int(n_targets)))},
+                 config=config, training=training, evaluation=evaluation, extra=None)
+
+
+def _save(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], *, kind: str,
+          algo: str, activation: str, net_arch: Any, spaces_: Mapping[str, Any],
+          config: Mapping[str, Any], training: Mapping[str, Any] | None,
+          evaluation: Mapping[str, Any] | None, extra: Mapping[str, Any] | None) -> str:
     from alliance_marl import __version__
 
-    if kind not in KINDS or algo not in ALGOS:
-        raise ValueError(f"checkpoint kind {kind!r} / algo {algo!r}: expected one of "
-                         f"{KINDS} / {ALGOS}")
+    if kind not in KINDS:
+        raise ValueError(f"checkpoint kind {kind!r}: expected one of {KINDS}")
     arrays = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
     meta = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind, "algo": algo,
-        "activation": activation, "net_arch": _json_safe(net_arch),
-        "spaces": {"observation": {"type": "Features"},
-                   "action": describe_space(spaces.Discrete(int(n_targets)))},
+        "activation": activation, "net_arch": net_arch, "spaces": dict(spaces_),
         "config": _json_safe(config), "training": _json_safe(training or {}),
-        "evaluation": _json_safe(evaluation or {}), "extra": {},
+        "evaluation": _json_safe(evaluation or {}), "extra": _json_safe(extra or {}),
         "package_version": __version__,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "tensors": {k: list(a.shape) for k, a in arrays.items()},

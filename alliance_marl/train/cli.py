@@ -261,7 +261,6 @@ def _mappo_args(a: argparse.ArgumentParser) -> None:
 
 
 def cmd_mappo(args: argparse.Namespace) -> int:
-    from alliance_marl.eval.sweep import run_jobs
     from alliance_marl.train.mappo import MappoConfig
 
     fields = ("num_envs", "rollout_steps", "epochs", "minibatch", "lr", "lr_schedule",
@@ -283,18 +282,15 @@ def cmd_mappo(args: argparse.Namespace) -> int:
         if out.endswith(".npz"):
             out = out[:-4]
         jobs.append({"kind": "mappo", "config": cfg, "out": out, "progress": not args.quiet})
-    results = run_jobs(jobs, workers=args.workers, backend=args.backend,
-                       address=args.address, desc="training runs", fn=run_train_job)
-    if args.json:
-        print(json.dumps(results, default=str))
-        return 0
-    for r in results:
-        print(f"checkpoint {r['checkpoint']}: {r['env_steps']:,} env steps, "
-              f"{r['samples']:,} decisions, {r['wall_s']:.0f} s wall "
-              f"({r['env_steps_per_s']:,.0f} env steps/s); validation mu(T_task) "
-              f"{r.get('val_T_task_mean', float('nan')):.1f} s, F_ratio "
-              f"{r.get('val_F_ratio', float('nan')):.1f} %; curve {r['curve_csv']}")
-    return 0
+    return _run(jobs, args, show=_mappo_line)
+
+
+def _mappo_line(r: dict[str, Any]) -> None:
+    print(f"checkpoint {r['checkpoint']}: {r['env_steps']:,} env steps, "
+          f"{r['samples']:,} decisions, {r['wall_s']:.0f} s wall "
+          f"({r['env_steps_per_s']:,.0f} env steps/s); validation mu(T_task) "
+          f"{r.get('val_T_task_mean', float('nan')):.1f} s, F_ratio "
+          f"{r.get('val_F_ratio', float('nan')):.1f} %; curve {r['curve_csv']}")
 
 
 # --------------------------------------------------------------------------- jobs
@@ -325,7 +321,9 @@ def _outs(out: str | None, seeds: list[int], prefix: str) -> list[str | None]:
     return [os.path.join(d, f"{prefix}-s{s}.npz") for s in seeds]
 
 
-def _run(jobs: list[dict[str, Any]], args: argparse.Namespace) -> int:
+def _run(jobs: list[dict[str, Any]], args: argparse.Namespace, show: Any = None) -> int:
+    """Run the training jobs (local pool or Ray); print one summary per run
+    (``show(result)``, else the SB3 trainers' lines) or, with ``--json``, JSON."""
     from alliance_marl.eval.sweep import run_jobs
 
     results = run_jobs(jobs, workers=args.workers, backend=args.backend,
@@ -334,6 +332,9 @@ def _run(jobs: list[dict[str, Any]], args: argparse.Namespace) -> int:
         print(json.dumps(results, default=str))
         return 0
     for r in results:
+        if show is not None:
+            show(r)
+            continue
         tr = r["training"]
         print(f"checkpoint {r['checkpoint']}: {tr['learner_samples']} samples, "
               f"{tr['env_steps']} env steps ({tr['sim_time_s']:.0f} s simulated), "
