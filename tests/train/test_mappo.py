@@ -258,3 +258,25 @@ def test_cli_runs_seeds_on_ray(tmp_path):
     for s in (0, 1):
         assert (tmp_path / f"ippo-orchard-s{s}.npz").is_file()
         assert (tmp_path / f"ippo-orchard-s{s}-curve.csv").is_file()
+
+
+def test_the_shipped_actors_run_without_torch():
+    """The registry's mappo / ippo load the shipped checkpoints and act in numpy: no
+    torch import (a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from alliance_marl.envs import orchard_v0\n"
+            "from alliance_marl.policies.registry import make_policy\n"
+            "env = orchard_v0.parallel_env(preset='default')\n"
+            "for name in ('mappo', 'ippo'):\n"
+            "    p = make_policy(name, env)\n"
+            "    obs, _ = env.reset(seed=0)\n"
+            "    p.reset(seed=0)\n"
+            "    for _ in range(50):\n"
+            "        obs, *_ = env.step(p.act(obs))\n"
+            "assert 'torch' not in sys.modules, 'torch was imported'\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
