@@ -332,9 +332,8 @@ def evaluate_actor(actor: SetActorNumpy, *, preset: str = "default",
 
 # ---------------------------------------------------------------------- training
 def _torch_modules(cfg: MappoConfig, layout: Mapping[str, Any], state_dim: int) -> tuple:
-    import torch
+    """``(actor net, TorchRL actor, critic net, TorchRL critic)`` for ``cfg.algo``."""
     from tensordict.nn import TensorDictModule
-    from torch import nn
     from torchrl.modules import MaskedCategorical, ProbabilisticActor, ValueOperator
 
     from alliance_marl.train.set_nets import make_set_net
@@ -352,7 +351,6 @@ def _torch_modules(cfg: MappoConfig, layout: Mapping[str, Any], state_dim: int) 
     else:
         critic_net = make_set_net(N_SELF_F, N_TASK_F, N_BASE_F, cfg.hidden, "value")
         critic = ValueOperator(critic_net, in_keys=["self", "tasks", "bases"])
-    del torch, nn
     return net, actor, critic_net, critic
 
 
@@ -604,7 +602,6 @@ def _update(cfg: MappoConfig, batch: Mapping[str, np.ndarray], critic_net: Any, 
     adv, tgt = gae_batch(batch, v, nv, cfg.lmbda)
     td["advantage"] = torch.from_numpy(adv).unsqueeze(-1)
     td["value_target"] = torch.from_numpy(tgt).unsqueeze(-1)
-    td["action_log_prob"] = td["action_log_prob"]
     n = td.batch_size[0]
     mb = min(cfg.minibatch, n)
     sums = {"loss_objective": 0.0, "loss_critic": 0.0, "entropy": 0.0}
