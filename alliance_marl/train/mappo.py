@@ -19,9 +19,9 @@ Decisions (semi-Markov)
     the chosen target and its log-probability, the team reward summed from the
     decision to the robot's next decision with per-step discount (``gamma`` is per
     second, so a step of ``dt`` is discounted by ``gamma ** dt``), minus
-    ``mission_cost`` per second until the episode ends (0 by default: the env's reward
-    as it is; a positive cost rewards ending the mission, i.e. delivering the last
-    loads, sooner), and
+    ``mission_cost`` per second until the episode ends (0.1 by default; 0 trains on
+    the env's reward as it is, but then the deterministic actor learns to idle with
+    its last load instead of delivering it, see the checkpoints README), and
     ``gamma ** Δt`` over the time Δt to the next decision. Advantages are GAE over
     each robot's decisions with those per-sample discounts; a robot's last decision
     of an episode is terminal (or bootstrapped from the final state when the episode
@@ -86,7 +86,7 @@ class MappoConfig:
     algo: str = "mappo"
     preset: str = "default"
     overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    total_env_steps: int = 15_000_000
+    total_env_steps: int = 30_000_000
     num_envs: int = 64
     rollout_steps: int = 1024
     gamma: float = 0.99
@@ -103,9 +103,9 @@ class MappoConfig:
     critic_hidden: int = 128
     tau: float = 2.0
     idle_period: float = 5.0
-    mission_cost: float = 0.0
-    eval_every: int = 10
-    eval_seeds: int = 8
+    mission_cost: float = 0.1
+    eval_every: int = 20
+    eval_seeds: int = 16
     select: str = "best"
     references: tuple[str, ...] = ("alliance", "greedy")
     seed: int = 0
