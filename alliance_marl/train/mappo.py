@@ -33,8 +33,8 @@ What comes from TorchRL and what does not
     critic loss, advantage normalisation), the masked categorical policy
     (``ProbabilisticActor`` with ``MaskedCategorical``), the critic wrapper
     (``ValueOperator``), GAE (``generalized_advantage_estimate``, given a per-sample
-    discount tensor; tested against a direct computation) and the minibatch
-    sampling of the batch (a ``TensorDict``). Written here: the event-driven
+    discount tensor; tested against a direct computation); the batch is a
+    ``TensorDict`` (tensordict), cut into shuffled minibatches by index. Written here: the event-driven
     collector over the vector env, because TorchRL's collectors step every agent at
     every env step; the semi-Markov returns and the trajectory layout for GAE; the
     set network; the running state normaliser; numpy inference.
@@ -51,8 +51,7 @@ validation with the lowest μ(T_task) among those that completed every task and 
 every episode with every apple delivered (``val_undelivered``: the share of
 validation episodes cut at ``max_time`` with apples still on board), falling back to
 the fewest such episodes (validation seeds only; the comparison's held-out seeds are
-10000+); the metadata
-records which iteration and env step that was. The learning rate decays linearly to
+10000+); the metadata records which iteration and env step that was. The learning rate decays linearly to
 0 over ``total_env_steps`` (``lr_schedule="linear"``).
 """
 
