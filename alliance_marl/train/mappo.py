@@ -34,10 +34,11 @@ What comes from TorchRL and what does not
     (``ProbabilisticActor`` with ``MaskedCategorical``), the critic wrapper
     (``ValueOperator``), GAE (``generalized_advantage_estimate``, given a per-sample
     discount tensor; tested against a direct computation); the batch is a
-    ``TensorDict`` (tensordict), cut into shuffled minibatches by index. Written here: the event-driven
-    collector over the vector env, because TorchRL's collectors step every agent at
-    every env step; the semi-Markov returns and the trajectory layout for GAE; the
-    set network; the running state normaliser; numpy inference.
+    ``TensorDict`` (tensordict), cut into shuffled minibatches by index. Written
+    here: the event-driven collector over the vector env, because TorchRL's
+    collectors step every agent at every env step; the semi-Markov returns and the
+    trajectory layout for GAE; the set network; the running state normaliser; numpy
+    inference.
 
 Collection runs the actor in numpy (:class:`~alliance_marl.train.set_nets.SetActorNumpy`
 with the current weights), the same code the registry policies run, over
@@ -51,8 +52,8 @@ validation with the lowest μ(T_task) among those that completed every task and 
 every episode with every apple delivered (``val_undelivered``: the share of
 validation episodes cut at ``max_time`` with apples still on board), falling back to
 the fewest such episodes (validation seeds only; the comparison's held-out seeds are
-10000+); the metadata records which iteration and env step that was. The learning rate decays linearly to
-0 over ``total_env_steps`` (``lr_schedule="linear"``).
+10000+); the metadata records which iteration and env step that was. The learning
+rate decays linearly to 0 over ``total_env_steps`` (``lr_schedule="linear"``).
 """
 
 from __future__ import annotations
