@@ -345,3 +345,25 @@ class RobotEvents:
     def actions(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """``(B, R)`` the held targets as env actions (idle if masked out)."""
         return self._held_action(obs)[0]
+
+    def decide(self, obs: Mapping[str, np.ndarray], actor: Any,
+               episode_start: np.ndarray | None = None, *,
+               rng: np.random.Generator | None = None, skip: np.ndarray | None = None
+               ) -> tuple[np.ndarray, tuple | None]:
+        """One step of the team with ``actor`` (``act(features, rng) -> (actions,
+        log_probs)``): :meth:`observe`, then the robots that decide get their features,
+        choose (masked argmax without ``rng``, a sample with it) and hold the choice.
+        ``skip`` ``(B,)``: envs whose robots do not decide. Returns the ``(B, R)`` env
+        actions and ``(b, i, features, choices, log_probs)`` of the deciders (``None``
+        if nobody decided)."""
+        deciding = self.observe(obs, episode_start)
+        if skip is not None:
+            deciding &= ~skip[:, None]
+        decided = None
+        if deciding.any():
+            b, i = np.nonzero(deciding)
+            feats = self.features(obs, b, i)
+            a, logp = actor.act(feats, rng)
+            self.choose(obs, b, i, a)
+            decided = (b, i, feats, a, logp)
+        return self.actions(obs), decided

@@ -249,11 +249,9 @@ class EventCollector:
             "next_state")}
         venv, team, obs = self.venv, self.team, self.obs
         for _ in range(n_steps):
-            deciding = team.observe(obs, venv.episode_start)
-            if deciding.any():
-                b, i = np.nonzero(deciding)
-                feats = team.features(obs, b, i)
-                a, logp = actor.act(feats, self.rng)
+            acts, decided = team.decide(obs, actor, venv.episode_start, rng=self.rng)
+            if decided is not None:
+                b, i, feats, a, logp = decided
                 crit = self._critic_inputs(b, i, feats)
                 self._close(out, b, i, terminated=np.zeros(len(b), bool), nxt=crit)
                 self.p_self[b, i] = feats["self"]
@@ -268,8 +266,6 @@ class EventCollector:
                 self.p_open[b, i] = True
                 self.p_seq[b, i] = self.seq[b, i]
                 self.seq[b, i] += 1
-                team.choose(obs, b, i, a)
-            acts = team.actions(obs)
             real = ~venv.awaiting_reset
             obs, rew, term, trunc, infos = venv.step(acts)
             self.env_steps += int(real.sum())
@@ -315,13 +311,8 @@ def evaluate_actor(actor: SetActorNumpy, *, preset: str = "default",
     done = np.zeros(len(seeds), bool)
     result: list[dict[str, float] | None] = [None] * len(seeds)
     while not done.all():
-        deciding = team.observe(obs, venv.episode_start) & ~done[:, None]
-        if deciding.any():
-            b, i = np.nonzero(deciding)
-            feats = team.features(obs, b, i)
-            a, _ = actor.act(feats)
-            team.choose(obs, b, i, a)
-        acts = team.actions(obs)  # an env that ended autoresets; what it does then is ignored
+        # an env that ended autoresets; what it does then is ignored
+        acts, _ = team.decide(obs, actor, venv.episode_start, skip=done)
         obs, _, term, trunc, infos = venv.step(acts)
         for e in np.flatnonzero((term | trunc) & ~done).tolist():
             result[e] = {k: float(v[e]) for k, v in infos["metrics"].items()}
@@ -597,8 +588,8 @@ def _update(cfg: MappoConfig, batch: Mapping[str, np.ndarray], critic_net: Any, 
     if cfg.algo == "mappo":
         critic_net.update_stats(td["state"])
     with torch.no_grad():
-        v = critic(td.clone())["state_value"].squeeze(-1).numpy()
-        nv = critic(nxt.clone())["state_value"].squeeze(-1).numpy()
+        v = critic(td.select(*critic.in_keys))["state_value"].squeeze(-1).numpy()
+        nv = critic(nxt.select(*critic.in_keys))["state_value"].squeeze(-1).numpy()
     adv, tgt = gae_batch(batch, v, nv, cfg.lmbda)
     td["advantage"] = torch.from_numpy(adv).unsqueeze(-1)
     td["value_target"] = torch.from_numpy(tgt).unsqueeze(-1)

@@ -358,13 +358,9 @@ class SetPolicy(TeamPolicy):
             missing = [a for a in agents if a not in observations]
             raise ValueError(f"{self.checkpoint.kind}: observations lack agents {missing}")
         obs = self.team.stack(observations, agents)
-        deciding = self.team.observe(obs, np.array([self._start]))
+        acts, _ = self.team.decide(obs, self.actor, np.array([self._start]))
         self._start = False
-        if deciding.any():
-            b, i = np.nonzero(deciding)
-            a, _ = self.actor.act(self.team.features(obs, b, i))
-            self.team.choose(obs, b, i, a)
-        acts = self.team.actions(obs)[0]
+        acts = acts[0]
         return {a: int(acts[k]) for k, a in enumerate(agents)}
 
     def record(self) -> dict[str, Any]:
