@@ -142,9 +142,8 @@ def alliance_table(robots: list[int], steps: int, seed: int, repeat: int = 3,
     for name, make in cases:
         for n in robots:
             for pol in policies:
-                ctrl = "python" if kernels == "numpy" else kernels
                 try:
-                    runs = [time_alliance(make(n), steps, seed, ctrl, pol)
+                    runs = [time_alliance(make(n), steps, seed, kernels, pol)
                             for _ in range(repeat)]
                 except ValueError as exc:  # e.g. no shipped artefact for this env
                     print(f"{name:>28} {pol:>14} {n:>6} {'n/a':>12} {'':>21}  "
@@ -155,11 +154,7 @@ def alliance_table(robots: list[int], steps: int, seed: int, repeat: int = 3,
 
 
 def _kernels_in_use(choice: str = "auto") -> str:
-    from alliance_marl.envs.core import kernels
-
-    if choice == "numpy":
-        return "numpy"
-    return "numba" if kernels.numba_usable() else "numpy (numba not installed or unusable)"
+    return "python (uncompiled)" if choice == "python" else "numba"
 
 
 def time_vector(venv, env_steps: int, seed: int = 0, policy=None) -> float:
@@ -334,9 +329,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeat", type=int, default=3,
                    help="runs per row; the fastest is printed (the machine's noise only "
                         "ever slows a run down)")
-    p.add_argument("--kernels", choices=["auto", "numba", "numpy"], default="auto",
+    p.add_argument("--kernels", choices=["auto", "numba", "python"], default="auto",
                    help="the envs' kernels option and, with --alliance, the ALLIANCE "
-                        "controllers' (numpy: their Python code; numba needs the fast extra)")
+                        "controllers' (python: uncompiled kernels and the controllers' "
+                        "Python code)")
     p.add_argument("--alliance", action="store_true",
                    help="instead: real-time factor and policy cost with ALLIANCE in the loop")
     p.add_argument("--policies", nargs="+", default=["alliance"],

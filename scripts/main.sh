@@ -7,7 +7,7 @@
 # run from the folders' episode journals).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup_venv.sh "eval,fast"
+bash scripts/setup_venv.sh "eval"
 mode=(--overwrite)
 for a in "$@"; do
     if [[ "$a" == "--resume" || "$a" == "--overwrite" ]]; then mode=(); fi

@@ -23,7 +23,6 @@ from hypothesis import strategies as st
 
 from alliance_marl.envs import orchard_v0
 from alliance_marl.envs.config import ConfigError
-from alliance_marl.envs.core.kernels import numba_usable
 from alliance_marl.policies.alliance.controller import ObservationError
 from alliance_marl.policies.registry import make_policy
 
@@ -67,7 +66,7 @@ def configs(draw):
 
 def _episode(overrides, policy, seed, kernels):
     env = orchard_v0.parallel_env("small", kernels=kernels, **overrides)
-    kw = {"kernels": "python" if kernels == "numpy" else "auto"} \
+    kw = {"kernels": "python" if kernels == "python" else "auto"} \
         if policy in ALLIANCE_LIKE else {}
     pol = make_policy(policy, env, **kw)
     pol.reset(seed=seed)
@@ -106,13 +105,12 @@ def _same(a, b):
 @given(cfg=configs(), policy=st.sampled_from(POLICIES), seed=st.integers(0, 10_000))
 def test_random_configs_conserve_apples_on_both_paths(cfg, policy, seed):
     try:
-        a = _episode(cfg, policy, seed, "numpy")
+        a = _episode(cfg, policy, seed, "python")
     except ConfigError as exc:
         event(f"config refused: {str(exc).split(':')[0]}")
         return  # a combination the config refuses, with a clear error: fine
     event(f"ran {policy}")
-    if numba_usable():
-        _same(a, _episode(cfg, policy, seed, "numba"))
+    _same(a, _episode(cfg, policy, seed, "numba"))
 
 
 @settings(max_examples=EXAMPLES, deadline=None,
@@ -149,7 +147,7 @@ def test_fuzzed_observations_give_one_outcome_on_both_alliance_paths(field, valu
     from alliance_marl.envs import obs_layout as L
 
     outcomes = []
-    for kernels in ["python"] + (["numba"] if numba_usable() else []):
+    for kernels in ["python", "numba"]:
         from alliance_marl.envs import timed_tasks_v0
 
         env = timed_tasks_v0.parallel_env("thesis-1")

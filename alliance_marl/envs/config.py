@@ -165,13 +165,12 @@ def _check_int(section: str, name: str, value: Any, *, lo: int | None = None,
 
 
 def _check_kernels(section: str, value: Any) -> None:
-    """``kernels``: one of auto / numba / numpy; numba only when it is installed."""
-    from alliance_marl.envs.core.kernels import AVAILABLE
-
-    _check_choice(section, "kernels", value, ("auto", "numba", "numpy"))
-    if value == "numba" and not AVAILABLE:
+    """``kernels``: one of numba / auto (the same) / python."""
+    if value == "numpy":
         _fail(section, "kernels", value,
-              "'auto' or 'numpy': numba is not installed (pip install 'alliance_marl[fast]')")
+              "'numba' or 'python': the kernels are the envs' only implementation; "
+              "'python' runs them uncompiled")
+    _check_choice(section, "kernels", value, ("numba", "auto", "python"))
 
 
 def _check_choice(section: str, name: str, value: Any, choices: Sequence[str]) -> None:
@@ -468,10 +467,9 @@ class OrchardConfig:
     physics: str = "kinematic"
     """Physics backend: ``"kinematic"`` (unicycle kinematics) or ``"bullet"``."""
     kernels: str = "auto"
-    """Implementation of the kinematic backend, the task-mode navigator and the
-    observation arrays: ``"numba"`` (compiled loops, needs the ``fast`` extra),
-    ``"numpy"``, or ``"auto"`` (numba when installed). Both give bit-identical
-    trajectories; see :mod:`alliance_marl.envs.core.kernels`."""
+    """How the step's kernels run: compiled by numba (``"auto"``, the default, or
+    ``"numba"``: the same) or as the Python functions (``"python"``, for debugging;
+    bit-identical trajectories). See :mod:`alliance_marl.envs.core.kernels`."""
     physics_rate: float = 240.0
     """Bullet: physics steps per simulated second [Hz]; an env step is
     ``round(dt * physics_rate)`` physics steps of equal length (at least one)."""

@@ -66,11 +66,10 @@ Metrics
     ``env.unwrapped.metrics()``: see :mod:`alliance_marl.envs.core.metrics`.
 
 Speed
-    ``kernels="auto"`` (the default) runs the kinematic motion step, the rays, the
-    task-mode navigator and the observation arrays as numba-compiled loops when numba
-    is installed (``pip install 'alliance_marl[fast]'``), else as numpy code;
-    ``"numba"`` / ``"numpy"`` force one. Trajectories are bit-identical either way
-    (:mod:`alliance_marl.envs.core.kernels`).
+    The motion step, the rays, the navigator, steps 3 to 6 of the world step and the
+    observation arrays are numba kernels (:mod:`alliance_marl.envs.core.kernels`);
+    ``kernels="python"`` runs the same functions uncompiled, for debugging, with
+    bit-identical trajectories.
 
 Version history
     v0: initial release.
@@ -80,7 +79,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Mapping, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -90,7 +89,6 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from alliance_marl.envs import obs_layout as L
 from alliance_marl.envs.config import OrchardConfig, resolve_config
 from alliance_marl.envs.core import kernels
-from alliance_marl.envs.core.observe import fill_inbox, known_slots
 from alliance_marl.envs.core.world import OrchardWorld
 from alliance_marl.envs.presets import orchard_preset
 from alliance_marl.envs.spaces import (
@@ -105,26 +103,10 @@ from alliance_marl.envs.spaces import (
 
 __all__ = ["OrchardEnv", "parallel_env", "vector_env", "env", "raw_env"]
 
-# the ``self`` columns written every step, in _observe's order
-_DYNAMIC_SELF = [L.S_V, L.S_W, L.S_LOAD, L.S_PHASE, L.S_STATUS, L.S_BUSY_LEFT, L.S_TARGET_KIND,
-                 L.S_TARGET_ID, L.S_ODOMETRY, L.S_SPEED_LIMIT, L.S_WORK_OVER]
-
-
 def make_config(preset: str = "default", config: OrchardConfig | None = None,
                 **overrides: Any) -> OrchardConfig:
     """A preset (or ``config``) with ``overrides`` applied by field name."""
     return resolve_config(OrchardConfig, orchard_preset, preset, config, **overrides)
-
-
-class _SlotCache(NamedTuple):
-    key: tuple
-    slots: np.ndarray  # (R, n_slots) task ids, -1 empty
-    has: np.ndarray  # slots >= 0
-    rows: np.ndarray  # nonzero(has)
-    cols: np.ndarray
-    tasks: np.ndarray  # (R, n_slots, N_TASK) with the constant columns filled
-    pickup: np.ndarray  # (M, 2) pickup points of the filled slots
-    first_heard: np.ndarray  # (M,) when each robot first heard each slot's task
 
 
 class OrchardEnv(ParallelEnv):
@@ -165,8 +147,7 @@ class OrchardEnv(ParallelEnv):
         self._self_template = tmpl
         self._mask_template = np.zeros((n, self.n_targets), dtype=np.int8)
         self._mask_template[:, 0] = 1
-        self._slots_cached: _SlotCache | None = None
-        self._compiled = kernels.use_compiled(cfg)
+        self._k_observe = kernels.kernel("observe", kernels.use_compiled(cfg))
         self._feedback = MaskFeedback(cfg.invalid_action)
 
     # ------------------------------------------------------------------ spaces
@@ -192,7 +173,6 @@ class OrchardEnv(ParallelEnv):
         else:  # a fresh, reproducible stream per unseeded reset
             self._rng = np.random.default_rng(self._rng.integers(2**63))
         self.world.reset(self._rng)
-        self._slots_cached = None
         self._feedback.reset()
         self.agents = list(self.possible_agents)
         self._truncated = False
@@ -280,64 +260,19 @@ class OrchardEnv(ParallelEnv):
     def _observe_arrays(self) -> tuple:
         """``(self, proximity, tasks, bases, inbox, action_mask, time)`` with a leading
         robot dimension (time a scalar) for the current state."""
-        wd, cfg, n = self.world, self.config, self.world.n
+        wd = self.world
         pose = wd.sensed_pose()
         prox = wd.backend.proximity(wd.present)
         self._pose, self._prox = pose, prox
         t = wd.t
-        st = wd.faults.status
-        if self._compiled:
-            return self._observe_compiled(wd, pose, prox, t, st)
-        s = self._self_template.copy()
-        s[:, L.S_X:L.S_HEADING + 1] = pose
-        s[:, _DYNAMIC_SELF] = np.array([
-            wd.v_ach, wd.w_ach, wd.load, wd.phase, st, wd.busy_left, wd.target_kind,
-            wd.target_id, wd.odometry, wd.v_max0 * wd.faults.speed_factor, wd.work_over]).T
-        # known-task slots, oldest first (recomputed only when what is known changes)
-        sc = self._slot_cache(wd)
-        self._slots = sc.slots
-        tasks = sc.tasks.copy()
-        rows, cols = sc.rows, sc.cols
-        if len(rows):
-            d = sc.pickup - pose[rows, :2]
-            vals = tasks[rows, cols]
-            vals[:, L.T_DX:L.T_DY + 1] = d
-            vals[:, L.T_DIST] = np.hypot(d[:, 0], d[:, 1])
-            vals[:, L.T_AGE] = t - sc.first_heard
-            tasks[rows, cols] = vals
-        bd = wd.layout.base_xy[None, :, :] - pose[:, None, :2]
-        bases = np.empty((n, cfg.n_bases, L.N_BASE), dtype=np.float32)
-        bases[..., L.B_DX:L.B_DY + 1] = bd
-        bases[..., L.B_DIST] = np.hypot(bd[..., 0], bd[..., 1])
-        inbox, dropped = fill_inbox(wd.inbox_rcv, wd.inbox_msgs, n, cfg.radio.inbox_size)
-        wd.dropped_inbox += dropped
-        # action mask = the robot's own sensory feedback: a basket that fits while free
-        # (active, not loading or unloading); a base at the threshold or, once the work
-        # is over, with any load
-        load = wd.load.tolist()
-        free = [a == L.STATUS_ACTIVE and p != L.PHASE_LOADING and p != L.PHASE_UNLOADING
-                for a, p in zip(st.tolist(), wd.phase.tolist(), strict=True)]
-        can_ret = [f and (ld >= th or (wo and ld > 0)) for f, ld, th, wo in zip(
-            free, load, wd.threshold.tolist(), wd.work_over.tolist(), strict=True)]
-        mask = self._mask_template.copy()
-        if len(rows):
-            room = np.array([c - ld if f else -np.inf for f, c, ld in zip(
-                free, wd.capacity.tolist(), load, strict=True)])
-            mask[:, 1:1 + self.n_slots] = (tasks[..., L.T_AMOUNT] <= room[:, None]) & sc.has
-        if any(can_ret):
-            mask[:, 1 + self.n_slots:] = np.array(can_ret)[:, None]
-        self._mask = mask
-        return s, prox, tasks, bases, inbox, mask, t
-
-    def _observe_compiled(self, wd, pose, prox, t, st) -> tuple:
-        """:meth:`_observe_arrays` with the compiled kernel (bit-identical arrays)."""
         n_pub = wd.tasks.n
-        s, tasks, bases, inbox, mask, self._slots, dropped = kernels.kernel("observe")(
-            pose, self._self_template, wd.v_ach, wd.w_ach, wd.load, wd.phase, st, wd.busy_left,
-            wd.target_kind, wd.target_id, wd.odometry, wd.v_max0 * wd.faults.speed_factor,
-            wd.work_over, wd.capacity, wd.threshold, wd.known, n_pub, wd.tasks.amount,
-            wd.tasks.pickup, wd.first_heard, t, wd.layout.base_xy, self.n_slots,
-            self.n_targets, wd.inbox_rcv, wd.inbox_msgs, self.config.radio.inbox_size)
+        s, tasks, bases, inbox, mask, self._slots, dropped = self._k_observe(
+            pose, self._self_template, wd.v_ach, wd.w_ach, wd.load, wd.phase, wd.faults.status,
+            wd.busy_left, wd.target_kind, wd.target_id, wd.odometry,
+            wd.v_max0 * wd.faults.speed_factor, wd.work_over, wd.capacity, wd.threshold,
+            wd.known, n_pub, wd.tasks.amount, wd.tasks.pickup, wd.first_heard, t,
+            wd.layout.base_xy, self.n_slots, self.n_targets, wd.inbox_rcv, wd.inbox_msgs,
+            self.config.radio.inbox_size)
         self._mask = mask
         wd.dropped_inbox += dropped
         return s, prox, tasks, bases, inbox, mask, t
@@ -351,27 +286,6 @@ class OrchardEnv(ParallelEnv):
                     "bases": bases[i], "inbox": inbox[i], "time": tarr,
                     "action_mask": mask[i]}
                 for i, a in enumerate(self.possible_agents)}
-
-    def _slot_cache(self, wd) -> _SlotCache:
-        """Slot ids and the per-step-constant parts of the task slots; rebuilt when the
-        robots' known-task sets change (announcements, completions, expiry)."""
-        n_pub = wd.tasks.n
-        key = (n_pub, wd.known[:, :n_pub].tobytes())
-        sc = self._slots_cached
-        if sc is not None and sc.key == key:
-            return sc
-        slots = known_slots(wd.known, n_pub, self.n_slots)
-        has = slots >= 0
-        rows, cols = np.nonzero(has)
-        tasks = np.zeros((wd.n, self.n_slots, L.N_TASK), dtype=np.float32)
-        j = slots[rows, cols]
-        tasks[rows, cols, L.T_VALID] = 1.0
-        tasks[rows, cols, L.T_ID] = j
-        tasks[rows, cols, L.T_AMOUNT] = wd.tasks.amount[j]
-        sc = _SlotCache(key, slots, has, rows, cols, tasks, wd.tasks.pickup[j],
-                        wd.first_heard[rows, j])
-        self._slots_cached = sc
-        return sc
 
     # ------------------------------------------------------------------ extras
     def metrics(self) -> dict[str, float]:

@@ -154,9 +154,10 @@ class TimedTasksConfig:
     board_position: tuple[float, float] = (0.0, 0.0)
     """Position of the task-board node that announces tasks [m]."""
     kernels: str = "auto"
-    """Implementation of the observation arrays: ``"numba"`` (compiled, needs the
-    ``fast`` extra), ``"numpy"``, or ``"auto"`` (numba when installed). Both give
-    bit-identical observations; see :mod:`alliance_marl.envs.core.kernels`."""
+    """How the step's kernels (the observation arrays, the fused step) run: compiled by
+    numba (``"auto"``, the default, or ``"numba"``: the same) or as the Python functions
+    (``"python"``, for debugging; bit-identical trajectories). See
+    :mod:`alliance_marl.envs.core.kernels`."""
     render_mode: str | None = None
     """``None`` or ``"rgb_array"`` (a Gantt chart of the mission)."""
     invalid_action: str = "ignore"

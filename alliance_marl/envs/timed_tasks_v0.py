@@ -92,11 +92,10 @@ Other accessors (``env.unwrapped``)
     (the core :class:`TimedWorld`, read only), ``config``.
 
 Speed
-    ``kernels="auto"`` (the default) builds the observation arrays with a
-    numba-compiled loop when numba is installed (``pip install
-    'alliance_marl[fast]'``), else with cached numpy code; ``"numba"`` / ``"numpy"``
-    force one. Trajectories are bit-identical either way
-    (:mod:`alliance_marl.envs.core.kernels`).
+    The observation arrays and, for an episode without faults and with an ideal radio,
+    the whole step are numba kernels (:mod:`alliance_marl.envs.core.kernels`);
+    ``kernels="python"`` runs the same functions uncompiled, for debugging, with
+    bit-identical trajectories.
 
 Version history
     v0: initial release.
@@ -116,7 +115,6 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from alliance_marl.envs import obs_layout as L
 from alliance_marl.envs.config import resolve_config
 from alliance_marl.envs.core import kernels
-from alliance_marl.envs.core.observe import fill_inbox, known_slots
 from alliance_marl.envs.core.timed import TimedWorld
 from alliance_marl.envs.spaces import (
     MaskFeedback,
@@ -148,9 +146,10 @@ class TimedTasksEnv(ParallelEnv):
     def __init__(self, config: TimedTasksConfig) -> None:
         self.config = config
         self.render_mode = config.render_mode
-        self._compiled = kernels.use_compiled(config)
+        compiled = kernels.use_compiled(config)
+        self._k_observe = kernels.kernel("timed_observe", compiled)
         self._feedback = MaskFeedback(config.invalid_action)
-        self.world = TimedWorld(config, compiled=self._compiled)
+        self.world = TimedWorld(config, compiled=compiled)
         n = config.n_robots
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents: list[str] = []
@@ -166,13 +165,6 @@ class TimedTasksEnv(ParallelEnv):
         self._w_done = float(config.reward.task_completed)
         self._w_wait = float(config.reward.task_wait)
         self._rows = np.arange(n)
-        p = config.thesis_period
-        self._period = p
-        # [window by (k - k0) % P + P for 2P entries | P ones | P zeros]
-        self._mask_lut = np.zeros(4 * p, dtype=np.int8)
-        first = config.thesis_first_iteration  # window_closed adds it; k0 = first cancels
-        self._mask_lut[:2 * p] = ~self.world.window_closed(np.arange(2 * p) - p, first)
-        self._mask_lut[2 * p:3 * p] = 1
         self._rng: np.random.Generator | None = None
 
     # ------------------------------------------------------------------ spaces
@@ -201,7 +193,6 @@ class TimedTasksEnv(ParallelEnv):
         self.world.reset(self._rng)
         self._feedback.reset()
         self.agents = list(self.possible_agents)
-        self._kv = self._sv = self._tv = self._k0v = -1
         return self._observe_arrays()
 
     def step(self, actions: dict[str, Any]):
@@ -276,56 +267,8 @@ class TimedTasksEnv(ParallelEnv):
     def _observe_arrays(self) -> tuple:
         """``(self, tasks, inbox, action_mask, time)`` with a leading robot dimension
         (time a scalar) for the current state."""
-        wd = self.world
-        if self._compiled:
-            return self._observe_compiled(wd)
-        if wd.known_version != self._kv:
-            self._kv = wd.known_version
-            self._known_changed()
-        if wd.status_version != self._sv:
-            self._sv = wd.status_version
-            self._status_changed()
-        if wd.thesis and wd.k0_version != self._k0v:
-            self._k0v = wd.k0_version
-            self._windows_changed()
-        if wd.target_version != self._tv:
-            self._tv = wd.target_version
-            s = self._self_base
-            for r, j in enumerate(wd.target.tolist()):
-                s[r, L.S_TARGET_ID] = j
-                s[r, L.S_TARGET_KIND] = L.TARGET_TASK if j >= 0 else L.TARGET_NONE
-                s[r, L.S_PHASE] = L.PHASE_WORKING if j >= 0 else L.PHASE_INITIAL
-        t = wd.t
-        tasks = self._tasks_base.copy()
-        tasks[..., L.T_AGE] = t * self._fv - self._age0
-        prog = self._prog
-        if wd.gained:  # only the pairs that worked this step changed
-            pos, wu, dt = self._slot_pos, wd.work_units, self.config.dt
-            for r, j in wd.gained:
-                k = pos.item(r, j)
-                if k >= 0:
-                    prog[r, k] = wu.item(r, j) * dt
-        tasks[..., L.T_PROGRESS] = prog
-        if not wd.thesis:
-            mask = self._mask_base.copy()
-        else:  # thesis feedback windows: one table look-up
-            mask = self._mask_lut.take(self._mask_off + (wd.k + 1) % self._period)
-        self._mask = mask
-        s = self._self_base.copy()
-        n = wd.n
-        if len(wd.inbox_rcv):
-            inbox, dropped = fill_inbox(wd.inbox_rcv, wd.inbox_msgs, n,
-                                        self.config.radio.inbox_size)
-            wd.dropped_inbox += dropped
-        else:
-            inbox = np.zeros((n, self.config.radio.inbox_size, L.N_INBOX), dtype=np.float32)
-        return s, tasks, inbox, mask, t
-
-    def _observe_compiled(self, wd) -> tuple:
-        """:meth:`_observe_arrays` with the compiled kernel (bit-identical arrays, no
-        caches)."""
-        cfg = self.config
-        s, tasks, inbox, mask, self._slot_ids, dropped = kernels.kernel("timed_observe")(
+        wd, cfg = self.world, self.config
+        s, tasks, inbox, mask, self._slot_ids, dropped = self._k_observe(
             wd.faults.status, wd.speed, wd.target, wd.active, wd.known, wd.n_published,
             wd.first_heard, wd.work_units, cfg.dt, wd.t, wd.k + 1, wd.thesis, wd.k0,
             cfg.thesis_first_iteration, cfg.thesis_period, cfg.thesis_b1_start,
@@ -341,57 +284,6 @@ class TimedTasksEnv(ParallelEnv):
         return {a: {"self": s[i], "tasks": tasks[i], "inbox": inbox[i], "time": tarr,
                     "action_mask": mask[i]}
                 for i, a in enumerate(self.possible_agents)}
-
-    def _known_changed(self) -> None:
-        """Rebuild the slot caches (which task sits in which slot)."""
-        wd, n, ns = self.world, self.world.n, self.n_slots
-        slots = known_slots(wd.known, wd.n_published, ns)
-        has = slots >= 0
-        sj = np.maximum(slots, 0)
-        self._has = has
-        self._flat = self._rows[:, None] * wd.n_tasks + sj
-        self._fv = has.astype(np.float32)
-        self._prog = np.where(has, wd.work_units.take(self._flat) * self.config.dt, 0.0)
-        pos = np.full((n, wd.n_tasks), -1, dtype=np.int64)
-        r_idx, k_idx = np.nonzero(has)
-        pos[r_idx, slots[r_idx, k_idx]] = k_idx
-        self._slot_pos = pos
-        self._age0 = np.where(has, wd.first_heard.take(self._flat), 0.0).astype(np.float32)
-        base = np.zeros((n, ns, L.N_TASK), dtype=np.float32)
-        base[..., L.T_VALID] = has
-        base[..., L.T_ID] = np.where(has, slots, 0)
-        base[..., L.T_AMOUNT] = has
-        self._tasks_base = base
-        ids = np.full((n, 1 + ns), -1, dtype=np.int64)
-        ids[:, 1:] = slots
-        self._slot_ids = ids
-        self._sv = -1  # the mask depends on the slots
-
-    def _status_changed(self) -> None:
-        """Rebuild the base action mask and the status columns of ``self``."""
-        wd, n = self.world, self.world.n
-        m = np.zeros((n, self.n_targets), dtype=np.int8)
-        m[:, 0] = 1
-        m[:, 1:] = self._has & wd.active[:, None]
-        self._mask_base = m
-        s = np.zeros((n, L.N_SELF), dtype=np.float32)
-        s[:, L.S_STATUS] = wd.faults.status
-        s[:, L.S_SPEED_LIMIT] = wd.speed
-        self._self_base = s
-        self._tv = self._k0v = -1
-
-    def _windows_changed(self) -> None:
-        """Thesis model: look-up offsets of each slot's feedback window,
-        ``mask(k) = _mask_lut[_mask_off + k % P]``: ``P - (k0 - first) % P`` for an
-        activated task (its window), ``2P`` (always 1) or ``3P`` (always 0) otherwise."""
-        wd, m, p = self.world, self._mask_base, self._period
-        k0s = np.where(self._has, wd.k0.take(self._flat), -1)
-        off = np.full(m.shape, 3 * p, dtype=np.int64)
-        off[m == 1] = 2 * p
-        started = (k0s >= 0) & (m[:, 1:] == 1)
-        first = self.config.thesis_first_iteration
-        off[:, 1:][started] = p - (k0s[started] - first) % p
-        self._mask_off = off
 
     # ------------------------------------------------------------------ extras
     def metrics(self) -> dict[str, float]:

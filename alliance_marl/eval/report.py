@@ -12,7 +12,7 @@
 ``DIR/*.png``
                      the plots;
 ``DIR/run.yaml``
-                     package version, the kernels ``auto`` resolved to, seeds, experiment
+                     package version, numba's version, seeds, experiment
                      definitions, policy options and the resolved env config of every
                      condition;
 ``DIR/episodes.jsonl``
@@ -293,12 +293,11 @@ def _write_run_yaml(out: str, exps: Sequence[Experiment], jobs: list[dict[str, A
                 env = make_env(e.env_id, e.preset)
                 pol = make_team_policy(name, env, policy_kwargs=e.policy_kwargs.get(label))
                 policy_records[label] = _plain(pol.record())
-    from alliance_marl.envs.core.kernels import numba_usable
+    import numba
 
     doc = {
         "package": "alliance_marl", "version": __version__, "wall_time_s": round(wall, 3),
-        # what kernels="auto" ran (both give the same results)
-        "kernels_auto": "numba" if numba_usable() else "numpy",
+        "numba": numba.__version__,
         "seeds": sorted({j["seed"] for j in jobs}),
         "experiments": [_plain(dataclasses.asdict(e)) for e in exps],
         "policies": policy_records, "configs": configs,

@@ -27,3 +27,25 @@ def test_trajectory_matches_the_recorded_hash(name):
 def test_every_case_is_recorded():
     assert set(RECORD["hashes"]) == set(golden.CASES)
 
+
+@pytest.mark.parametrize("name", ["orchard-faults-loss", "orchard-alliance-velocity",
+                                  "orchard-bullet", "timed-thesis-fail", "timed-fused"])
+def test_uncompiled_kernels_give_the_recorded_trajectory(name):
+    """``kernels="python"`` runs the kernels' Python functions: same trajectory."""
+    if golden.CASES[name][5].get("physics") == "bullet":
+        pytest.importorskip("pybullet")
+    assert golden.trajectory_hash(name, kernels="python") == RECORD["hashes"][name]
+
+
+def test_numba_disable_jit_gives_the_recorded_trajectory():
+    """With ``NUMBA_DISABLE_JIT=1`` every kernel, nested ones too, runs as Python."""
+    import os
+    import subprocess
+    import sys
+
+    name = "orchard-task"
+    out = subprocess.run(
+        [sys.executable, "-m", "tests.envs.golden", "--case", name],
+        env={**os.environ, "NUMBA_DISABLE_JIT": "1"}, capture_output=True, text=True,
+        check=True, cwd=golden.PATH.parents[2])
+    assert out.stdout.split()[-1] == RECORD["hashes"][name]

@@ -1,10 +1,11 @@
-"""The compiled (numba) kernels give bit-identical results to the numpy code."""
+"""The kernels give bit-identical results compiled and as Python functions
+(``kernels="python"``), on fuzzed inputs; the fused timed-task step equals the general
+one. Whole trajectories are checked against recorded hashes in ``test_golden.py``."""
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import sys
 
 import numpy as np
 import pytest
@@ -16,8 +17,6 @@ from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core.layout import Layout
 from alliance_marl.envs.core.navigation import Navigator
 from alliance_marl.envs.timed_config import TimedTasksConfig
-from alliance_marl.policies import AlliancePolicy
-from tests.conftest import masked_random_actions
 
 numba = pytest.importorskip("numba")
 
@@ -26,7 +25,7 @@ def _pair(n: int, **kw):
     cfg = OrchardConfig(n_robots=n, **kw)
     lay = Layout.from_config(cfg)
     fast = KinematicBackend(dataclasses.replace(cfg, kernels="numba"), lay)
-    slow = KinematicBackend(dataclasses.replace(cfg, kernels="numpy"), lay)
+    slow = KinematicBackend(dataclasses.replace(cfg, kernels="python"), lay)
     assert fast.compiled and not slow.compiled
     return cfg, lay, fast, slow
 
@@ -41,7 +40,7 @@ def _crowded_poses(rng, lay, n):
 
 
 @pytest.mark.parametrize("n", [1, 3, 12])
-def test_motion_and_rays_match_numpy_bit_for_bit(n):
+def test_motion_and_rays_compiled_match_python_bit_for_bit(n):
     rng = np.random.default_rng(n)
     cfg, lay, fast, slow = _pair(n, n_rays=7)
     seen = np.zeros(3, dtype=int)
@@ -67,12 +66,12 @@ def test_motion_and_rays_match_numpy_bit_for_bit(n):
         assert seen[1] > 0
 
 
-def test_navigator_matches_python_loop():
+def test_navigator_compiled_matches_python():
     rng = np.random.default_rng(3)
     cfg = OrchardConfig(n_robots=8, n_rays=5)
     lay = Layout.from_config(cfg)
     offs = np.linspace(-cfg.ray_fov / 2, cfg.ray_fov / 2, cfg.n_rays)
-    fast, slow = Navigator(lay, 8, offs, 0.1, compiled=True), Navigator(lay, 8, offs, 0.1)
+    fast, slow = Navigator(lay, 8, offs, 0.1), Navigator(lay, 8, offs, 0.1)
     pickup = rng.uniform(0, lay.width, (20, 2))
     for _ in range(400):
         xy = rng.uniform([0, 0], [lay.width, lay.height], (8, 2))
@@ -86,27 +85,13 @@ def test_navigator_matches_python_loop():
         stop_t, stop_b = np.full(8, 0.4), np.full(8, 0.75)
         vmax, wmax = np.full(8, 1.0), np.full(8, 1.5)
         out = [nav.command_targets(xy, heading, kind, tid, pickup, lay.base_xy, stop_t, stop_b,
-                                   prox, vmax, wmax, moving, speed) for nav in (fast, slow)]
+                                   prox, vmax, wmax, moving, speed, compiled=c)
+               for nav, c in ((fast, True), (slow, False))]
         np.testing.assert_array_equal(out[0][0], out[1][0])
         np.testing.assert_array_equal(out[0][1], out[1][1])
         for name in ("wait", "avoid_left", "overtake_left", "turn", "cmd_v"):
             np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), name)
     assert np.any(np.asarray(slow.avoid_left) > 0) or np.any(np.asarray(slow.overtake_left) > 0)
-
-
-def _trajectory_hash(kern: str, steps: int, seed: int, **kw) -> str:
-    env = orchard_v0.parallel_env("small", kernels=kern, **kw)
-    assert env.unwrapped._compiled == (kern == "numba")
-    rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    h = hashlib.sha256()
-    for _ in range(steps):
-        if not env.agents:
-            obs, _ = env.reset()
-        obs, rew, *_ = env.step(masked_random_actions(env, obs, rng))
-        _digest(h, obs, rew)
-    h.update(repr(sorted(env.unwrapped.metrics().items())).encode())
-    return h.hexdigest()
 
 
 def _digest(h, obs: dict, rew: dict) -> None:
@@ -115,72 +100,6 @@ def _digest(h, obs: dict, rew: dict) -> None:
         for key in sorted(obs[a]):
             h.update(obs[a][key].tobytes())
     h.update(np.array([rew[a] for a in sorted(rew)]).tobytes())
-
-
-@pytest.mark.parametrize("kw", [
-    dict(n_robots=3),
-    dict(n_robots=4, action_mode="velocity"),
-    dict(n_robots=4, loss_prob=0.3, inbox_size=1, faults=[{"kind": "fail", "robot": 1, "at": 20.0},
-                                            {"kind": "join", "robot": 3, "at": 30.0}]),
-    dict(n_robots=2, n_rays=2, gps_noise=0.05),
-], ids=["task", "velocity", "faults-loss", "two-rays-noise"])
-def test_orchard_trajectories_identical(kw):
-    assert _trajectory_hash("numba", 700, 5, **kw) == _trajectory_hash("numpy", 700, 5, **kw)
-
-
-def _orchard_alliance(kern: str, steps: int, seed: int, **kw) -> tuple[str, dict]:
-    env = orchard_v0.parallel_env("small", kernels=kern, **kw)
-    pol = AlliancePolicy.from_env(env)
-    pol.reset(seed=seed)
-    obs, _ = env.reset(seed=seed)
-    h = hashlib.sha256()
-    for _ in range(steps):
-        if not env.agents:
-            break
-        obs, rew, *_ = env.step(pol.act(obs))
-        _digest(h, obs, rew)
-    m = env.unwrapped.metrics()
-    h.update(repr(sorted(m.items())).encode())
-    return h.hexdigest(), m
-
-
-@pytest.mark.parametrize("kw", [
-    dict(n_robots=4, faults=[{"kind": "stall", "robot": 2, "at": 15.0, "duration": 10.0},
-                             {"kind": "slow", "robot": 0, "at": 5.0, "factor": 0.5},
-                             {"kind": "fail", "robot": 1, "at": 60.0}]),
-    dict(n_robots=3, action_mode="velocity"),
-], ids=["task-stall-slow-fail", "velocity"])
-def test_orchard_alliance_trajectories_identical(kw):
-    """Loads, unloads, timers paused by a stall, a slowed robot and a failure (the fused
-    drive kernel's completion hand-back) give the same trajectory on both paths."""
-    (h_nb, m), (h_np, _) = (_orchard_alliance(k, 2500, 3, **kw) for k in ("numba", "numpy"))
-    assert m["tasks_completed"] >= 2 and m["apples_delivered"] > 0
-    assert h_nb == h_np
-
-
-def _timed_hash(kern: str, seed: int, preset: str, **kw) -> str:
-    env = timed_tasks_v0.parallel_env(preset, kernels=kern, **kw)
-    assert env.unwrapped._compiled == (kern == "numba")
-    pol = AlliancePolicy.from_env(env)
-    pol.reset(seed=seed)
-    obs, _ = env.reset(seed=seed)
-    h = hashlib.sha256()
-    while env.agents:
-        obs, rew, *_ = env.step(pol.act(obs))
-        _digest(h, obs, rew)
-    h.update(repr(sorted(env.unwrapped.metrics().items())).encode())
-    return h.hexdigest()
-
-
-@pytest.mark.parametrize("preset,kw", [
-    ("thesis-3-fail", dict(work_model="thesis")),
-    ("thesis-3-join", {}),
-    ("thesis-1", dict(n_robots=5, work_model="thesis", thesis_first_iteration=10,
-                      loss_prob=0.3, inbox_size=1, n_task_slots=8)),
-    ("thesis-1", dict(n_robots=4, work_model="thesis", thesis_feedback_gaps=False)),
-], ids=["thesis-fail", "plain-join", "loss-few-slots", "no-gaps"])
-def test_timed_trajectories_identical(preset, kw):
-    assert _timed_hash("numba", 2, preset, **kw) == _timed_hash("numpy", 2, preset, **kw)
 
 
 _WORLD_STATE = (
@@ -214,10 +133,11 @@ def _world_state(w) -> dict:
 def test_timed_fused_step_matches_python(preset, kw, policy):
     """Without faults and with an ideal radio the compiled env runs the fused world
     step (``TimedWorld.step_fused``); every step's observations, rewards, flags and
-    world state equal those of the Python world with the numpy observation."""
+    world state equal those of the general step, ``TimedWorld.step``."""
     from alliance_marl.policies.registry import make_policy
 
-    envs = [timed_tasks_v0.parallel_env(preset, kernels=k, **kw) for k in ("numpy", "numba")]
+    envs = [timed_tasks_v0.parallel_env(preset, **kw) for _ in range(2)]
+    envs[0].unwrapped.world.allow_fused = False
     pols = [make_policy(policy, env) for env in envs]
     obs = []
     for env, pol in zip(envs, pols, strict=True):
@@ -253,26 +173,18 @@ def test_timed_fused_step_needs_no_faults_and_an_ideal_radio(kw):
     assert env.unwrapped.world.fused
 
 
-def test_kernels_option_is_validated(monkeypatch):
+def test_kernels_option_is_validated():
     with pytest.raises(ConfigError, match="kernels"):
         OrchardConfig(kernels="cython")
     with pytest.raises(ConfigError, match="timed.kernels"):
         TimedTasksConfig(kernels="fortran")
-    monkeypatch.setattr(kernels, "AVAILABLE", False)
-    with pytest.raises(ConfigError, match="kernels = 'numba'.*numba is not installed"):
-        OrchardConfig(kernels="numba")
-    with pytest.raises(ConfigError, match="numba is not installed"):
-        TimedTasksConfig(kernels="numba")
-    monkeypatch.setattr(kernels, "_usable", None)
-    env = orchard_v0.parallel_env("small", kernels="auto")  # falls back to numpy
-    assert not env.unwrapped._compiled and not env.unwrapped.world.backend.compiled
-    assert not timed_tasks_v0.parallel_env("thesis-1", kernels="auto").unwrapped._compiled
+    with pytest.raises(ConfigError, match="kernels = 'numpy'.*'python' runs them uncompiled"):
+        OrchardConfig(kernels="numpy")
+    assert not orchard_v0.parallel_env("small", kernels="python").unwrapped.world.backend.compiled
+    assert orchard_v0.parallel_env("small", kernels="auto").unwrapped.world.backend.compiled
+    assert not timed_tasks_v0.parallel_env("thesis-1", kernels="python").unwrapped.world.compiled
 
 
-def test_auto_falls_back_when_numba_does_not_import(monkeypatch):
-    monkeypatch.setattr(kernels, "_usable", None)
-    monkeypatch.setitem(sys.modules, "numba", None)  # "import numba" raises ImportError
-    with pytest.warns(RuntimeWarning, match="numba is installed but does not import"):
-        env = orchard_v0.parallel_env("small", kernels="auto")
-    assert not env.unwrapped._compiled
-    assert not kernels.numba_usable()  # checked once
+def test_unknown_kernel_is_refused():
+    with pytest.raises(KeyError, match="no kernel 'warp_drive'"):
+        kernels.kernel("warp_drive")

@@ -124,8 +124,8 @@ def test_fast_path_runs_in_scope_only():
     assert all(type(e.world.radio).__name__ == "RingRadio" for e in venv.envs)
     for ov, why in (({"loss_prob": 0.3}, "radio"), ({"jitter": 0.2}, "radio"),
                     ({"comm_range": 5.0}, "radio"), ({"task_expiry": 30.0}, "task_expiry"),
-                    ({"action_mode": "velocity"}, "action_mode"), ({"kernels": "numpy"},
-                                                                   "compiled"),
+                    ({"action_mode": "velocity"}, "action_mode"), ({"kernels": "python"},
+                                                                   "python"),
                     ({"gps_noise": 0.1}, "noise"), ({"invalid_action": "warn"}, "invalid"),
                     ({"faults": ({"kind": "fail", "robot": 1, "at": 5.0},)}, "faults")):
         v = orchard_v0.vector_env(2, "small", **ov)

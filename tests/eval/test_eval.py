@@ -177,9 +177,9 @@ def test_bench_prints_its_tables(capsys):
     from alliance_marl import bench
 
     assert bench.main(["--robots", "2", "--modes", "task", "velocity", "--steps", "30",
-                       "--repeat", "1", "--kernels", "numpy", "--preset", "small"]) == 0
+                       "--repeat", "1", "--kernels", "python", "--preset", "small"]) == 0
     out = capsys.readouterr().out
-    assert "kernels: numpy" in out and "env.step alone" in out
+    assert "kernels: python" in out and "env.step alone" in out
     rows = [line.split() for line in out.splitlines() if line.split()[:1] == ["2"]]
     assert [r[1] for r in rows] == ["task", "velocity"]
     assert all(float(r[2].replace(",", "")) > 0 for r in rows)

@@ -7,12 +7,9 @@ import numpy as np
 import pytest
 
 from alliance_marl.envs import timed_tasks_v0
-from alliance_marl.envs.core.kernels import numba_usable
 from alliance_marl.policies.registry import make_policy
 
 from .policy_fakes import Msg, make_controller, make_obs, times
-
-pytestmark = pytest.mark.skipif(not numba_usable(), reason="needs numba")
 
 
 def motivation_state(m):

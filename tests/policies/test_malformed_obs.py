@@ -7,12 +7,11 @@ import numpy as np
 import pytest
 
 from alliance_marl.envs import timed_tasks_v0
-from alliance_marl.envs.core.kernels import numba_usable
 from alliance_marl.envs.obs_layout import I_SENDER, I_TASK, I_TIME, I_VALID, T_ID, T_VALID
 from alliance_marl.policies.alliance.controller import MAX_ID, ObservationError
 from alliance_marl.policies.registry import make_policy
 
-KERNELS = ["python"] + (["numba"] if numba_usable() else [])
+KERNELS = ["python", "numba"]
 
 
 def _obs_after_steps(kernels, n=3):

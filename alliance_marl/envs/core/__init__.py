@@ -1,4 +1,4 @@
-"""Core simulation: numpy only, no gymnasium or pettingzoo imports.
+"""Core simulation: numpy and numba (:mod:`.kernels`), no gymnasium or pettingzoo imports.
 
 What the core imports from the rest of :mod:`alliance_marl.envs`
     The observation schema it writes is here, :mod:`alliance_marl.envs.core.obs_layout`
@@ -15,9 +15,7 @@ Why the configs stay outside the core
     field, overrides by (nested) field name, YAML in and out, the presets and the
     did-you-mean errors, about 1,100 lines that users, the policies and the command
     line import by these paths. The core only reads fields of a validated config. The
-    dependency is one-way: the configs import numpy and nothing of the core at module
-    level (``kernels="numba"`` is checked against
-    :data:`alliance_marl.envs.core.kernels.AVAILABLE` when a config is built). Moving
+    dependency is one-way: the configs import numpy and nothing of the core. Moving
     them in would leave the public modules as re-exports of the core's, including the
     private checks ``timed_config`` shares with ``config``, for no change in what
     depends on what. ``tests/test_layers.py`` checks that the core imports nothing

@@ -438,7 +438,7 @@ def out_of_scope(env) -> str | None:
     checks = [
         (cfg.physics == "kinematic", "physics is not kinematic"),
         (cfg.action_mode == "task", "action_mode is not 'task'"),
-        (kernels.use_compiled(cfg) and wd._fused, "compiled kernels are off"),
+        (kernels.use_compiled(cfg), "kernels is 'python'"),
         (math.isinf(cfg.radio.comm_range) and cfg.radio.loss_model != "gilbert_elliott"
          and cfg.radio.loss_prob == 0.0 and cfg.radio.jitter == 0.0, "radio not ideal"),
         (math.isinf(cfg.radio.task_expiry), "finite task_expiry"),
@@ -457,8 +457,6 @@ def out_of_scope(env) -> str | None:
 
 def batch_out_of_scope(envs) -> str | None:
     """Why the fast path cannot run the batch ``envs``, or None."""
-    if not kernels.numba_usable():
-        return "numba is not usable"
     for b, e in enumerate(envs):
         why = out_of_scope(e)
         if why:
@@ -699,7 +697,7 @@ class FastPath:
         done = go & ~py
         self.compiled_steps += int(done.sum())
         starts = np.flatnonzero(done & (wi[:, WI_NSTARTS] > 0))
-        for b in starts.tolist():  # OrchardWorld._drive_compiled's bookkeeping
+        for b in starts.tolist():  # OrchardWorld._drive's bookkeeping
             wd, t = self.envs[b].world, float(self.wf[b, WF_T])
             for j in wd._starts[:wi[b, WI_NSTARTS], 1].tolist():
                 wd.taken.setdefault(j, t)

@@ -1,15 +1,18 @@
-"""Compiled kernels of the envs' steps (optional, needs ``numba``).
-
-These pieces have two implementations: numpy array code (or plain Python loops) and
-the loops below compiled by numba (``pip install 'alliance_marl[fast]'``):
+"""The envs' step mechanisms as numba kernels: the one implementation of each.
 
 - the kinematic backend's motion step and proximity rays
   (:class:`~alliance_marl.envs.backends.kinematic.KinematicBackend`);
 - the task-mode Bug0 navigator (:class:`~alliance_marl.envs.core.navigation.Navigator`);
-- steps 3 to 6 of the orchard step with the kinematic backend, as one kernel that calls
-  the navigator and the motion step (targets, commands, motion, collision counts,
-  arrivals, loading / unloading timers, phases; ``OrchardWorld._drive``); a step on
-  which a timer runs out hands the completions back to the Python code;
+- steps 3 to 6 of the orchard step (``OrchardWorld._drive``) as small kernels run in
+  order: the targets (:func:`drive_targets_py`), the commands (:func:`drive_commands_py`:
+  the navigator or the twist), the motion step, its counters (:func:`drive_motion_py`),
+  the arrivals (:func:`arrivals_py`), the loading / unloading timers
+  (:func:`busy_timers_py`), then the phases and the bookkeeping (:func:`drive_finish_py`).
+  :func:`world_drive_py` runs them all in one call with the kinematic backend; the
+  pybullet backend's motion step runs between :func:`drive_begin_py` and
+  :func:`drive_end_py`. A step on which a timer runs out hands the completions back to
+  the Python code (they use the radio and the task table), which then runs
+  :func:`drive_finish_py`;
 - the orchard's batch observation arrays (``OrchardEnv._observe``; ``observe_into``
   writes them into given arrays, as the vector env's fast path does,
   :mod:`alliance_marl.envs.core.batched`);
@@ -18,27 +21,25 @@ the loops below compiled by numba (``pip install 'alliance_marl[fast]'``):
   episode has no faults and an ideal radio (``TimedWorld.step_fused``; other episodes
   run ``TimedWorld.step`` and the observation kernel).
 
-Both implementations apply the same IEEE operations in the same order (products and
-sums written out, not ``matmul``, whose BLAS kernel may fuse them; numba's
-``fastmath`` off), and call the same C-library ``sin``, ``cos``, ``atan2`` and
-``hypot``, so they give bit-identical trajectories; ``tests/envs/test_kernels.py``
-checks this on full rollouts and on fuzzed inputs. A platform whose numpy
-vectorises float64 ``sin``/``cos`` differently from its C library would make them
-differ by rounding, and that test would fail there.
-
-The ``kernels`` field of ``OrchardConfig`` and ``TimedTasksConfig`` picks one:
-``"auto"`` (numba when it is installed and imports, the default; a numba that fails
-to import gives a ``RuntimeWarning`` and the numpy code), ``"numba"`` or ``"numpy"``.
-The kernels are compiled on first use and cached on disk (numba's ``cache=True``), so
-later processes load them in milliseconds. The ``*_py`` functions are the kernels'
-source and also run uncompiled (slowly).
+**Running them uncompiled.** Each kernel is a plain Python function (the ``*_py``
+names) that numba compiles on first use and caches on disk (``cache=True``), so later
+processes load it in milliseconds. The ``kernels`` field of ``OrchardConfig`` and
+``TimedTasksConfig`` picks how an env runs them: ``"numba"`` (the default; ``"auto"``
+means the same) or ``"python"``, which calls the Python functions themselves, so a
+debugger or a ``print`` works inside them. A kernel that calls another one calls it
+compiled once any env of the process has compiled it; numba's own switch,
+``NUMBA_DISABLE_JIT=1`` in the environment, runs every kernel in Python from the start.
+Both ways give bit-identical trajectories: the functions use the same IEEE operations
+either way (products and sums written out, not ``matmul``, whose BLAS kernel may fuse
+them; numba's ``fastmath`` off) and call the C library's ``sin``, ``cos``, ``atan2``
+and ``hypot``. ``tests/envs/test_kernels.py`` checks this on rollouts and fuzzed
+inputs, and ``tests/envs/test_golden.py`` checks every trajectory against recorded
+hashes.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import warnings
 
 import numpy as np
 
@@ -57,9 +58,6 @@ from alliance_marl.envs.core.obs_layout import (
 )
 from alliance_marl.envs.core.tasks import LOADING as TASK_LOADING
 from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
-
-AVAILABLE = importlib.util.find_spec("numba") is not None
-"""Whether numba is installed (:func:`numba_usable` also checks that it imports)."""
 
 TWO_PI = 2 * np.pi
 PI = float(np.pi)
@@ -216,8 +214,8 @@ def proximity_py(pose, offsets, window, x0, y0, sx, sy, cmax, rmax, nc, tree_r2,
 
 def fill_inbox_py(rcv, msgs, n, inbox_size):
     """Inboxes ``(R, inbox_size, N_INBOX)`` float32 from deliveries ``rcv (D,)``, ``msgs
-    (D, N_FIELDS)``: each robot keeps its first ``inbox_size``, in delivery order
-    (``observe.fill_inbox``); returns (inboxes, deliveries that did not fit)."""
+    (D, N_FIELDS)``: each robot keeps its first ``inbox_size``, in delivery order;
+    returns (inboxes, deliveries that did not fit)."""
     inbox = np.zeros((n, inbox_size, 7), dtype=np.float32)
     return inbox, _fill_inbox_into(inbox, rcv, msgs)
 
@@ -251,7 +249,7 @@ def observe_py(pose, tmpl, v_ach, w_ach, load, phase, status, busy_left, target_
                amount, pickup, first_heard, t, base_xy, n_slots, n_targets, rcv, msgs,
                inbox_size):
     """The orchard's batch observation arrays (the compiled kernel's source; see
-    ``OrchardEnv._observe`` and ``observe.fill_inbox``): ``self (R, N_SELF)``, ``tasks
+    ``OrchardEnv._observe``): ``self (R, N_SELF)``, ``tasks
     (R, S, N_TASK)``, ``bases (R, B, N_BASE)``, ``inbox (R, inbox_size, N_INBOX)``
     float32, ``action_mask (R, n_targets)`` int8, the slot ids ``(R, S)`` (-1 empty)
     and the number of deliveries that did not fit in an inbox."""
@@ -423,33 +421,18 @@ def navigate_py(xy, heading, tkind, tid, pickup, base_xy, stop_task, stop_base, 
     return v_out, w_out
 
 
+# kernels the others call: the compiled dispatcher once kernel() has built it
 _motion_step = motion_step_py
 _navigate = navigate_py
 _observe_into = observe_into_py
 
 
-def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sensed, prox,
-                   pose, picker_xy, robot_hits, t, phase, tkind, tid_arr, load, capacity,
-                   busy_left, busy_task, load_time, unload_time, known, v_max0, w_max0,
-                   speed_factor, pickup, base_xy, stop_task, stop_base, v_ach, w_ach, odometry,
-                   collisions, deployed_time, idle_time, nav, dt, motion, prev_hit, task_state,
-                   task_amount, task_loader, task_t_load, r2_task, r2_base, base_radius, free,
-                   phase_before, starts, done):
-    """Steps 3 to 6 of ``OrchardWorld.step`` and its bookkeeping, for the kinematic
-    backend (the compiled kernel's source; ``OrchardWorld._drive_compiled`` calls it):
-    targets, the navigator (or the twist), the motion step, collision counts,
-    arrivals, the loading / unloading timers, phases and deployed / idle time, in the
-    same order and with the same operations as the Python code.
-
-    Updates the world's arrays in place. Writes ``free``, ``phase_before``, the loads
-    started ``starts (R, 2)`` (robot, task) and the robots whose timer ran out
-    ``done (R,)``; returns ``(new_pose, invalid, hits, n_starts, n_done)``. With
-    ``n_done > 0`` the completions, the phase update and the bookkeeping are left to
-    the caller (they call the radio and the task table).
-    """
-    n = phase.shape[0]
+def drive_targets_py(kind, tid, valid, active, phase, tkind, tid_arr, free, phase_before):
+    """Step 3's targets: busy robots keep theirs, robots that cannot act have none,
+    free robots take the chosen one (none if it was masked out). Writes ``free`` and
+    ``phase_before``; returns the number of masked-out choices."""
     invalid = 0
-    for r in range(n):
+    for r in range(phase.shape[0]):
         ph = phase[r]
         phase_before[r] = ph
         free[r] = False
@@ -466,6 +449,14 @@ def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sen
             k = kind[r]
             tkind[r] = k
             tid_arr[r] = -1 if k == TARGET_NONE else tid[r]
+    return invalid
+
+
+def drive_commands_py(twist, use_twist, free, tkind, tid_arr, sensed, prox, v_max0, w_max0,
+                      speed_factor, pickup, base_xy, stop_task, stop_base, v_ach, nav):
+    """Step 4's commands ``(v, ω)``: the twist (velocity mode) or the navigator towards
+    the target, for free robots that move; 0 for the others."""
+    n = free.shape[0]
     moving = np.zeros(n, dtype=np.bool_)
     any_moving = False
     for r in range(n):
@@ -473,29 +464,31 @@ def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sen
         any_moving = any_moving or moving[r]
     v = np.zeros(n)
     w = np.zeros(n)
-    if any_moving:
-        vmax = v_max0 * speed_factor
-        wmax = w_max0 * speed_factor
-        if use_twist:
-            for r in range(n):
-                if moving[r]:
-                    v[r] = min(max(twist[r, 0], -1.0), 1.0) * vmax[r]
-                    w[r] = min(max(twist[r, 1], -1.0), 1.0) * wmax[r]
-        else:
-            vv, ww = _navigate(sensed[:, :2], sensed[:, 2], tkind, tid_arr, pickup, base_xy,
-                               stop_task, stop_base, prox, vmax, wmax, moving, v_ach, nav[0],
-                               nav[1], nav[2], nav[3], nav[4], nav[5], nav[6], nav[7], nav[8],
-                               nav[9], nav[10], nav[11], nav[12], nav[13], nav[14], nav[15],
-                               nav[16])
-            for r in range(n):
-                if moving[r]:
-                    v[r], w[r] = vv[r], ww[r]
-    new, vo, wo, dist, rising = _motion_step(
-        pose, v, w, present, dt, motion[0], motion[1], motion[2], motion[3], motion[4],
-        motion[5], motion[6], motion[7], motion[8], motion[9], motion[10], motion[11],
-        picker_xy, motion[12], motion[13], prev_hit)
-    hits = 0
+    if not any_moving:
+        return v, w
+    vmax = v_max0 * speed_factor
+    wmax = w_max0 * speed_factor
+    if use_twist:
+        for r in range(n):
+            if moving[r]:
+                v[r] = min(max(twist[r, 0], -1.0), 1.0) * vmax[r]
+                w[r] = min(max(twist[r, 1], -1.0), 1.0) * wmax[r]
+        return v, w
+    vv, ww = _navigate(sensed[:, :2], sensed[:, 2], tkind, tid_arr, pickup, base_xy, stop_task,
+                       stop_base, prox, vmax, wmax, moving, v_ach, nav[0], nav[1], nav[2],
+                       nav[3], nav[4], nav[5], nav[6], nav[7], nav[8], nav[9], nav[10],
+                       nav[11], nav[12], nav[13], nav[14], nav[15], nav[16])
     for r in range(n):
+        if moving[r]:
+            v[r], w[r] = vv[r], ww[r]
+    return v, w
+
+
+def drive_motion_py(vo, wo, dist, rising, v_ach, w_ach, odometry, collisions, robot_hits):
+    """The motion step's results into the world: achieved speeds, odometry and the
+    collision counts (per class and per robot); returns this step's collisions."""
+    hits = 0
+    for r in range(vo.shape[0]):
         v_ach[r], w_ach[r] = vo[r], wo[r]
         odometry[r] += dist[r]
         c = 0
@@ -505,14 +498,23 @@ def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sen
                 c += 1
         robot_hits[r] += c
         hits += c
-    # arrivals (OrchardWorld._arrivals)
+    return hits
+
+
+def arrivals_py(xy, t, free, tkind, tid_arr, phase, load, capacity, busy_left, busy_task,
+                load_time, unload_time, known, pickup, base_xy, task_state, task_amount,
+                task_loader, task_t_load, r2_task, r2_base, starts):
+    """Step 5's arrivals (``xy``: the poses after the move): a free robot at its task
+    starts loading a waiting basket that fits, or forgets a basket that is gone; one
+    at its base with a load starts unloading. Writes the loads started ``starts (R,
+    2)`` (robot, task) and returns their number."""
     n_starts = 0
-    for r in range(n):
+    for r in range(phase.shape[0]):
         kd = tkind[r]
         if kd == TARGET_NONE or not free[r]:
             continue
         j = tid_arr[r]
-        x, y = new[r, 0], new[r, 1]
+        x, y = xy[r, 0], xy[r, 1]
         if kd == TARGET_TASK:
             dx, dy = x - pickup[j, 0], y - pickup[j, 1]
             if dx * dx + dy * dy > r2_task:
@@ -537,9 +539,14 @@ def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sen
                 phase[r] = PHASE_UNLOADING
                 busy_left[r] = unload_time[r]
                 busy_task[r] = j
-    # timers (OrchardWorld._busy_timers up to the completions)
+    return n_starts
+
+
+def busy_timers_py(phase, active, busy_left, dt, done):
+    """Step 5's timers: active loading / unloading robots count down; writes the robots
+    whose timer ran out into ``done`` and returns their number."""
     n_done = 0
-    for r in range(n):
+    for r in range(phase.shape[0]):
         ph = phase[r]
         if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and active[r]:
             b = busy_left[r] - dt
@@ -547,9 +554,14 @@ def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sen
             if b <= 1e-9:
                 done[n_done] = r
                 n_done += 1
-    if n_done:
-        return new, invalid, hits, n_starts, n_done
-    # phases (OrchardWorld._phase_update) and bookkeeping
+    return n_done
+
+
+def drive_finish_py(xy, free, phase, phase_before, tkind, tid_arr, base_xy, base_radius, dep,
+                    deployed_time, idle_time, dt):
+    """Step 6: the phase of each robot that was free and whose phase no arrival or
+    completion set; then the deployed and idle time of the deployed robots ``dep``."""
+    n = phase.shape[0]
     for r in range(n):
         if not free[r] or phase[r] != phase_before[r]:
             continue
@@ -558,7 +570,7 @@ def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sen
             phase[r] = PHASE_COLLECTING
         elif kd == TARGET_BASE:
             j = tid_arr[r]
-            d = math.hypot(new[r, 0] - base_xy[j, 0], new[r, 1] - base_xy[j, 1])
+            d = math.hypot(xy[r, 0] - base_xy[j, 0], xy[r, 1] - base_xy[j, 1])
             phase[r] = PHASE_AT_BASE if d <= base_radius else PHASE_RETURNING
         else:
             phase[r] = PHASE_INITIAL
@@ -567,6 +579,81 @@ def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sen
             deployed_time[r] += dt
             if tkind[r] == TARGET_NONE:
                 idle_time[r] += dt
+
+
+def drive_begin_py(kind, tid, valid, twist, use_twist, active, sensed, prox, phase, tkind,
+                   tid_arr, v_max0, w_max0, speed_factor, pickup, base_xy, stop_task,
+                   stop_base, v_ach, nav, free, phase_before):
+    """The drive up to the motion step: :func:`drive_targets_py` then
+    :func:`drive_commands_py`; returns ``(invalid, v, w)``."""
+    invalid = _drive_targets(kind, tid, valid, active, phase, tkind, tid_arr, free,
+                             phase_before)
+    v, w = _drive_commands(twist, use_twist, free, tkind, tid_arr, sensed, prox, v_max0,
+                           w_max0, speed_factor, pickup, base_xy, stop_task, stop_base, v_ach,
+                           nav)
+    return invalid, v, w
+
+
+def drive_end_py(xy, vo, wo, dist, rising, robot_hits, t, active, dep, free, phase,
+                 phase_before, tkind, tid_arr, load, capacity, busy_left, busy_task, load_time,
+                 unload_time, known, pickup, base_xy, v_ach, w_ach, odometry, collisions,
+                 deployed_time, idle_time, dt, task_state, task_amount, task_loader,
+                 task_t_load, r2_task, r2_base, base_radius, starts, done):
+    """The drive after the motion step (``xy``, ``vo``, ``wo``, ``dist``, ``rising``
+    its results): :func:`drive_motion_py`, :func:`arrivals_py`, :func:`busy_timers_py`
+    and, unless a timer ran out, :func:`drive_finish_py`. Returns ``(hits, n_starts,
+    n_done)``."""
+    hits = _drive_motion(vo, wo, dist, rising, v_ach, w_ach, odometry, collisions, robot_hits)
+    n_starts = _arrivals(xy, t, free, tkind, tid_arr, phase, load, capacity, busy_left,
+                         busy_task, load_time, unload_time, known, pickup, base_xy, task_state,
+                         task_amount, task_loader, task_t_load, r2_task, r2_base, starts)
+    n_done = _busy_timers(phase, active, busy_left, dt, done)
+    if n_done == 0:
+        _drive_finish(xy, free, phase, phase_before, tkind, tid_arr, base_xy, base_radius, dep,
+                      deployed_time, idle_time, dt)
+    return hits, n_starts, n_done
+
+
+_drive_targets = drive_targets_py
+_drive_commands = drive_commands_py
+_drive_motion = drive_motion_py
+_arrivals = arrivals_py
+_busy_timers = busy_timers_py
+_drive_finish = drive_finish_py
+_drive_begin = drive_begin_py
+_drive_end = drive_end_py
+
+
+def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sensed, prox,
+                   pose, picker_xy, robot_hits, t, phase, tkind, tid_arr, load, capacity,
+                   busy_left, busy_task, load_time, unload_time, known, v_max0, w_max0,
+                   speed_factor, pickup, base_xy, stop_task, stop_base, v_ach, w_ach, odometry,
+                   collisions, deployed_time, idle_time, nav, dt, motion, prev_hit, task_state,
+                   task_amount, task_loader, task_t_load, r2_task, r2_base, base_radius, free,
+                   phase_before, starts, done):
+    """Steps 3 to 6 of ``OrchardWorld.step`` with the kinematic backend in one call
+    (``OrchardWorld._drive``): :func:`drive_begin_py`, the motion step
+    (:func:`motion_step_py`), :func:`drive_end_py`.
+
+    Updates the world's arrays in place. Writes ``free``, ``phase_before``, the loads
+    started ``starts (R, 2)`` (robot, task) and the robots whose timer ran out
+    ``done (R,)``; returns ``(new_pose, invalid, hits, n_starts, n_done)``. With
+    ``n_done > 0`` the completions, then :func:`drive_finish_py`, are left to the
+    caller (the completions call the radio and the task table).
+    """
+    invalid, v, w = _drive_begin(kind, tid, valid, twist, use_twist, active, sensed, prox,
+                                 phase, tkind, tid_arr, v_max0, w_max0, speed_factor, pickup,
+                                 base_xy, stop_task, stop_base, v_ach, nav, free, phase_before)
+    new, vo, wo, dist, rising = _motion_step(
+        pose, v, w, present, dt, motion[0], motion[1], motion[2], motion[3], motion[4],
+        motion[5], motion[6], motion[7], motion[8], motion[9], motion[10], motion[11],
+        picker_xy, motion[12], motion[13], prev_hit)
+    hits, n_starts, n_done = _drive_end(
+        new, vo, wo, dist, rising, robot_hits, t, active, dep, free, phase, phase_before,
+        tkind, tid_arr, load, capacity, busy_left, busy_task, load_time, unload_time, known,
+        pickup, base_xy, v_ach, w_ach, odometry, collisions, deployed_time, idle_time, dt,
+        task_state, task_amount, task_loader, task_t_load, r2_task, r2_base, base_radius,
+        starts, done)
     return new, invalid, hits, n_starts, n_done
 
 
@@ -659,6 +746,10 @@ def timed_send_py(snd, task, kind, m, t, due, n, seq, pq, pq_step, wi):
     wi[WI_MSG_SENT] += m - n_ann
 
 
+_timed_set_targets = timed_set_targets_py
+_timed_send = timed_send_py
+
+
 def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
                   b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
                   taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
@@ -729,7 +820,7 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
                 changed |= CH_K0
         for r in range(n):
             target[r] = tid[r]
-        timed_set_targets_py(target, next_tx, wf)
+        _timed_set_targets(target, next_tx, wf)
         changed |= CH_TARGETS
     n_work = 0
     for r in range(n):
@@ -775,7 +866,7 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
             seg[p, 0], seg[p, 1], seg[p, 2], seg[p, 3] = r, j, seg_start[r], t
             wi[WI_NSEG] = p + 1
             target[r] = -1
-            timed_set_targets_py(target, next_tx, wf)
+            _timed_set_targets(target, next_tx, wf)
             o_snd[m], o_task[m], o_kind[m] = r, j, _FINISHED
             m += 1
             if completions[j] == 0:
@@ -806,7 +897,7 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
             if target[r] >= 0 and next_tx[r] < nd:
                 nd = next_tx[r]
         wf[WF_NEXT_DUE] = nd if nd > t + eps else t + dt
-    timed_send_py(o_snd, o_task, o_kind, m, t, k + fixed_steps, n, seq, pq, pq_step, wi)
+    _timed_send(o_snd, o_task, o_kind, m, t, k + fixed_steps, n, seq, pq, pq_step, wi)
     tail = wi[WI_TAIL]
     cap = pq.shape[0]
     # _deliver: Radio.collect, then announcements and FINISHED update the task lists
@@ -859,67 +950,30 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
                           gaps, n_slots, rcv, msgs, inbox_size)
 
 
-_usable: bool | None = None
-
-
-def numba_usable() -> bool:
-    """Whether numba is installed and imports (checked once per process). A numba that
-    is installed but fails to import (say, built for another numpy) makes
-    ``kernels="auto"`` fall back to the numpy code, with a ``RuntimeWarning``."""
-    global _usable
-    if _usable is None:
-        _usable = AVAILABLE
-        if AVAILABLE:
-            try:
-                import numba  # noqa: F401
-            except Exception as e:  # noqa: BLE001 - any import failure means "not usable"
-                warnings.warn(f"numba is installed but does not import ({e}); "
-                              "kernels='auto' uses the numpy code", RuntimeWarning,
-                              stacklevel=2)
-                _usable = False
-    return _usable
-
-
 def use_compiled(cfg) -> bool:
-    """Whether ``cfg.kernels`` selects the compiled kernels."""
-    choice = getattr(cfg, "kernels", "numpy")
-    return choice == "numba" or (choice == "auto" and numba_usable())
+    """Whether ``cfg.kernels`` runs the kernels compiled (``"numba"`` or ``"auto"``) or
+    as the Python functions (``"python"``)."""
+    return getattr(cfg, "kernels", "numba") != "python"
 
 
-def kernel(name: str):
-    """The compiled kernel ``"motion_step"``, ``"proximity"``, ``"navigate"``,
-    ``"world_drive"``, ``"observe"``, ``"observe_into"``, ``"timed_observe"``,
-    ``"fill_inbox"``, ``"fill_inbox_into"`` or ``"contact"`` (compiled, or loaded from
-    numba's cache, on first call)."""
+def kernel(name: str, compiled: bool = True):
+    """The kernel ``name`` (the function ``name + "_py"`` of this module): compiled, or
+    loaded from numba's cache, on first call; with ``compiled=False`` the Python
+    function itself. Compiling a kernel first compiles the kernels it calls (the module
+    globals ``"_" + name`` its code names) and points those globals at them."""
+    g = globals()
+    src = g.get(name + "_py")
+    if src is None:
+        raise KeyError(f"no kernel {name!r}")
+    if not compiled:
+        return src
     fn = _compiled.get(name)
     if fn is None:
         import numba
 
-        global _fill_inbox, _fill_inbox_into, _motion_step, _navigate, _contact
-        global _timed_observe, _observe_into
-        global timed_set_targets_py, timed_send_py
-        if name in ("fill_inbox", "observe_into"):
-            _fill_inbox_into = kernel("fill_inbox_into")
-        if name in ("observe", "timed_observe"):  # compiled with the kernels they call
-            _fill_inbox = kernel("fill_inbox")
-        if name == "observe":
-            _observe_into = kernel("observe_into")
-        if name == "timed_step":
-            _timed_observe = kernel("timed_observe")
-            timed_set_targets_py = kernel("timed_set_targets")
-            timed_send_py = kernel("timed_send")
-        if name == "motion_step":
-            _contact = kernel("contact")
-        if name == "world_drive":
-            _motion_step, _navigate = kernel("motion_step"), kernel("navigate")
-
-        src = {"motion_step": motion_step_py, "proximity": proximity_py,
-               "observe": observe_py, "observe_into": observe_into_py,
-               "fill_inbox_into": fill_inbox_into_py, "navigate": navigate_py,
-               "timed_observe": timed_observe_py, "fill_inbox": fill_inbox_py,
-               "world_drive": world_drive_py, "contact": contact_py,
-               "timed_step": timed_step_py, "timed_set_targets": timed_set_targets_py,
-               "timed_send": timed_send_py}[name]
+        for called in src.__code__.co_names:
+            if called.startswith("_") and called[1:] + "_py" in g:
+                g[called] = kernel(called[1:])
         fn = numba.njit(cache=True, fastmath=False, nogil=True)(src)
         _compiled[name] = fn
     return fn

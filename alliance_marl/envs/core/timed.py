@@ -24,12 +24,12 @@ Step ``k`` (sim time ``t = k * dt``) given each robot's target task id (``-1`` i
 6. the radio delivers what is due: announcements make tasks known, FINISHED makes
    them forgotten (for good), robot messages go to the inbox.
 
-With compiled kernels, an episode without faults and with an ideal radio (no loss,
-unlimited range, no jitter, no task expiry) runs steps 1 to 6 and the env's
-observation arrays as one numba call (:meth:`TimedWorld.step_fused`, source
-``kernels.timed_step_py``), bit-identical to :meth:`TimedWorld.step`; its messages in
-flight sit in a ring buffer instead of ``Radio.pending``, and ``gained``,
-``inbox_rcv`` and ``inbox_msgs`` (the numpy observation's inputs) are not kept.
+An episode without faults and with an ideal radio (no loss, unlimited range, no
+jitter, no task expiry) runs steps 1 to 6 and the env's observation arrays as one
+kernel call (:meth:`TimedWorld.step_fused`, source ``kernels.timed_step_py``),
+bit-identical to :meth:`TimedWorld.step`, which runs the other episodes; its messages
+in flight sit in a ring buffer instead of ``Radio.pending``, and ``inbox_rcv`` and
+``inbox_msgs`` are not kept.
 
 Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
 ``slow`` fault factor; ``progress = work_units * dt`` [s]; the requirement is
@@ -96,10 +96,17 @@ def _concat(out: list) -> tuple[list[int], list[int], list[int]]:
 class TimedWorld:
     """Core state and step of ``timed_tasks_v0``. Create once; call :meth:`reset`."""
 
-    def __init__(self, cfg: TimedTasksConfig, compiled: bool = False) -> None:
+    allow_fused = True
+    """Whether fault-free episodes with an ideal radio run :meth:`step_fused` (set it to
+    False on an instance to run :meth:`step` for every episode, as the tests do to check
+    the fused kernel against it)."""
+
+    def __init__(self, cfg: TimedTasksConfig, compiled: bool = True) -> None:
         self.cfg = cfg
         self.compiled = compiled
-        """Whether a fault-free episode with an ideal radio runs :meth:`step_fused`."""
+        """Whether the kernels run compiled (``kernels="python"``: False)."""
+        self._k_step = kernels.kernel("timed_step", compiled)
+        self._k_send = kernels.kernel("timed_send", compiled)
         n = cfg.n_robots
         self.n = n
         self.n_tasks = cfg.n_tasks
@@ -166,19 +173,13 @@ class TimedWorld:
         self.fault_tasks: dict[int, tuple[float, list[int]]] = {}
         self.step_events = {"task_completed": 0.0, "task_wait": 0.0}
         self.step_completers: list[int] = []  # robots that completed a task this step
-        self.gained: list[tuple[int, int]] = []  # (robot, task) pairs that worked this step
         self.fault_records_step: list = []
         self.inbox_rcv, self.inbox_msgs = rd._EMPTY_R, rd._EMPTY_M
         self._out: list[tuple[Sequence[int], Sequence[int], int]] = []  # to send
-        # versions let the API layer rebuild cached observation parts only on change
-        self.known_version = 0  # known tasks changed
-        self.status_version = 0  # fault status / work-rate factors changed
-        self.target_version = 0  # some robot's target changed
-        self.k0_version = 0  # a first activation happened (thesis windows)
         self._set_targets([-1] * n)
         self._refresh_status()
         self._publish(0.0)
-        self._fused = (self.compiled and not self.faults.any_fault and self.radio.ideal
+        self._fused = (self.allow_fused and not self.faults.any_fault and self.radio.ideal
                        and math.isinf(cfg.radio.task_expiry))
         if self._fused:
             self._fused_reset()
@@ -205,7 +206,7 @@ class TimedWorld:
         self._need_a = np.array(self._need_l, dtype=np.int64)
         snd, task, kind = _concat(self._out)  # at reset: the tasks published at 0
         self._out = []
-        kernels.kernel("timed_send")(
+        self._k_send(
             np.array(snd, dtype=np.int64), np.array(task, dtype=np.int64),
             np.array(kind, dtype=np.int64), len(snd), float(self.t), fixed, n, self.radio.seq,
             self._pq, self._pq_step, self._wi)
@@ -226,7 +227,7 @@ class TimedWorld:
             int(cfg.thesis_b1_start), bool(cfg.thesis_feedback_gaps))
 
     def step_fused(self, tid: np.ndarray, n_slots: int, inbox_size: int):
-        """:meth:`step` and the env's observation arrays in one compiled call (only when
+        """:meth:`step` and the env's observation arrays in one kernel call (only when
         :attr:`fused`): ``tid`` int64 ``(R,)``. Returns ``(reward terms, (self, tasks,
         inbox, action_mask, slot ids, inbox overflow))``."""
         dt = self.cfg.dt
@@ -239,7 +240,7 @@ class TimedWorld:
         nseg0 = int(wi[kernels.WI_NSEG])
         if nseg0 + 2 * self.n > len(seg):
             self._seg = seg = np.concatenate([seg, np.zeros_like(seg)])
-        out = kernels.kernel("timed_step")(
+        out = self._k_step(
             tid, wi, wf, *self._fused_args, seg, self._completers, self.radio.seq, self._pq,
             self._pq_step, *self._fused_tail, n_slots, inbox_size, self.n_deployed)
         (_, self.n_published, self.n_completed, self.activations, self.work_switches,
@@ -255,11 +256,6 @@ class TimedWorld:
         if changed & kernels.CH_TARGETS:
             self._tlist = tl = self.target.tolist()
             self._pairs = [(r, j) for r, j in enumerate(tl) if j >= 0]
-            self.target_version += 1
-        if changed & kernels.CH_KNOWN:
-            self.known_version += 1
-        if changed & kernels.CH_K0:
-            self.k0_version += 1
         c = self.radio.counts
         c["messages_sent"], c["announcements_sent"] = m_sent, a_sent
         c["messages_delivered"], c["announcements_delivered"] = m_del, a_del
@@ -267,7 +263,7 @@ class TimedWorld:
 
     @property
     def fused(self) -> bool:
-        """Whether :meth:`step_fused` runs this episode: compiled kernels, no faults, an
+        """Whether :meth:`step_fused` runs this episode: :attr:`allow_fused`, no faults, an
         ideal radio (no loss, unlimited range, no jitter) and no task expiry."""
         return self._fused
 
@@ -283,7 +279,6 @@ class TimedWorld:
         self.speed = f.speed_factor.copy()
         self._speed_l = self.speed.tolist()
         self._full_speed = all(v == 1.0 for v in self._speed_l)
-        self.status_version += 1
 
     def _set_targets(self, new: list[int]) -> None:
         """Install targets ``new`` (R ints, -1 idle) and the caches the step reads."""
@@ -292,7 +287,6 @@ class TimedWorld:
         self._pairs = [(r, j) for r, j in enumerate(new) if j >= 0]
         ntx = self.next_tx
         self._next_due = min((ntx[r] for r, _ in self._pairs), default=math.inf)
-        self.target_version += 1
 
     # ------------------------------------------------------------------ step
     def step(self, tid: Sequence[int] | np.ndarray) -> dict[str, float]:
@@ -303,15 +297,14 @@ class TimedWorld:
         waiting during the step)."""
         if self._fused:
             raise RuntimeError("this episode runs TimedWorld.step_fused (no faults, an ideal "
-                               "radio, compiled kernels); build the env with kernels='numpy' "
-                               "to step the world from Python")
+                               "radio); set TimedWorld.allow_fused = False before reset() "
+                               "to run TimedWorld.step")
         dt = self.cfg.dt
         self.t = t = round(self.t + dt, 9)
         self.k = k = self.k + 1
         ev = {"task_completed": 0.0, "task_wait": 0.0}
         self.step_events = ev
         self.step_completers = []
-        self.gained = []
         # waiting during this step: published before it, not completed before it
         ev["task_wait"] = (self.n_published - self.n_completed) * dt
         recs = self.faults.step(t, self.n_completed) if self.faults.any_fault else []
@@ -368,14 +361,12 @@ class TimedWorld:
                 self.first_work_t = t
             if self.k0[r, j] < 0:  # first activation
                 self.k0[r, j] = k
-                self.k0_version += 1
         self._set_targets(list(new))
 
     def _work(self, t: float, k: int) -> None:
         """Accumulate work for the (robot, target) pairs; finish tasks (in robot order)."""
         wu, speed, req = self.work_units, self._speed_l, self._req_l
         done: list[tuple[int, int]] = []
-        gained = self.gained = []  # pairs whose work grew this step (for the API layer)
         if self.thesis:
             cfg = self.cfg
             k0, b1, on, per = self.k0, self.b1_iters, self._b1_on, cfg.thesis_period
@@ -386,7 +377,6 @@ class TimedWorld:
                     continue
                 n1 = b1.item(r, j) + 1
                 b1[r, j] = n1
-                gained.append((r, j))
                 if full:  # work_units == b1_iters
                     wu[r, j] = n1
                     if n1 >= need[r]:
@@ -397,7 +387,6 @@ class TimedWorld:
                     if u >= req[r] and n1 > n_min:
                         done.append((r, j))
         else:
-            gained.extend(self._pairs)
             for r, j in self._pairs:
                 u = wu.item(r, j) + speed[r]
                 wu[r, j] = u
@@ -409,7 +398,6 @@ class TimedWorld:
     def _finish(self, t: float, r: int, j: int) -> None:
         self.known[r, j] = False
         self.heard_done[r, j] = True
-        self.known_version += 1
         self.segments.append((r, j, float(self.seg_start[r]), t))
         new = list(self._tlist)
         new[r] = -1
@@ -477,7 +465,6 @@ class TimedWorld:
                     self.known[nr, nj] = True
                     fh = self.first_heard[nr, nj]
                     self.first_heard[nr, nj] = np.where(np.isnan(fh), t, fh)
-                    self.known_version += 1
                 self.last_heard[ar, aj] = t
                 rest = ~ann
                 rcv, msgs = rcv[rest], msgs[rest]
@@ -487,15 +474,12 @@ class TimedWorld:
             if np.count_nonzero(fin):
                 fr, fj = rcv[fin], msgs[fin, rd.F_TASK].astype(np.int64)
                 self.heard_done[fr, fj] = True
-                if self.known[fr, fj].any():
-                    self.known[fr, fj] = False
-                    self.known_version += 1
+                self.known[fr, fj] = False
         exp = self.cfg.radio.task_expiry
         if math.isfinite(exp):
             stale = self.known & (t - self.last_heard > exp)
             if stale.any():
                 self.known[stale] = False
-                self.known_version += 1
 
     # ------------------------------------------------------------------ faults
     def _apply_faults(self, t: float, recs: list) -> None:

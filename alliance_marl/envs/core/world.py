@@ -16,14 +16,12 @@ No gymnasium or pettingzoo here. :meth:`OrchardWorld.step` takes each robot's ta
 7. robots with an activity broadcast ACTIVATED at their period ρ_i;
 8. the radio delivers what is due; announcements update each robot's known tasks.
 
-State lives in numpy arrays over robots ``(R,)`` and (robot, task) pairs. Rays,
-motion checks and the radio are vectorised; the per-robot updates (targets,
-arrivals, timers, phases, broadcasts) use scalar element access, which costs less
-than numpy's per-call overhead for teams of up to tens of robots. The navigator,
-the motion step and the rays have compiled twins (``OrchardConfig.kernels``, see
-:mod:`alliance_marl.envs.core.kernels`) with bit-identical results; with the kinematic
-backend, steps 3 to 6 then run as one compiled kernel (:meth:`OrchardWorld._drive`
-is its Python source of truth).
+State lives in numpy arrays over robots ``(R,)`` and (robot, task) pairs. Steps 3
+to 6 are the kernels of :mod:`alliance_marl.envs.core.kernels` (targets, commands,
+motion, arrivals, timers, phases: one call with the kinematic backend, two around the
+pybullet step); the rest of the step (faults, publications, completions, broadcasts,
+the radio) is Python, with scalar element access, which costs less than numpy's
+per-call overhead for teams of up to tens of robots.
 """
 
 from __future__ import annotations
@@ -42,14 +40,10 @@ from alliance_marl.envs.core.layout import Layout
 from alliance_marl.envs.core.metrics import episode_metrics, recovery_times
 from alliance_marl.envs.core.navigation import Navigator
 from alliance_marl.envs.core.obs_layout import (
-    PHASE_AT_BASE,
-    PHASE_COLLECTING,
     PHASE_INITIAL,
     PHASE_LOAD_DONE,
     PHASE_LOADING,
-    PHASE_RETURNING,
     PHASE_UNLOAD_DONE,
-    PHASE_UNLOADING,
     TARGET_BASE,
     TARGET_NONE,
     TARGET_TASK,
@@ -80,10 +74,13 @@ class OrchardWorld:
             else np.zeros(cfg.n_rays)
         self.stop_task = np.full(n, 0.5 * cfg.pickup_radius)
         self.stop_base = np.full(n, 0.5 * cfg.base_radius)
-        self.nav = Navigator(self.layout, n, self.ray_offsets, cfg.dt,
-                             compiled=kernels.use_compiled(cfg))
-        # the kinematic backend's compiled kernels: steps 3 to 6 run as one kernel
-        self._fused = bool(getattr(self.backend, "compiled", False)) and self.nav.compiled
+        self.nav = Navigator(self.layout, n, self.ray_offsets, cfg.dt)
+        compiled = kernels.use_compiled(cfg)
+        # the kinematic backend: steps 3 to 6 run as one kernel
+        self._fused = cfg.physics == "kinematic"
+        self._k_drive = kernels.kernel("world_drive" if self._fused else "drive_begin", compiled)
+        self._k_end = None if self._fused else kernels.kernel("drive_end", compiled)
+        self._k_finish = kernels.kernel("drive_finish", compiled)
         self._no_twist = np.zeros((n, 2))
         self._free = np.zeros(n, dtype=bool)
         self._phase_before = np.zeros(n, dtype=np.int64)
@@ -139,18 +136,23 @@ class OrchardWorld:
         self.step_events: dict[str, float] = {}
         self.fault_records: list = []
         self._eow_sent = False
-        if self._fused:  # the drive kernel's arguments that are the same all episode
-            be, tasks, cfg = self.backend, self.tasks, self.cfg
-            self._drive_args = (
-                self.phase, self.target_kind, self.target_id, self.load, self.capacity,
-                self.busy_left, self.busy_task, self.load_time, self.unload_time, self.known,
-                self.v_max0, self.w_max0, self.faults.speed_factor, tasks.pickup,
-                self.layout.base_xy, self.stop_task, self.stop_base, self.v_ach, self.w_ach,
-                self.odometry, self.collisions, self.deployed_time, self.idle_time,
-                self.nav.kernel_state, cfg.dt, be.kernel_motion, be.prev_hit, tasks.state,
-                tasks.amount, tasks.loader, tasks.t_load_start, cfg.pickup_radius ** 2,
-                cfg.base_radius ** 2, cfg.base_radius, self._free, self._phase_before,
-                self._starts, self._done)
+        # the drive kernels' arguments that are the same all episode
+        tasks, cfg = self.tasks, self.cfg
+        self._world_args = (
+            self.phase, self.target_kind, self.target_id, self.load, self.capacity,
+            self.busy_left, self.busy_task, self.load_time, self.unload_time, self.known,
+            self.v_max0, self.w_max0, self.faults.speed_factor, tasks.pickup,
+            self.layout.base_xy, self.stop_task, self.stop_base, self.v_ach, self.w_ach,
+            self.odometry, self.collisions, self.deployed_time, self.idle_time,
+            self.nav.kernel_state, cfg.dt)
+        self._task_args = (tasks.state, tasks.amount, tasks.loader, tasks.t_load_start,
+                           cfg.pickup_radius ** 2, cfg.base_radius ** 2, cfg.base_radius)
+        self._out_args = (self._free, self._phase_before, self._starts, self._done)
+        if self._fused:
+            be = self.backend
+            self._drive_args = (*self._world_args, be.kernel_motion, be.prev_hit,
+                                *self._task_args, *self._out_args)
+            """world_drive's arguments after ``t`` (also used by the vector env)."""
 
     def _start_poses(self) -> np.ndarray:
         """Configured poses, or free grid cells nearest to the first base (facing +x)."""
@@ -213,10 +215,7 @@ class OrchardWorld:
         self._fault_step(t)
         self._publish(t)
 
-        if self._fused:
-            self._drive_compiled(t, dt, kind, tid, twist, valid, pose, prox)
-        else:
-            self._drive(t, dt, kind, tid, twist, valid, pose, prox)
+        self._drive(t, dt, kind, tid, twist, valid, pose, prox)
         ev["picker_wait"] = (self.tasks.n - self.tasks.n_completed) * dt  # baskets waiting
 
         self._broadcast(t)
@@ -226,88 +225,41 @@ class OrchardWorld:
     def _drive(self, t: float, dt: float, kind: Sequence[int], tid: Sequence[int],
                twist: np.ndarray | None, valid: Sequence[bool], pose: np.ndarray,
                prox: np.ndarray) -> None:
-        """Steps 3 to 6 (module docstring) and the deployed / idle bookkeeping."""
-        ev, per_robot_ev = self.step_events, self.per_robot_events
-        # ---- targets: busy robots keep theirs, robots that cannot act have none, free
-        # robots take the chosen one (none if it was masked out)
-        active, phase = self.faults.active.tolist(), self.phase.tolist()
-        tk, ti = self.target_kind.tolist(), self.target_id.tolist()
-        free_l = [False] * self.n
-        for r, ph in enumerate(phase):
-            if ph == PHASE_LOADING or ph == PHASE_UNLOADING:
-                continue
-            if not active[r]:
-                tk[r], ti[r] = TARGET_NONE, -1
-                continue
-            free_l[r] = True
-            if not valid[r]:
-                self.invalid_actions += 1
-                tk[r], ti[r] = TARGET_NONE, -1
-            else:
-                k = int(kind[r])
-                tk[r], ti[r] = k, (-1 if k == TARGET_NONE else int(tid[r]))
-        self.target_kind, self.target_id = np.array(tk), np.array(ti)
-        free = np.array(free_l)
-
-        # ---- motion
-        moving_l = [f and k != TARGET_NONE for f, k in zip(free_l, tk, strict=True)] \
-            if twist is None else free_l
-        if any(moving_l):
-            moving = np.array(moving_l)
-            vmax = self.v_max0 * self.faults.speed_factor
-            wmax = self.w_max0 * self.faults.speed_factor
-            if twist is None:
-                vv, ww = self.nav.command_targets(
-                    pose[:, :2], pose[:, 2], self.target_kind, self.target_id,
-                    self.tasks.pickup, self.layout.base_xy, self.stop_task, self.stop_base,
-                    prox, vmax, wmax, moving, self.v_ach)
-            else:
-                vv = np.clip(twist[:, 0], -1, 1) * vmax
-                ww = np.clip(twist[:, 1], -1, 1) * wmax
-            v = np.where(moving, vv, 0.0)
-            w = np.where(moving, ww, 0.0)
-        else:
-            v, w = np.zeros(self.n), np.zeros(self.n)
-        res = self.backend.step(v, w, self.present, dt)
-        self.v_ach, self.w_ach = res.v, res.w
-        self.odometry += res.distance
-        if (res.hit_tree | res.hit_robot | res.hit_picker).any():
-            hits = np.stack([res.hit_tree, res.hit_robot, res.hit_picker])
-            self.collisions += hits
-            per_robot_ev[2] += hits.sum(0)
-            ev["collision"] += float(hits.sum())
-
-        # ---- arrivals, loading and unloading
-        phase_before = self.phase.tolist()
-        self._arrivals(t, free)
-        self._complete(t, self._busy_timers(dt))
-        self._phase_update(free, phase_before)
-
-        self._bookkeeping(dt)
-
-    def _bookkeeping(self, dt: float) -> None:
-        dep = (self.present & ~self.faults.failed).tolist() if self.faults.any_fault else None
-        dep_t, idle_t = self.deployed_time, self.idle_time
-        for r, kd in enumerate(self.target_kind.tolist()):
-            if dep is None or dep[r]:
-                dep_t[r] += dt
-                if kd == TARGET_NONE:
-                    idle_t[r] += dt
-
-    def _drive_compiled(self, t: float, dt: float, kind: Sequence[int], tid: Sequence[int],
-                        twist: np.ndarray | None, valid: Sequence[bool], pose: np.ndarray,
-                        prox: np.ndarray) -> None:
-        """:meth:`_drive` as one compiled kernel (``kernels.world_drive_py``; kinematic
-        backend): same operations, same order. Completions (rare) return to Python."""
+        """Steps 3 to 6 (module docstring) and the deployed / idle bookkeeping, as the
+        drive kernels (``kernels.world_drive_py``, or ``drive_begin_py`` and
+        ``drive_end_py`` around the pybullet step). Completions (rare) return to
+        Python."""
         be, f = self.backend, self.faults
         use_twist = twist is not None
         present = self.present
-        new, invalid, hits, n_starts, n_done = kernels.kernel("world_drive")(
-            np.array(kind, dtype=np.int64), np.array(tid, dtype=np.int64),
-            np.array(valid, dtype=np.bool_), twist if use_twist else self._no_twist, use_twist,
-            f.active, present, (present & ~f.failed) if f.any_fault else present, pose, prox,
-            be.pose, be.picker_xy, self.per_robot_events[2], t, *self._drive_args)
-        be.pose = new
+        dep = (present & ~f.failed) if f.any_fault else present
+        kind = np.asarray(kind, dtype=np.int64)
+        tid = np.asarray(tid, dtype=np.int64)
+        valid = np.asarray(valid, dtype=np.bool_)
+        twist = twist if use_twist else self._no_twist
+        robot_hits = self.per_robot_events[2]
+        if self._fused:
+            new, invalid, hits, n_starts, n_done = self._k_drive(
+                kind, tid, valid, twist, use_twist, f.active, present, dep, pose, prox,
+                be.pose, be.picker_xy, robot_hits, t, *self._drive_args)
+            be.pose = new
+        else:
+            (ph, tk, ti, load, cap, busy, busy_task, lt, ut, known, v0, w0, sf, pickup,
+             base_xy, stop_t, stop_b, v_ach, w_ach, odo, coll, dep_t, idle_t, nav,
+             _) = self._world_args
+            invalid, v, w = self._k_drive(
+                kind, tid, valid, twist, use_twist, f.active, pose, prox, ph, tk, ti, v0, w0,
+                sf, pickup, base_xy, stop_t, stop_b, v_ach, nav, self._free,
+                self._phase_before)
+            res = be.step(v, w, present, dt)
+            rising = np.stack([res.hit_tree, res.hit_robot, res.hit_picker])
+            new = be.pose
+            hits, n_starts, n_done = self._k_end(
+                new, np.asarray(res.v, dtype=float), np.asarray(res.w, dtype=float),
+                np.asarray(res.distance, dtype=float), rising, robot_hits, t, f.active, dep,
+                self._free, ph, self._phase_before, tk, ti, load, cap, busy, busy_task, lt, ut,
+                known, pickup, base_xy, v_ach, w_ach, odo, coll, dep_t, idle_t, dt,
+                *self._task_args, self._starts, self._done)
         self.invalid_actions += invalid
         if hits:
             self.step_events["collision"] += float(hits)
@@ -316,61 +268,9 @@ class OrchardWorld:
                 self.taken.setdefault(j, t)
         if n_done:
             self._complete(t, self._done[:n_done].tolist())
-            self._phase_update(self._free, self._phase_before.tolist())
-            self._bookkeeping(dt)
-
-    def _arrivals(self, t: float, free: np.ndarray) -> None:
-        """Free robots at their target start loading (a waiting basket that fits) or
-        unloading (a base, with a load); a robot finding its basket gone forgets it."""
-        kinds = self.target_kind.tolist()
-        if TARGET_TASK not in kinds and TARGET_BASE not in kinds:
-            return
-        cfg, tasks = self.cfg, self.tasks
-        pickup, bases = tasks.pickup, self.layout.base_xy
-        xy = self.backend.pose[:, :2].tolist()
-        free_l, ids, load = free.tolist(), self.target_id.tolist(), self.load.tolist()
-        r2_task, r2_base = cfg.pickup_radius ** 2, cfg.base_radius ** 2
-        for r, kd in enumerate(kinds):
-            if kd == TARGET_NONE or not free_l[r]:
-                continue
-            j = ids[r]
-            x, y = xy[r]
-            if kd == TARGET_TASK:
-                dx, dy = x - pickup.item(j, 0), y - pickup.item(j, 1)
-                if dx * dx + dy * dy > r2_task:
-                    continue
-                if tasks.state[j] != WAITING:  # sensor: the basket is gone
-                    self.known[r, j] = False
-                    self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
-                    continue
-                if self.capacity[r] - load[r] < tasks.amount[j]:
-                    continue  # does not fit: the robot waits (its mask forbids this target)
-                tasks.start_loading(j, r, t)
-                self.taken.setdefault(int(j), t)
-                self.phase[r] = PHASE_LOADING
-                self.busy_left[r] = self.load_time[r]
-                self.busy_task[r] = j
-            elif load[r] > 0:
-                dx, dy = x - bases.item(j, 0), y - bases.item(j, 1)
-                if dx * dx + dy * dy <= r2_base:
-                    self.phase[r] = PHASE_UNLOADING
-                    self.busy_left[r] = self.unload_time[r]
-                    self.busy_task[r] = j
-
-    def _busy_timers(self, dt: float) -> list[int]:
-        """Run the loading / unloading timers; returns the robots whose timer ran out."""
-        phase = self.phase.tolist()
-        if PHASE_LOADING not in phase and PHASE_UNLOADING not in phase:
-            return []
-        active, left = self.faults.active.tolist(), self.busy_left
-        done = []
-        for r, ph in enumerate(phase):
-            if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and active[r]:
-                b = left.item(r) - dt
-                left[r] = b
-                if b <= 1e-9:
-                    done.append(r)
-        return done
+            self._k_finish(new, self._free, self.phase, self._phase_before, self.target_kind,
+                           self.target_id, self.layout.base_xy, self.cfg.base_radius, dep,
+                           self.deployed_time, self.idle_time, dt)
 
     def _complete(self, t: float, done: list[int]) -> None:
         """Finish the loads and unloads of robots ``done`` (in robot order)."""
@@ -400,29 +300,6 @@ class OrchardWorld:
             self.busy_left[r] = 0.0
             self.busy_task[r] = -1
             self.target_kind[r], self.target_id[r] = TARGET_NONE, -1
-
-    def _phase_update(self, free: np.ndarray, before: list[int]) -> None:
-        """Derive the state-machine phase (:ref:`model §1.1 <model-1-1>`) of robots that
-        were free this step
-        and whose phase was not set by an arrival or a completion (it still equals
-        ``before``)."""
-        phase = self.phase
-        now = phase.tolist()
-        kinds, ids = self.target_kind.tolist(), self.target_id.tolist()
-        xy, bases, rad = self.backend.pose, self.layout.base_xy, self.cfg.base_radius
-        for r, f in enumerate(free.tolist()):
-            if not f or now[r] != before[r]:
-                continue
-            kd = kinds[r]
-            if kd == TARGET_TASK:
-                phase[r] = PHASE_COLLECTING
-            elif kd == TARGET_BASE:
-                j = ids[r]
-                d = float(np.hypot(xy.item(r, 0) - bases.item(j, 0),  # C hypot, as compiled
-                                   xy.item(r, 1) - bases.item(j, 1)))
-                phase[r] = PHASE_AT_BASE if d <= rad else PHASE_RETURNING
-            else:
-                phase[r] = PHASE_INITIAL
 
     # ------------------------------------------------------------------ tasks
     def _publish(self, t: float) -> None:

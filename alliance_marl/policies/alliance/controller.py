@@ -38,7 +38,7 @@ Python step, which raises. Neither path sizes an array from an unchecked value.
 controller without return-to-base sets (the timed-task env) runs steps 1 to 5 as one
 numba call (:mod:`.kernel`, state in :class:`.compiled.CompiledMotivation`), with the
 same decisions, event counts, attempt log and motivation state as the Python code.
-It is chosen at :meth:`AllianceController.reset` when numba imports, no trace is
+It is chosen at :meth:`AllianceController.reset` when no trace is
 recorded and no task parameter function is given (those are callables, evaluated per
 step from the observation). A step whose parameters are not all constants (a callable
 or a per-task override), whose attempt log has a listener, or whose observation the
@@ -55,7 +55,6 @@ from typing import Any
 
 import numpy as np
 
-from alliance_marl.envs.core.kernels import numba_usable
 from alliance_marl.envs.obs_layout import (
     B_DX,
     B_DY,
@@ -157,9 +156,6 @@ class AllianceController:
         if kernels not in KERNEL_CHOICES:
             raise ValueError(f"AllianceController: kernels = {kernels!r}: expected one of "
                              f"{KERNEL_CHOICES}")
-        if kernels == "numba" and not numba_usable():
-            raise ValueError("AllianceController: kernels = 'numba' needs numba "
-                             "(pip install 'alliance_marl[fast]')")
         self.kernels = kernels
         self.index = int(index)
         self.n_task_slots = int(n_task_slots)
@@ -351,7 +347,7 @@ class AllianceController:
         """Whether the compiled step can run: numba, task mode, no bases, no trace, no
         task parameter function."""
         return (self.arbiter is None and self.n_bases == 0 and not self._mot._trace_on
-                and self.task_params is None and numba_usable())
+                and self.task_params is None)
 
     def _to_python(self) -> None:
         """Hand the episode to the Python code: the kernel's state into the Motivation,
