@@ -69,7 +69,13 @@ Speed
     The motion step, the rays, the navigator, steps 3 to 6 of the world step and the
     observation arrays are numba kernels (:mod:`alliance_marl.envs.core.kernels`);
     ``kernels="python"`` runs the same functions uncompiled, for debugging, with
-    bit-identical trajectories.
+    bit-identical trajectories. An episode in the batched core's scope (kinematic
+    physics, task mode, an ideal radio, no faults, no sensor noise, no scripted
+    schedule) runs the vector env's compiled step with a batch of one
+    (:attr:`OrchardEnv.fast_path`, :mod:`alliance_marl.envs.core.batched`), with the
+    same trajectories; its steps with a rare event (a basket becomes full, a load or
+    unload ends) run the Python step. In its compiled steps the world's
+    ``per_robot_events`` are not updated (the rewards and ``step_events`` are).
 
 Version history
     v0: initial release.
@@ -89,6 +95,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from alliance_marl.envs import obs_layout as L
 from alliance_marl.envs.config import OrchardConfig, resolve_config
 from alliance_marl.envs.core import kernels
+from alliance_marl.envs.core.batched import WI_HITS, FastPath, out_of_scope
 from alliance_marl.envs.core.world import OrchardWorld
 from alliance_marl.envs.presets import orchard_preset
 from alliance_marl.envs.spaces import (
@@ -149,6 +156,20 @@ class OrchardEnv(ParallelEnv):
         self._mask_template[:, 0] = 1
         self._k_observe = kernels.kernel("observe", kernels.use_compiled(cfg))
         self._feedback = MaskFeedback(cfg.invalid_action)
+        self._solo: FastPath | None = None  # this episode's batch of one (fast_path)
+        self._solo_fp: FastPath | None = None
+        views, a = [], 0
+        for shape in ((1, n, L.N_SELF), (1, n, cfg.n_rays), (1, n, self.n_slots, L.N_TASK),
+                      (1, n, cfg.n_bases, L.N_BASE),
+                      (1, n, cfg.radio.inbox_size, L.N_INBOX)):
+            b = a + int(np.prod(shape))
+            views.append((a, b, shape))
+            a = b
+        self._solo_views, self._solo_size = tuple(views), a
+        self._solo_mask = (1, n, self.n_targets)
+        self._solo_time = np.empty((1, 1), dtype=np.float32)
+        self._solo_trunc = np.zeros(1, dtype=bool)
+        self._solo_invalid = np.zeros((1, n), dtype=bool)
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -158,8 +179,27 @@ class OrchardEnv(ParallelEnv):
         return self._act_space
 
     # ------------------------------------------------------------------ reset
+    allow_fast = True
+    """Whether an episode whose config is in the batched core's scope runs the compiled
+    step (:attr:`fast_path`). Set it to False on an instance, before ``reset``, to run
+    the Python step; the tests do, to check the two against each other."""
+
+    @property
+    def fast_path(self) -> bool:
+        """Whether this episode's steps run the batched core's compiled step with a
+        batch of one (:mod:`alliance_marl.envs.core.batched`; same trajectories)."""
+        return self._solo is not None
+
     def reset(self, seed: int | None = None, options: dict | None = None):
-        obs = self._pack(*self._reset_arrays(seed))
+        arrays = self._reset_arrays(seed)
+        self._solo = None
+        if self.allow_fast and out_of_scope(self) is None:
+            if self._solo_fp is None:
+                self._solo_fp = FastPath([self])
+            self._solo = self._solo_fp
+            self._solo.attach(0)  # the compiled steps write into the world's mask array
+            arrays = (*arrays[:5], arrays[5].copy(), arrays[6])
+        obs = self._pack(*arrays)
         infos = {a: {} for a in self.agents}
         if self.render_mode == "human":
             self.render()
@@ -197,7 +237,10 @@ class OrchardEnv(ParallelEnv):
                 a_idx[i] = check_discrete_action(agent, act, nt, space)
             else:
                 a_idx[i], twist[i] = check_twist_action(agent, act, nt, space)
-        arrays, rew, done, trunc, info, bad = self._advance(a_idx, twist)
+        if self._solo is not None:
+            arrays, rew, done, trunc, info, bad = self._step_solo(a_idx)
+        else:
+            arrays, rew, done, trunc, info, bad = self._advance(a_idx, twist)
         obs = self._pack(*arrays)
         rewards, terminations, truncations, infos = step_dicts(
             self.agents, self.possible_agents, rew, self.config.reward.shared, done, trunc,
@@ -207,6 +250,32 @@ class OrchardEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
+
+    def _step_solo(self, a_idx: list[int]):
+        """:meth:`_advance` by the batched core's compiled step, the env a batch of one;
+        a step with an event for Python (a basket becomes full, a load or unload ends)
+        runs :meth:`_advance` on the same world."""
+        fp, wd = self._solo, self.world
+        # this step's observation arrays: views of one new float32 buffer, and the mask
+        buf = np.empty(self._solo_size, dtype=np.float32)
+        out = (*(buf[a:b].reshape(shape) for a, b, shape in self._solo_views),
+               np.empty(self._solo_mask, dtype=np.int8), self._solo_time)
+        rewards, trunc, invalid = np.empty((1, wd.n)), self._solo_trunc, self._solo_invalid
+        invalid[:] = False
+        if fp.step_one(np.array([a_idx], dtype=np.int64), out, rewards, trunc, invalid):
+            return fp.python_step(0, a_idx)
+        wd.pickers.t = t = wd.t  # FastPath.to_python
+        terms = {"task_completed": 0.0, "apples_delivered": 0.0,
+                 "picker_wait": (wd.tasks.n - wd.tasks.n_completed) * self.config.dt,
+                 "collision": float(fp.wi.item(0, WI_HITS))}
+        wd.step_events = terms
+        # a compiled step completes nothing (completions are Python steps), so it
+        # cannot end the episode: it was not over after the previous step
+        flags = invalid[0].tolist()
+        bad = [(i, a_idx[i]) for i, f in enumerate(flags) if f] if True in flags else []
+        arrays = (out[0][0], out[1][0], out[2][0], out[3][0], out[4][0], out[5][0], t)
+        return (arrays, rewards[0].tolist(), False, trunc.item(0), {"reward_terms": terms},
+                bad)
 
     def _advance(self, a_idx: list[int], twist: np.ndarray | None):
         """One step from checked action indices ``a_idx`` (and ``twist`` ``(R, 2)`` in
@@ -384,6 +453,11 @@ class OrchardEnv(ParallelEnv):
         d = self.__dict__.copy()
         d["_renderer"] = None
         return d
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        if self._solo_fp is not None:
+            self._solo_fp.rebind()
 
 
 def parallel_env(preset: str = "default", config: OrchardConfig | None = None,

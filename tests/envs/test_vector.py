@@ -17,6 +17,7 @@ def _single_run(mod, preset, overrides, seed, actions_fn, steps):
     """The single env stepped with ``actions_fn(t, obs_rows)``; resets (unseeded)
     when an episode ends, like the vector env's next-step autoreset."""
     env = mod.parallel_env(preset, **overrides)
+    env.allow_fast = False  # the reference: the orchard's Python step
     obs, _ = env.reset(seed=seed)
     out = []
     pending_reset = False

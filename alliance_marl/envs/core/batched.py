@@ -56,8 +56,8 @@ from alliance_marl.envs.core.world import END_OF_WORK, OrchardWorld
 # world scalars in ``wi`` (int64) and ``wf`` (float64), one row per world
 (WI_K, WI_NPUB, WI_NCOMP, WI_INVALID, WI_DROPPED, WI_MSG_SENT, WI_MSG_DELIVERED,
  WI_ANN_SENT, WI_ANN_DELIVERED, WI_HEAD, WI_TAIL, WI_WORK_DONE, WI_EOW_SENT, WI_NSTARTS,
- WI_PYTHON, WI_ERROR) = range(16)
-N_WI = 16
+ WI_PYTHON, WI_ERROR, WI_HITS) = range(17)
+N_WI = 17
 WF_T, WF_NEXT_BEACON, WF_NEXT_FULL, WF_MAX_TIME = range(4)
 N_WF = 4
 ERR_RING_FULL, ERR_COMPLETION = 1, 2  # wi[WI_ERROR]: a broken invariant (never expected)
@@ -353,6 +353,7 @@ def step_world_py(w, b, acts, times, out, rewards, invalid):
     w[W_POSE][:, :] = new
     w[W_WI][WI_INVALID] += n_invalid
     w[W_WI][WI_NSTARTS] = n_starts
+    w[W_WI][WI_HITS] = hits
     if n_done:
         w[W_WI][WI_ERROR] |= ERR_COMPLETION
     picker_wait = (w[W_WI][WI_NPUB] - w[W_WI][WI_NCOMP]) * w[W_DT]
@@ -371,7 +372,7 @@ def batch_step_py(worlds, go, acts, times, o_self, o_prox, o_tasks, o_bases, o_i
     (numba 0.68) lost the time; tests/envs/test_vector.py runs both loops."""
     for b in _prange(len(worlds)):
         if go[b]:
-            w = worlds.getitem_unchecked(b)
+            w = worlds[b]
             out = (o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time)
             tr = step_world_py(w, b, acts, times, out, rewards, invalid)
             trunc[b] = tr
@@ -600,9 +601,32 @@ class FastPath:
         self.seq = np.zeros((B, n_nodes), dtype=np.int64)
         self._entries: list[WorldArrays | None] = [None] * B
         self._list = None
+        self._go = np.ones(B, dtype=bool)
         self.python_steps = 0
         """Steps run by the single env's Python code (events), since construction."""
         self.compiled_steps = 0
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_list"] = None  # numba's typed List does not pickle; rebuilt on the next step
+        return d
+
+    def rebind(self) -> None:
+        """After a copy (pickle, deepcopy): make the worlds' batch rows views of
+        :attr:`wi` / :attr:`wf` again (a copy turns each view into its own array); the
+        values are the worlds'. Call once every world of the copy is restored."""
+        for b, env in enumerate(self.envs):
+            wd = env.world
+            if not isinstance(wd, FastWorld):
+                continue
+            self.wi[b], self.wf[b] = wd._fast_wi, wd._fast_wf
+            wd._fast_wi, wd._fast_wf = self.wi[b], self.wf[b]
+            w = self._entries[b]
+            if w is not None:
+                w = w._replace(wi=self.wi[b], wf=self.wf[b])
+                self._entries[b] = w
+                wd.radio.w = w
+        self._list = None
 
     # -------------------------------------------------------------- per world
     def attach(self, b: int) -> None:
@@ -676,6 +700,30 @@ class FastPath:
         self.from_python(b)
         self.python_steps += 1
         return out
+
+    def step_one(self, acts: np.ndarray, out: tuple, rewards: np.ndarray,
+                 trunc: np.ndarray, invalid: np.ndarray) -> bool:
+        """:meth:`step` of a batch of one (the single env's fast path) with less
+        bookkeeping; returns whether the step was left to :meth:`python_step`."""
+        if self._list is None:
+            from numba import typed
+
+            self._list = typed.List([tuple(w) for w in self._entries])
+        batch_step(self.parallel)(self._list, self._go, acts, self.times, *out, rewards,
+                                  trunc, invalid)
+        wi = self.wi[0]
+        if wi.item(WI_ERROR):
+            raise RuntimeError(f"fast path: broke an invariant (error bits {wi.item(WI_ERROR)})")
+        if wi.item(WI_PYTHON):
+            return True
+        self.compiled_steps += 1
+        n_starts = wi.item(WI_NSTARTS)
+        if n_starts:
+            wd = self.envs[0].world
+            t = self.wf.item(0, WF_T)
+            for j in wd._starts[:n_starts, 1].tolist():
+                wd.taken.setdefault(j, t)
+        return False
 
     # -------------------------------------------------------------- the batch
     def step(self, go: np.ndarray, acts: np.ndarray, out: tuple, rewards: np.ndarray,

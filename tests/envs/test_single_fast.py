@@ -1,0 +1,102 @@
+"""The single orchard env as a batch of one: an episode in the batched core's scope
+runs its compiled step (``OrchardEnv.fast_path``) with the same observations,
+rewards, flags, infos and metrics as the Python step."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+
+from alliance_marl.envs import orchard_v0
+from tests.conftest import masked_random_actions
+
+
+def _make(fast: bool, preset: str = "small", **kw):
+    env = orchard_v0.parallel_env(preset, **kw)
+    env.allow_fast = fast
+    return env
+
+
+def _run(env, seed: int, steps: int, bad_every: int = 0):
+    """Every step's outputs, and every observation kept (not copied) as a user would."""
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    kept, rows = [obs], []
+    for t in range(steps):
+        if not env.agents:
+            obs, info = env.reset()
+            kept.append(obs)
+            rows.append(("reset", env.unwrapped.metrics()))
+            continue
+        acts = masked_random_actions(env, obs, rng)
+        if bad_every and t % bad_every == 0:
+            acts["robot_0"] = 1  # often outside the mask
+        obs, rew, term, trunc, infos = env.step(acts)
+        kept.append(obs)
+        rows.append((rew, term, trunc, infos))
+    return kept, rows, env.unwrapped.metrics()
+
+
+def _same_obs(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for agent in a:
+        for k in a[agent]:
+            x, y = a[agent][k], b[agent][k]
+            assert x.dtype == y.dtype and np.array_equal(x, y), (agent, k)
+
+
+@pytest.mark.parametrize("preset,kw", [
+    ("small", {"n_pickers": 2, "baskets_per_picker": 1, "fill_time_mean": 20.0,
+               "fill_time_std": 5.0, "max_time": 60.0}),  # episodes end with the work done
+    ("default", {"max_time": 60.0, "fill_time_mean": 25.0, "reward": {"shared": False},
+                 "latency": 0.35}),
+])
+def test_fast_path_equals_the_python_step(preset, kw):
+    fast, slow = _make(True, preset, **kw), _make(False, preset, **kw)
+    a, b = _run(fast, 3, 1300, bad_every=7), _run(slow, 3, 1300, bad_every=7)
+    assert fast.fast_path and not slow.fast_path
+    fp = fast._solo
+    assert fp.compiled_steps > 10 * fp.python_steps > 0
+    assert len(a[0]) == len(b[0])
+    for oa, ob in zip(a[0], b[0], strict=True):  # kept observations were not overwritten
+        _same_obs(oa, ob)
+    assert repr(a[1]) == repr(b[1])  # rewards, flags, infos (invalid actions) and resets
+    assert sum(r[0] == "reset" for r in a[1]) >= 2
+    assert repr(sorted(a[2].items())) == repr(sorted(b[2].items()))
+
+
+def test_fast_path_runs_only_in_scope():
+    for kw in ({"loss_prob": 0.2}, {"action_mode": "velocity"}, {"gps_noise": 0.05},
+               {"kernels": "python"}, {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
+        env = orchard_v0.parallel_env("small", **kw)
+        env.reset(seed=0)
+        assert not env.fast_path, kw
+    env = orchard_v0.parallel_env("small")
+    env.reset(seed=0)
+    assert env.fast_path
+
+
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+def test_copy_mid_episode_continues_identically(how):
+    env = orchard_v0.parallel_env("small")
+    obs, _ = env.reset(seed=5)
+    rng = np.random.default_rng(1)
+    for _ in range(150):
+        obs, *_ = env.step(masked_random_actions(env, obs, rng))
+    clone = pickle.loads(pickle.dumps(env)) if how == "pickle" else copy.deepcopy(env)
+    assert clone.fast_path
+    n0 = clone._solo.compiled_steps
+    for _ in range(300):
+        if not env.agents:
+            break
+        acts = masked_random_actions(env, obs, rng)
+        o1, r1, *_ = env.step(acts)
+        o2, r2, *_ = clone.step(acts)
+        assert r1 == r2
+        _same_obs(o1, o2)
+        obs = o1
+    assert clone._solo.compiled_steps > n0 + 100  # the copy kept running compiled
+    assert repr(sorted(env.metrics().items())) == repr(sorted(clone.metrics().items()))
