@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from alliance_marl.envs import timed_tasks_v0
+from alliance_marl.envs import orchard_v0, timed_tasks_v0
+from alliance_marl.envs.obs_layout import TYPE_COLLECTION, TYPE_RETURN
 from alliance_marl.policies.registry import make_policy
 
 from .policy_fakes import Msg, make_controller, make_obs, times
@@ -27,9 +28,10 @@ def log_state(log):
             [(a.robot, a.key, a.start) for a in log.open_attempts()])
 
 
-def compare(preset, env_kw, pol_kw, seed, *, max_steps=4000, check_every=5, during=None):
+def compare(preset, env_kw, pol_kw, seed, *, max_steps=4000, check_every=5, during=None,
+            env_mod=timed_tasks_v0):
     """Run the Python and the compiled policy side by side; return the compiled one."""
-    envs = [timed_tasks_v0.parallel_env(preset, **env_kw) for _ in range(2)]
+    envs = [env_mod.parallel_env(preset, **env_kw) for _ in range(2)]
     pols = [make_policy("alliance", envs[0], kernels="python", **pol_kw),
             make_policy("alliance", envs[1], kernels="numba", **pol_kw)]
     obs = []
@@ -75,6 +77,26 @@ def test_compiled_controllers_match_python(preset, env_kw, pol_kw):
     counts = pol.event_counts()
     assert sum(c["activations"] for c in counts.values()) > len(counts)
     assert all(c.compiled for c in pol.controllers.values())
+
+
+@pytest.mark.parametrize(("preset", "env_kw", "pol_kw"), [
+    ("small", {"n_robots": 3, "max_time": 400.0}, {}),
+    ("small", {"n_robots": 4, "loss_prob": 0.3, "latency": 0.35, "inbox_size": 3,
+               "faults": [{"kind": "fail", "robot": 1, "at": 40.0},
+                          {"kind": "stall", "robot": 2, "at": 20.0, "duration": 15.0}],
+               "max_time": 400.0},
+     {"phi": 4.0, "psi": 6.0, "tau": 2.0, "lam": 30.0, "tie_break": "lowest_id"}),
+    ("default", {"max_time": 300.0}, {"reset_while_active": False}),
+])
+def test_compiled_orchard_controllers_match_python(preset, env_kw, pol_kw):
+    """The orchard's controllers (task sets, then one return-to-base set per base)."""
+    pol = compare(preset, env_kw, pol_kw, seed=2, max_steps=4000, check_every=7,
+                  env_mod=orchard_v0)
+    counts = pol.event_counts()
+    assert sum(c["activations"] for c in counts.values()) > 2 * len(counts)
+    assert all(c.compiled for c in pol.controllers.values())
+    keys = {a.key[0] for c in pol.controllers.values() for a in c.params.attempts.attempts}
+    assert TYPE_RETURN in keys and TYPE_COLLECTION in keys  # both kinds of set ran
 
 
 def test_short_timers_exercise_every_outcome():

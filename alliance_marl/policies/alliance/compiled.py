@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from alliance_marl.envs.obs_layout import I_SENDER, I_TASK, I_VALID, T_ID, T_VALID
+from alliance_marl.envs.obs_layout import I_SENDER, I_TASK, I_VALID, T_ID, T_VALID, TYPE_RETURN
 from alliance_marl.policies.alliance import kernel as K
 from alliance_marl.policies.alliance.attempts import OUTCOMES
 from alliance_marl.policies.alliance.motivation import Motivation
@@ -23,19 +23,21 @@ __all__ = ["CompiledMotivation"]
 
 class CompiledMotivation:
     """The compiled twin of ``mot`` (a :class:`Motivation` just reset) for a task-mode
-    controller with ``n_task_slots`` slots of type ``slot_type`` and no return sets."""
+    controller with ``n_task_slots`` slots of type ``slot_type`` and ``n_bases`` return
+    sets."""
 
     def __init__(self, mot: Motivation, n_task_slots: int, dt: float, steps_per_s: int,
-                 slot_type: int, controller) -> None:
+                 slot_type: int, controller, n_bases: int = 0) -> None:
         self._step, self._activate = K.compiled()
         self.mot = mot
         self._ctrl = controller  # its hold_on_idle_mask
         self.slot_type = int(slot_type)
+        self._nb = int(n_bases)
         self._slots = int(n_task_slots)
         self._dt = float(dt)
         self._f = float(steps_per_s)
         self._rows = 0
-        self._alloc(max(self._slots, 8), max(mot.index + 1, 4), 16)
+        self._alloc(self._nb + max(self._slots, 8), max(mot.index + 1, 4), 16)
         self.sc[K.SC_JITTER] = mot.jitter
         self.par = np.zeros(K.N_PAR)
         self._pv, self._p = -1, None  # the parameters loaded into par (version, object)
@@ -43,7 +45,7 @@ class CompiledMotivation:
 
     def _alloc(self, n_tasks: int, n_robots: int, n_rows: int) -> None:
         (self.sc, self.kr, self.ks, self.ss, self.ev,
-         self.cand) = K.new_state(self._slots, n_tasks, n_robots,
+         self.cand) = K.new_state(self._slots + self._nb, n_tasks, n_robots,
                                   self._n_events(n_tasks, n_robots, n_rows))
         self._rows = n_rows
 
@@ -62,7 +64,8 @@ class CompiledMotivation:
             return False
         o, hold = self.mot.options, self._ctrl.hold_on_idle_mask
         self.par[:] = (p.theta, p.tau, *vals, self._dt, self._f, self.mot.index,
-                       o.reset_while_active, o.clamp_at_theta, o.tie_break == "random", hold)
+                       o.reset_while_active, o.clamp_at_theta, o.tie_break == "random", hold,
+                       self._nb)
         self._pv, self._p, self._o, self._hold = p.version, p, o, hold
         return True
 
@@ -101,13 +104,17 @@ class CompiledMotivation:
             self._replay(log)
         return code
 
+    def _key(self, k: int) -> TaskKey:
+        """The task key of kernel key ``k`` (the module docstring of :mod:`.kernel`)."""
+        return (TYPE_RETURN, k) if k < self._nb else (self.slot_type, k - self._nb)
+
     def _replay(self, log) -> None:
-        st = self.slot_type
+        key_of = self._key
         for op, who, key, t, oc in self.ev[:int(self.sc[K.SC_NEV])].tolist():
             if op == 0:
-                log.open(int(who), (st, int(key)), t)
+                log.open(int(who), key_of(int(key)), t)
             else:
-                log.close(int(who), (st, int(key)), t, OUTCOMES[int(oc)])
+                log.close(int(who), key_of(int(key)), t, OUTCOMES[int(oc)])
         self.sc[K.SC_NEV] = 0
 
     def _grow(self, code: int, obs: dict[str, np.ndarray]) -> None:
@@ -118,7 +125,7 @@ class CompiledMotivation:
             tasks = obs["tasks"]
             ids = [int(v) for v in tasks[tasks[:, T_VALID] > 0.5, T_ID].tolist()]
             ids += [int(v) for v in rows[:, I_TASK].tolist()]
-            n_tasks = max(2 * n_tasks, max(ids) + 1)
+            n_tasks = max(2 * n_tasks, self._nb + max(ids) + 1)
         else:
             n_robots = max(2 * n_robots, max(int(v) for v in rows[:, I_SENDER].tolist()) + 1)
         self._resize(n_tasks, n_robots, self._rows)
@@ -131,48 +138,50 @@ class CompiledMotivation:
     # ------------------------------------------------------------------ access
     def active_key(self) -> TaskKey | None:
         k = self.sc[K.SC_AKEY]
-        return None if k < 0 else (self.slot_type, int(k))
+        return None if k < 0 else self._key(int(k))
 
     def export(self, mot: Motivation) -> None:
         """Write this state into ``mot`` (the Python twin continues from it exactly)."""
         sc, kr, ks, ss = self.sc, self.kr, self.ks, self.ss
-        st = self.slot_type
+        key_of = self._key
         n = int(sc[K.SC_NSETS])
-        keys = tuple((st, int(j)) for j in ss[K.SS_ID, :n].tolist())
+        keys = tuple(key_of(int(j)) for j in ss[K.SS_ID, :n].tolist())
         mot.keys = keys
         mot._pos = {k: i for i, k in enumerate(keys)}
         mot._m = ss[K.SS_M, :n].tolist()
         ak = int(sc[K.SC_AKEY])
-        mot._akey = (st, ak) if ak >= 0 else None
+        mot._akey = key_of(ak) if ak >= 0 else None
         mot._apos = int(sc[K.SC_APOS])
         mot._ma = float(sc[K.SC_MA])
         mot._since = float(sc[K.SC_SINCE])
-        mot.first = _pairs(kr[K.KR_FIRST], st)
-        mot.last = _pairs(kr[K.KR_LAST], st)
+        mot.first = _pairs(kr[K.KR_FIRST], key_of)
+        mot.last = _pairs(kr[K.KR_LAST], key_of)
         recent: dict[TaskKey, dict[int, float]] = {}
         for j in np.flatnonzero(ks[K.KS_REC]).tolist():
             row = kr[K.KR_REC_T, j]
-            recent[(st, j)] = {k: float(row[k]) for k in np.flatnonzero(~np.isnan(row)).tolist()}
+            recent[key_of(j)] = {k: float(row[k])
+                                 for k in np.flatnonzero(~np.isnan(row)).tolist()}
         mot._recent = recent
         mot._sweep_at = float(sc[K.SC_SWEEP_AT])
         mot._resets = []
         mot._own_fin = []
         pend = np.flatnonzero(ks[K.KS_PEND_SEQ] >= 0)
         pend = pend[np.argsort(ks[K.KS_PEND_SEQ, pend], kind="stable")]
-        mot._pending = {(st, int(j)): (float(ks[K.KS_PEND_TE, j]),
+        mot._pending = {key_of(int(j)): (float(ks[K.KS_PEND_TE, j]),
                                        OUTCOMES[int(ks[K.KS_PEND_OC, j])])
                         for j in pend.tolist()}
         mot._pending_t0 = float(sc[K.SC_PEND_T0])
         jj, kk = np.nonzero(kr[K.KR_TM_SEQ] >= 0)
         order = np.argsort(kr[K.KR_TM_SEQ][jj, kk], kind="stable")
-        mot._tm = {(int(k), (st, int(j))): (float(kr[K.KR_TM_TA, j, k]),
+        mot._tm = {(int(k), key_of(int(j))): (float(kr[K.KR_TM_TA, j, k]),
                                             float(kr[K.KR_TM_TS, j, k]))
                    for j, k in zip(jj[order].tolist(), kk[order].tolist(), strict=True)}
         mot._tm_next = float(sc[K.SC_TM_NEXT])
         mot.counts = {name: int(sc[K.SC_COUNTS + i]) for i, name in enumerate(K.COUNT_NAMES)}
 
 
-def _pairs(a: np.ndarray, st: int) -> dict[tuple[TaskKey, int], float]:
-    """``{((st, task), teammate): value}`` of the non-NaN entries of ``a[task, teammate]``."""
+def _pairs(a: np.ndarray, key_of) -> dict[tuple[TaskKey, int], float]:
+    """``{(task key, teammate): value}`` of the non-NaN entries of ``a[key, teammate]``."""
     jj, kk = np.nonzero(~np.isnan(a))
-    return {((st, j), k): float(a[j, k]) for j, k in zip(jj.tolist(), kk.tolist(), strict=True)}
+    return {(key_of(j), k): float(a[j, k])
+            for j, k in zip(jj.tolist(), kk.tolist(), strict=True)}

@@ -35,8 +35,8 @@ check (:mod:`.kernel`) refuses the same values, and the observation then goes to
 Python step, which raises. Neither path sizes an array from an unchecked value.
 
 **Compiled step.** With ``kernels="auto"`` (the default) or ``"numba"``, a task-mode
-controller without return-to-base sets (the timed-task env) runs steps 1 to 5 as one
-numba call (:mod:`.kernel`, state in :class:`.compiled.CompiledMotivation`), with the
+controller (either env; the orchard's return-to-base sets included) runs steps 1 to 5
+as one numba call (:mod:`.kernel`, state in :class:`.compiled.CompiledMotivation`), with the
 same decisions, event counts, attempt log and motivation state as the Python code.
 It is chosen at :meth:`AllianceController.reset` when no trace is
 recorded and no task parameter function is given (those are callables, evaluated per
@@ -228,7 +228,8 @@ class AllianceController:
         self._dirty = False
         if self.kernels != "python" and self._kernel_eligible():
             self._fast = CompiledMotivation(self._mot, self.n_task_slots, self.dt,
-                                            self._steps_per_s, self.slot_type, self)
+                                            self._steps_per_s, self.slot_type, self,
+                                            n_bases=self.n_bases)
         self._sig: bytes | None = None
         self._targets: list[int] = []
         self._slot_of: list[int] = []  # slot index, or -1 - b for base b
@@ -344,10 +345,9 @@ class AllianceController:
         self._mot.set_sets(keys)
 
     def _kernel_eligible(self) -> bool:
-        """Whether the compiled step can run: numba, task mode, no bases, no trace, no
-        task parameter function."""
-        return (self.arbiter is None and self.n_bases == 0 and not self._mot._trace_on
-                and self.task_params is None)
+        """Whether the compiled step can run: task mode, no trace, no task parameter
+        function."""
+        return self.arbiter is None and not self._mot._trace_on and self.task_params is None
 
     def _to_python(self) -> None:
         """Hand the episode to the Python code: the kernel's state into the Motivation,

@@ -3,18 +3,19 @@
 :class:`~alliance_marl.policies.alliance.motivation.Motivation` and
 :class:`~alliance_marl.policies.alliance.controller.AllianceController` are the
 source of truth. :func:`controller_step_py` is a second implementation of
-``AllianceController.act`` for the task-mode controllers of the timed-task env (no
-return-to-base sets): snapping the time, the behaviour sets from the task slots, every
-inbox message (:meth:`Motivation.hear`) and the motivation update
-(:meth:`Motivation.step`), with the same floating-point operations in the same order.
+``AllianceController.act`` for the task-mode controllers of both envs: snapping the
+time, the behaviour sets from the task slots and the return-to-base sets, every inbox
+message (:meth:`Motivation.hear`) and the motivation update (:meth:`Motivation.step`),
+with the same floating-point operations in the same order.
 The compiled controller is used when numba imports, the parameters are constants
 (no callable, no per-task override), the attempt log has no listeners and no trace
 is recorded; otherwise the Python code runs (see ``AllianceController`` for the
 switch). ``tests/policies/test_alliance_kernel.py`` checks that both give the same
 actions, event counts, attempt logs and motivation state, step by step.
 
-State of one robot (all ``float64``; task keys are task ids, teammates robot indices;
-``NaN`` = absent):
+State of one robot (all ``float64``; teammates are robot indices; ``NaN`` = absent).
+A key is an index: the return set of base ``b`` is ``b``, the task with id ``j`` is
+``n_bases + j`` (``P_NB``), so the task capacity can grow at the end.
 
 - ``sc`` scalars (the ``SC_*`` offsets), including the event counters;
 - ``kr[f, key, k]`` per (task, teammate): first-ever and latest ACTIVATED arrival,
@@ -81,14 +82,14 @@ N_SS = 3
 
 # par: parameters and options of one robot
 (P_THETA, P_TAU, P_FAST, P_SLOW, P_PHI, P_PSI, P_LAM, P_DT, P_F, P_INDEX, P_RWA, P_CLAMP,
- P_RANDOM_TIE, P_HOLD) = range(14)
-N_PAR = 14
+ P_RANDOM_TIE, P_HOLD, P_NB) = range(15)
+N_PAR = 15
 
 # return codes of controller_step_py besides a target >= 0
 PICK = -1  # a random tie-break is needed: candidates in cand[:sc[SC_NCAND]]
-GROW_TASKS = -2  # a task id >= the task capacity of kr / ks
+GROW_TASKS = -2  # a task key >= the task capacity of kr / ks
 GROW_ROBOTS = -3  # a sender index >= the teammate capacity of kr
-BAD_INPUT = -4  # a return-to-base message, a negative, huge or fractional id, a bad time
+BAD_INPUT = -4  # a negative, huge or fractional id, a return for no base, a bad time
 MAX_ID = 2**24  # the controller's bound on observed ids (controller.MAX_ID)
 
 
@@ -225,9 +226,10 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
     before any state has changed (``sc[SC_T]`` aside)."""
     n_task, n_rob = kr.shape[1], kr.shape[2]
     index = int(par[P_INDEX])
+    nb = int(par[P_NB])
     # ---- validate first: nothing changes on a negative code
     n_slots = tasks.shape[0]
-    if (n_slots > ss.shape[1] or mask.shape[0] < 1 + n_slots or time.shape[0] < 1
+    if (n_slots + nb > ss.shape[1] or mask.shape[0] < 1 + n_slots + nb or time.shape[0] < 1
             or tasks.shape[1] <= T_ID or inbox.shape[1] <= I_KIND
             or selfv.shape[0] <= max(S_STATUS, S_PHASE)):
         return BAD_INPUT
@@ -241,7 +243,7 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
             j = int(v)
             if j != v:
                 return BAD_INPUT
-            if j >= n_task:
+            if nb + j >= n_task:
                 return GROW_TASKS
     n_rows = inbox.shape[0]
     for r in range(n_rows):
@@ -251,9 +253,12 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
                     and vt >= 0.0 and vt < np.inf):
                 return BAD_INPUT
             j, k = int(vj), int(vk)
-            if j != vj or k != vk or int(inbox[r, I_TYPE]) == TYPE_RETURN:
+            if j != vj or k != vk:
                 return BAD_INPUT
-            if j >= n_task:
+            if int(inbox[r, I_TYPE]) == TYPE_RETURN:
+                if j >= nb:
+                    return BAD_INPUT
+            elif nb + j >= n_task:
                 return GROW_TASKS
             if k >= n_rob:
                 return GROW_ROBOTS
@@ -267,15 +272,16 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
     same = True
     for s in range(n_slots):
         if tasks[s, T_VALID] > 0.5:
-            j = int(tasks[s, T_ID])
+            j = nb + int(tasks[s, T_ID])
             if n >= n_old or ss[SS_ID, n] != j or ss[SS_TGT, n] != 1 + s:
                 same = False
             n += 1
+    n += nb  # the return sets follow the task sets
     if not same or n != n_old:
         seen = np.zeros(n_task, dtype=np.bool_)
         for s in range(n_slots):
             if tasks[s, T_VALID] > 0.5:
-                j = int(tasks[s, T_ID])
+                j = nb + int(tasks[s, T_ID])
                 if seen[j]:
                     return BAD_INPUT  # one task in two slots: not a set list the envs make
                 seen[j] = True
@@ -286,15 +292,19 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
                 old_m[int(ss[SS_ID, i])] = ss[SS_M, i]
         i = 0
         apos = -1
-        for s in range(n_slots):
-            if tasks[s, T_VALID] > 0.5:
-                j = int(tasks[s, T_ID])
-                ss[SS_ID, i] = j
-                ss[SS_TGT, i] = 1 + s
-                ss[SS_M, i] = old_m[j]  # 0 while a set is active
-                if j == akey:
-                    apos = i
-                i += 1
+        for s in range(n_slots + nb):
+            if s < n_slots:
+                if tasks[s, T_VALID] <= 0.5:
+                    continue
+                j = nb + int(tasks[s, T_ID])
+            else:
+                j = s - n_slots  # the return set of base j
+            ss[SS_ID, i] = j
+            ss[SS_TGT, i] = 1 + s
+            ss[SS_M, i] = old_m[j]  # 0 while a set is active
+            if j == akey:
+                apos = i
+            i += 1
         sc[SC_NSETS] = n
         if akey >= 0:
             sc[SC_APOS] = apos
@@ -308,6 +318,8 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
         if inbox[r, I_VALID] == 0:
             continue
         key, k = int(inbox[r, I_TASK]), int(inbox[r, I_SENDER])
+        if int(inbox[r, I_TYPE]) != TYPE_RETURN:
+            key += nb
         kind = int(inbox[r, I_KIND])
         ts = snap_py(np.float64(inbox[r, I_TIME]), f, dt)
         if k == index:
@@ -324,6 +336,8 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
                 sc[SC_TM_N] += 1
             kr[KR_TM_TA, key, k] = t
             kr[KR_TM_TS, key, k] = ts
+            if key < nb:  # a teammate returning to a base: no claim, no reset
+                continue
             if kr[KR_FIRST, key, k] != kr[KR_FIRST, key, k]:
                 kr[KR_FIRST, key, k] = t
                 resets[n_resets] = key
