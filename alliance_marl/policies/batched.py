@@ -22,6 +22,13 @@ own random streams, and while env ``b`` waits for its autoreset (``awaiting_rese
 its next action is ignored) its policy is not asked at all. So env ``b`` plays exactly
 the episodes of the single env and the single policy seeded with ``seed + b`` (tested
 for ALLIANCE, ``alliance-eta`` and ``greedy`` on both envs).
+
+For ALLIANCE itself (every policy an :class:`AlliancePolicy` in task mode) the batch
+steps every compiled controller of every env in one kernel call
+(``kernel.batch_step_py``), each on its own row of the arrays; a controller that runs
+its Python code (a callable parameter, a trace, an attempt-log listener, an input the
+kernel hands back) steps on its own, so the decisions and attempt logs are those of
+the per-env policies (tested with mixed teams and a parameter changed mid-episode).
 """
 
 from __future__ import annotations
@@ -36,6 +43,8 @@ from alliance_marl.policies.registry import make_policy
 
 __all__ = ["BatchedTeamPolicy"]
 
+_NOT_STEPPED, _DONE = -100, -101  # _act_alliance's codes besides the kernel's
+
 
 class BatchedTeamPolicy:
     """``policies[b]`` acts for env ``b`` of a
@@ -49,6 +58,9 @@ class BatchedTeamPolicy:
         self.possible_agents = list(possible_agents)
         self.velocity = velocity
         self._fresh = np.ones(len(self.policies), dtype=bool)
+        self._ctrls: list | None = None  # the ALLIANCE controllers, robot-major (_alliance)
+        self._states = None  # their kernel states (a numba typed List), and who holds each
+        self._held: list | None = None
 
     @classmethod
     def from_vector_env(cls, name: str, venv: Any, **kw: Any) -> BatchedTeamPolicy:
@@ -97,6 +109,9 @@ class BatchedTeamPolicy:
         self._fresh[:] = False
         keys = [k for k in obs if k != "time"]
         target = np.zeros((B, R), dtype=np.int64)
+        if self._alliance():
+            self._act_alliance(obs, keys, skipped, target)
+            return target
         twist = np.zeros((B, R, 2), dtype=np.float32) if self.velocity else None
         for b, pol in enumerate(self.policies):
             if skipped[b]:
@@ -115,6 +130,74 @@ class BatchedTeamPolicy:
                 else:
                     target[b, i] = int(v)
         return target if twist is None else {"target": target, "twist": twist}
+
+    # ------------------------------------------------------------------ ALLIANCE
+    def _alliance(self) -> bool:
+        """Whether every policy is a task-mode :class:`AlliancePolicy` whose ``act`` is
+        its controllers' (then :meth:`_act_alliance` steps them)."""
+        if self._ctrls is None:
+            from alliance_marl.policies.alliance.policy import AlliancePolicy
+
+            ok = not self.velocity and all(
+                isinstance(p, AlliancePolicy) and type(p).act is AlliancePolicy.act
+                and list(p.controllers) == self.possible_agents for p in self.policies)
+            self._ctrls = ([c for p in self.policies for c in p.controllers.values()]
+                           if ok else [])
+        return bool(self._ctrls)
+
+    def _act_alliance(self, obs, keys, skipped, target) -> None:
+        """Every controller's step, the compiled ones in one kernel call
+        (``kernel.batch_step_py``); each still reads only its own row. The others
+        (Python controllers, inputs the kernel hands back) step on their own, in the
+        same robot order, so attempt logs get the same operations in the same order."""
+        from numba import typed
+
+        from alliance_marl.policies.alliance import kernel as K
+
+        B, R = target.shape
+        ctrls = self._ctrls
+        n_rows = obs["inbox"].shape[2]
+        if self._states is None:
+            blank = (*K.new_state(1, 1, 1, 1), np.zeros(K.N_PAR))
+            self._states = typed.List([blank] * len(ctrls))
+            self._held = [None] * len(ctrls)
+        states, held = self._states, self._held
+        skip = skipped.tolist()
+        ready = []
+        for q, c in enumerate(ctrls):
+            f = c.compiled_state
+            if f is None or skip[q // R] or not f.ready(n_rows):
+                continue
+            h = held[q]
+            if h is None or h[0] is not f or h[1] != f.state_version:
+                states[q] = f.state()
+                held[q] = (f, f.state_version)
+            ready.append(q)
+        which = np.array(ready, dtype=np.int64)
+        flat = {k: obs[k].reshape(B * R, *obs[k].shape[2:]) for k in keys}
+        codes = np.full(len(ctrls), _NOT_STEPPED, dtype=np.int64)
+        if len(which):
+            got = np.zeros(len(which), dtype=np.int64)
+            n_ev = np.zeros(len(which), dtype=np.int64)
+            K.compiled_batch()(states, which, np.repeat(obs["time"], R, axis=0), flat["tasks"],
+                               flat["inbox"], flat["action_mask"], flat["self"], got, n_ev)
+            codes[which] = got
+            plain = (got >= 0) & (n_ev == 0)  # a target and nothing to replay
+            done = which[plain]
+            target.reshape(-1)[done] = got[plain]
+            for q, code in zip(done.tolist(), got[plain].tolist(), strict=True):
+                ctrls[q].took(code)
+            codes[done] = _DONE
+        for q in np.flatnonzero(codes != _DONE).tolist():
+            b, i = divmod(q, R)
+            if skipped[b]:
+                continue
+            c, code = ctrls[q], int(codes[q])
+            if code >= K.PICK:  # a tie-break to draw, or operations to replay
+                target[b, i] = c.took(c.compiled_state.after_step(code))
+            else:  # not compiled, or the kernel changed nothing (grow, hand over)
+                row = {**{k: flat[k][q] for k in keys}, "time": obs["time"][b]}
+                target[b, i] = int(c.act(row))
 
     def record(self) -> dict[str, Any]:
         return {"policy": "BatchedTeamPolicy", "num_envs": self.num_envs,

@@ -48,6 +48,41 @@ class CompiledMotivation:
          self.cand) = K.new_state(self._slots + self._nb, n_tasks, n_robots,
                                   self._n_events(n_tasks, n_robots, n_rows))
         self._rows = n_rows
+        self.state_version = getattr(self, "state_version", -1) + 1
+        """Counts the reallocations of the state arrays (:meth:`state`)."""
+
+    def state(self) -> tuple:
+        """The state arrays as the kernel takes them, ``(sc, kr, ks, ss, ev, cand,
+        par)``; the same objects until :attr:`state_version` changes."""
+        return (self.sc, self.kr, self.ks, self.ss, self.ev, self.cand, self.par)
+
+    def ready(self, n_rows: int) -> bool:
+        """Whether the next step can run the kernel as it stands (constant parameters,
+        loaded; no attempt-log listener; inboxes of ``n_rows`` rows fit). A batch of
+        controllers (``BatchedTeamPolicy``) steps the ready ones in one call and finishes
+        each with :meth:`after_step`; the others go through :meth:`act`."""
+        mot = self.mot
+        p = mot.params
+        if ((p.version != self._pv or p is not self._p or mot.options is not self._o
+             or self._ctrl.hold_on_idle_mask != self._hold) and not self._load_params()):
+            return False
+        if p.attempts.has_listeners:
+            return False
+        if n_rows > self._rows:
+            self._resize(self.kr.shape[1], self.kr.shape[2], n_rows)
+        return True
+
+    def after_step(self, code: int) -> int:
+        """The end of :meth:`act` after the kernel returned ``code`` >= ``PICK``: the
+        random tie-break and the attempt-log replay; returns the target."""
+        sc = self.sc
+        if code == K.PICK:
+            cands = self.cand[:int(sc[K.SC_NCAND])]
+            i = int(cands[int(self.mot.rng.integers(len(cands)))])
+            code = self._activate(i, sc[K.SC_T], sc, self.ks, self.ss, self.ev, self.par)
+        if sc[K.SC_NEV]:
+            self._replay(self.mot.params.attempts)
+        return code
 
     @staticmethod
     def _n_events(n_tasks: int, n_robots: int, n_rows: int) -> int:
@@ -74,18 +109,9 @@ class CompiledMotivation:
         """The target for ``obs``, or -1: this step needs the Python code (a parameter
         that is not a constant, an attempt-log listener, or an input the kernel does
         not model); the state is then unchanged."""
-        p = self.mot.params
-        if ((p.version != self._pv or p is not self._p or self.mot.options is not self._o
-             or self._ctrl.hold_on_idle_mask != self._hold) and not self._load_params()):
-            return -1
-        log = p.attempts
-        if log.has_listeners:
-            return -1
         inbox, time = obs["inbox"], obs["time"]
-        if time.ndim != 1:
+        if time.ndim != 1 or not self.ready(inbox.shape[0]):
             return -1
-        if inbox.shape[0] > self._rows:
-            self._resize(self.kr.shape[1], self.kr.shape[2], inbox.shape[0])
         args = (time, obs["tasks"], inbox, obs["action_mask"], obs["self"])
         sc = self.sc
         while True:
@@ -96,13 +122,7 @@ class CompiledMotivation:
             if code == K.BAD_INPUT:
                 return -1
             self._grow(code, obs)
-        if code == K.PICK:
-            cands = self.cand[:int(sc[K.SC_NCAND])]
-            i = int(cands[int(self.mot.rng.integers(len(cands)))])
-            code = self._activate(i, sc[K.SC_T], sc, self.ks, self.ss, self.ev, self.par)
-        if sc[K.SC_NEV]:
-            self._replay(log)
-        return code
+        return self.after_step(code)
 
     def _key(self, k: int) -> TaskKey:
         """The task key of kernel key ``k`` (the module docstring of :mod:`.kernel`)."""
@@ -134,6 +154,7 @@ class CompiledMotivation:
         self.kr, self.ks = K.grow(self.kr, self.ks, n_tasks, n_robots)
         self.ev = np.zeros((self._n_events(n_tasks, n_robots, n_rows), 5))
         self._rows = n_rows
+        self.state_version += 1
 
     # ------------------------------------------------------------------ access
     def active_key(self) -> TaskKey | None:

@@ -249,9 +249,7 @@ class AllianceController:
         if self._fast is not None:
             target = self._fast.act(obs)
             if target >= 0:
-                self._dirty = True
-                self._target = target
-                return target
+                return self.took(target)
             self._to_python()  # the kernel changed nothing: the Python code takes over
         mot = self._mot
         snap = self._snap
@@ -313,6 +311,18 @@ class AllianceController:
         if self.arbiter is None:
             return target
         return {"target": target, "twist": self._twist(obs, akey, pos, busy)}
+
+    @property
+    def compiled_state(self) -> CompiledMotivation | None:
+        """The compiled step's state while it runs this episode (:attr:`compiled`)."""
+        return self._fast
+
+    def took(self, target: int) -> int:
+        """Record the compiled step's ``target`` (a batch that stepped this controller's
+        kernel with others, ``BatchedTeamPolicy``, reports it here); returns it."""
+        self._dirty = True
+        self._target = target
+        return target
 
     # ------------------------------------------------------------------ helpers
     def _snap(self, t: float) -> float:

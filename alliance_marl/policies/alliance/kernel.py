@@ -522,6 +522,21 @@ def controller_step_py(time, tasks, inbox, mask, selfv, sc, kr, ks, ss, ev, cand
     return 0
 
 
+def batch_step_py(states, which, time, tasks, inbox, mask, selfv, codes, n_ev):
+    """:func:`controller_step_py` of many controllers in one call: controller ``q =
+    which[m]`` (state ``states[q]`` = ``(sc, kr, ks, ss, ev, cand, par)``) reads row
+    ``q`` of the observation arrays (``time (Q, 1)``, ``tasks (Q, S, N_TASK)``, ...)
+    and writes its return code to ``codes[m]`` and its attempt-log operations to
+    replay to ``n_ev[m]``."""
+    for m in range(which.shape[0]):
+        q = which[m]
+        sc, kr, ks, ss, ev, cand, par = states[q]
+        codes[m] = _controller_step(time[q], tasks[q], inbox[q], mask[q], selfv[q], sc, kr, ks,
+                                    ss, ev, cand, par)
+        n_ev[m] = sc[SC_NEV]
+
+
+_controller_step = controller_step_py
 _compiled: dict[str, object] = {}
 
 
@@ -538,3 +553,14 @@ def compiled():
         _compiled["step"] = jit(controller_step_py)
         _compiled["activate"] = activate_py
     return _compiled["step"], _compiled["activate"]
+
+
+def compiled_batch():
+    """:func:`batch_step_py` compiled by numba (cached on disk)."""
+    if "batch" not in _compiled:
+        import numba
+
+        global _controller_step
+        _controller_step = compiled()[0]
+        _compiled["batch"] = numba.njit(cache=True, fastmath=False, nogil=True)(batch_step_py)
+    return _compiled["batch"]
