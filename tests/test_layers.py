@@ -22,7 +22,7 @@ PKG = "alliance_marl"
 ROOT = Path(__file__).resolve().parents[1] / PKG
 
 CLI_MODULES = {f"{PKG}.cli", f"{PKG}.cli_args", f"{PKG}.train.cli", f"{PKG}.bench",
-               f"{PKG}.bench_bullet"}
+               f"{PKG}.bench_bullet", f"{PKG}.compile"}
 """The command line and the tools behind its subcommands: the top layer.
 ``train.cli`` lives in the ``train`` package but is the ``train`` subcommand."""
 
@@ -278,3 +278,12 @@ def test_the_checker_sees_cycles_and_upward_imports():
     assert layer(f"{PKG}.envs.core.world") == "envs"
     assert layer(f"{PKG}.train.cli") == "cli"
     assert "train" not in ALLOWED["eval"] and "eval" not in ALLOWED["train"]
+
+
+def test_compile_runs_every_kernel_path():
+    from alliance_marl.compile import compile_all
+
+    names = [name for name, _ in compile_all()]
+    assert names[:6] == ["orchard, ALLIANCE", "orchard, Python step", "orchard, velocity mode",
+                         "timed tasks, ALLIANCE", "vector env, batched ALLIANCE",
+                         "vector env, parallel"]
