@@ -152,8 +152,6 @@ class OrchardEnv(ParallelEnv):
         tmpl[:, L.S_CAPACITY] = self.world.capacity
         tmpl[:, L.S_THRESHOLD] = self.world.threshold
         self._self_template = tmpl
-        self._mask_template = np.zeros((n, self.n_targets), dtype=np.int8)
-        self._mask_template[:, 0] = 1
         self._k_observe = kernels.kernel("observe", kernels.use_compiled(cfg))
         self._feedback = MaskFeedback(cfg.invalid_action)
         self._solo: FastPath | None = None  # this episode's batch of one (fast_path)
@@ -264,7 +262,8 @@ class OrchardEnv(ParallelEnv):
         invalid[:] = False
         if fp.step_one(np.array([a_idx], dtype=np.int64), out, rewards, trunc, invalid):
             return fp.python_step(0, a_idx)
-        wd.pickers.t = t = wd.t  # FastPath.to_python
+        fp.to_python(0)
+        t = wd.t
         terms = {"task_completed": 0.0, "apples_delivered": 0.0,
                  "picker_wait": (wd.tasks.n - wd.tasks.n_completed) * self.config.dt,
                  "collision": float(fp.wi.item(0, WI_HITS))}

@@ -717,13 +717,16 @@ class FastPath:
         if wi.item(WI_PYTHON):
             return True
         self.compiled_steps += 1
-        n_starts = wi.item(WI_NSTARTS)
-        if n_starts:
-            wd = self.envs[0].world
-            t = self.wf.item(0, WF_T)
-            for j in wd._starts[:n_starts, 1].tolist():
-                wd.taken.setdefault(j, t)
+        if wi.item(WI_NSTARTS):
+            self._record_starts(0)
         return False
+
+    def _record_starts(self, b: int) -> None:
+        """World ``b``'s loads started in its compiled step, into ``taken``
+        (``OrchardWorld._drive``'s bookkeeping)."""
+        wd, t = self.envs[b].world, self.wf.item(b, WF_T)
+        for j in wd._starts[:self.wi.item(b, WI_NSTARTS), 1].tolist():
+            wd.taken.setdefault(j, t)
 
     # -------------------------------------------------------------- the batch
     def step(self, go: np.ndarray, acts: np.ndarray, out: tuple, rewards: np.ndarray,
@@ -744,9 +747,6 @@ class FastPath:
         py = go & (wi[:, WI_PYTHON] != 0)
         done = go & ~py
         self.compiled_steps += int(done.sum())
-        starts = np.flatnonzero(done & (wi[:, WI_NSTARTS] > 0))
-        for b in starts.tolist():  # OrchardWorld._drive's bookkeeping
-            wd, t = self.envs[b].world, float(self.wf[b, WF_T])
-            for j in wd._starts[:wi[b, WI_NSTARTS], 1].tolist():
-                wd.taken.setdefault(j, t)
+        for b in np.flatnonzero(done & (wi[:, WI_NSTARTS] > 0)).tolist():
+            self._record_starts(b)
         return np.flatnonzero(py)
