@@ -8,7 +8,6 @@ the first row, alley ``n_rows`` above the last. Numpy only.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,15 +62,6 @@ class Layout:
         a = np.floor((np.asarray(y) - self.y0) / self.row_spacing) + 1
         return np.clip(a, 0, self.n_rows).astype(np.int64)
 
-    def alley_index(self, y: float) -> int:
-        """Scalar :meth:`alley_of`."""
-        a = math.floor((y - self.y0) / self.row_spacing) + 1
-        return min(max(a, 0), self.n_rows)
-
-    def alley_centre(self, alley: int) -> float:
-        """Scalar :meth:`alley_y`."""
-        return self.y0 + (alley - 0.5) * self.row_spacing
-
     def nearest_tree(self, xy: np.ndarray) -> np.ndarray:
         """Index of the lattice tree nearest to each point ``xy (N, 2)`` -> ``(N,)``."""
         c = np.clip(np.rint((xy[:, 0] - self.x0) / self.tree_spacing), 0, self.n_cols - 1)
@@ -88,31 +78,3 @@ class Layout:
         rr = np.clip(r[:, None, None] + dr[None, :, None], 0, self.n_rows - 1)
         cc = np.clip(c[:, None, None] + dc[None, None, :], 0, self.n_cols - 1)
         return (rr * self.n_cols + cc).reshape(len(xy), -1)
-
-    def in_rows_band(self, x: np.ndarray) -> np.ndarray:
-        lo, hi = self.rows_x_band
-        return (x > lo) & (x < hi)
-
-
-def picker_slots(cfg: OrchardConfig, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
-    """Every place a picker can stand: beside a tree, in an adjacent alley.
-
-    Returns ``(stand_xy (S, 2), pickup_xy (S, 2))``; slot ``s`` is
-    ``(alley, col, side)`` flattened. The picker stands just off the tree row, out of
-    the robot lanes; the pickup point is on the alley centre line at the same x.
-    """
-    off = cfg.tree_radius + cfg.picker_radius + 0.05
-    stand, pickup = [], []
-    for a in range(cfg.n_rows + 1):
-        ya = float(layout.alley_y(a))
-        sides = []
-        if a > 0:
-            sides.append(layout.y0 + (a - 1) * cfg.row_spacing + off)  # above row a-1
-        if a < cfg.n_rows:
-            sides.append(layout.y0 + a * cfg.row_spacing - off)  # below row a
-        for c in range(cfg.trees_per_row):
-            x = layout.x0 + c * cfg.tree_spacing
-            for ys in sides:
-                stand.append((x, ys))
-                pickup.append((x, ya))
-    return np.asarray(stand, dtype=np.float64), np.asarray(pickup, dtype=np.float64)

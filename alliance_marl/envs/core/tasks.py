@@ -48,11 +48,6 @@ class TaskTable:
         self.n += k
         return ids
 
-    def start_loading(self, task: int, robot: int, t: float) -> None:
-        self.state[task] = LOADING
-        self.loader[task] = robot
-        self.t_load_start[task] = t
-
     def reopen(self, task: int) -> None:
         """The loader failed mid-load: the basket stays with the picker."""
         self.state[task] = WAITING
@@ -131,10 +126,6 @@ class Pickers:
         self.xy[idx, 1] = ya + self.side[idx] * (cfg.row_spacing / 2 - off)
         self.pickup_xy[idx, 0] = x
         self.pickup_xy[idx, 1] = ya
-
-    def fill_left(self, t: float) -> np.ndarray:
-        """Remaining fill time per picker [s] (inf while waiting or done)."""
-        return self.fill_end - t
 
     def step(self, t: float) -> np.ndarray:
         """Pickers whose basket is full at sim time ``t`` (event-driven: O(1) between
