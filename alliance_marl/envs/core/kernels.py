@@ -212,17 +212,10 @@ def proximity_py(pose, offsets, window, x0, y0, sx, sy, cmax, rmax, nc, tree_r2,
     return out
 
 
-def fill_inbox_py(rcv, msgs, n, inbox_size):
-    """Inboxes ``(R, inbox_size, N_INBOX)`` float32 from deliveries ``rcv (D,)``, ``msgs
-    (D, N_FIELDS)``: each robot keeps its first ``inbox_size``, in delivery order;
-    returns (inboxes, deliveries that did not fit)."""
-    inbox = np.zeros((n, inbox_size, 7), dtype=np.float32)
-    return inbox, _fill_inbox_into(inbox, rcv, msgs)
-
-
 def fill_inbox_into_py(inbox, rcv, msgs):
-    """:func:`fill_inbox_py` into the zeroed ``inbox``; returns the deliveries that did
-    not fit."""
+    """Inboxes from deliveries ``rcv (D,)``, ``msgs (D, N_FIELDS)`` into the zeroed
+    ``inbox (R, inbox_size, N_INBOX)``: each robot keeps its first ``inbox_size``, in
+    delivery order; returns the deliveries that did not fit."""
     n, inbox_size = inbox.shape[0], inbox.shape[1]
     count = np.zeros(n, dtype=np.int64)
     dropped = 0
@@ -240,7 +233,6 @@ def fill_inbox_into_py(inbox, rcv, msgs):
 
 
 # kernels the others call: the compiled dispatcher once kernel() has built it
-_fill_inbox = fill_inbox_py
 _fill_inbox_into = fill_inbox_into_py
 
 
@@ -666,10 +658,27 @@ def timed_observe_py(status, speed, target, active, known, n_pub, first_heard, w
     deliveries that did not fit in an inbox. ``k_next`` is the step the actions will
     run on (thesis feedback windows)."""
     n = status.shape[0]
-    s = np.zeros((n, 16), dtype=np.float32)
-    tasks = np.zeros((n, n_slots, 8), dtype=np.float32)
-    mask = np.zeros((n, 1 + n_slots), dtype=np.int8)
-    ids = np.full((n, 1 + n_slots), -1, dtype=np.int64)
+    s = np.empty((n, 16), dtype=np.float32)
+    tasks = np.empty((n, n_slots, 8), dtype=np.float32)
+    inbox = np.empty((n, inbox_size, 7), dtype=np.float32)
+    mask = np.empty((n, 1 + n_slots), dtype=np.int8)
+    ids = np.empty((n, 1 + n_slots), dtype=np.int64)
+    dropped = _timed_observe_into(s, tasks, inbox, mask, ids, status, speed, target, active,
+                                  known, n_pub, first_heard, work_units, dt, t, k_next, thesis,
+                                  k0, first, period, b1_start, gaps, rcv, msgs)
+    return s, tasks, inbox, mask, ids, dropped
+
+
+def timed_observe_into_py(s, tasks, inbox, mask, ids, status, speed, target, active, known,
+                          n_pub, first_heard, work_units, dt, t, k_next, thesis, k0, first,
+                          period, b1_start, gaps, rcv, msgs):
+    """:func:`timed_observe_py` into the given arrays (any contents; every element is
+    written); returns the deliveries that did not fit in an inbox."""
+    n, n_slots = status.shape[0], tasks.shape[1]
+    s[...] = 0.0
+    tasks[...] = 0.0
+    mask[...] = 0
+    ids[...] = -1
     t32 = np.float32(t)
     for i in range(n):
         s[i, 9] = status[i]
@@ -696,21 +705,22 @@ def timed_observe_py(status, speed, target, active, known, n_pub, first_heard, w
                     if ok:
                         mask[i, 1 + q] = 1
                 q += 1
-    inbox, dropped = _fill_inbox(rcv, msgs, n, inbox_size)
-    return s, tasks, inbox, mask, ids, dropped
+    inbox[...] = 0.0
+    return _fill_inbox_into(inbox, rcv, msgs)
 
 
-_timed_observe = timed_observe_py  # the compiled dispatcher once kernel() has built it
+# the compiled dispatchers once kernel() has built them
+_timed_observe = timed_observe_py
+_timed_observe_into = timed_observe_into_py
 
 # TimedWorld scalars in the fused step's ``wi`` (int64) and ``wf`` (float64) arrays
 (WI_K, WI_NPUB, WI_NCOMP, WI_ACTIVATIONS, WI_SWITCHES, WI_REDUNDANT, WI_IDLE, WI_DEPLOYED,
  WI_NSEG, WI_NCOMPLETERS, WI_MSG_SENT, WI_ANN_SENT, WI_MSG_DELIVERED, WI_ANN_DELIVERED,
- WI_HEAD, WI_TAIL, WI_CHANGED) = range(17)
-N_WI = 17
+ WI_HEAD, WI_TAIL, WI_CHANGED, WI_INVALID, WI_DROPPED, WI_PYTHON) = range(20)
+N_WI = 20  # the last three: the batch step's (core.timed_batched)
 WF_T, WF_NEXT_BEACON, WF_NEXT_DUE, WF_FIRST_WORK, WF_COMPLETED, WF_WAIT = range(6)
 N_WF = 6
-# bits of wi[WI_CHANGED]: what the Python side has to refresh after a fused step
-CH_TARGETS, CH_KNOWN, CH_K0, CH_TX = 1, 2, 4, 8
+CH_TARGETS = 1  # wi[WI_CHANGED]: the targets changed (the Python side refreshes its lists)
 _ANNOUNCE, _FINISHED, _TIMED = 2, 1, 2  # radio.ANNOUNCE, radio.FINISHED, radio.TIMED
 
 
@@ -757,12 +767,31 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
                   thesis, b1_on, first, n_min, full_speed, beacon_period, fixed_steps,
                   t_period, b1_start, gaps, n_slots, inbox_size, n_deployed):
     """``TimedWorld.step`` then ``TimedTasksEnv._observe`` as one call, for a world
-    without faults and with an ideal radio (no loss, unlimited range, no jitter, no
-    task expiry; ``TimedWorld._fused``). ``wf[WF_T]`` and ``wi[WI_K]`` already hold the
-    new time and step. Segments go to ``seg`` rows ``(robot, task, t0, t1)``, completers
-    to ``completers``, messages in flight to the ring buffer ``pq`` (rows as
+    without faults and with an ideal radio (``TimedWorld._fused``):
+    :func:`timed_advance_py` then :func:`timed_observe_py`, whose arrays it returns."""
+    rcv, msgs = _timed_advance(
+        tid, wi, wf, known, heard_done, first_heard, last_heard, work_units, b1_iters, k0,
+        publish_at, t_publish, t_complete, completions, completer, taken_t, target, last_task,
+        seg_start, next_tx, period, per_robot_done, speed, req, need, status, active, seg,
+        completers, seq, pq, pq_step, dt, thesis, b1_on, first, n_min, full_speed,
+        beacon_period, fixed_steps, t_period, b1_start, gaps, n_deployed)
+    return _timed_observe(status, speed, target, active, known, wi[WI_NPUB], first_heard,
+                          work_units, dt, wf[WF_T], wi[WI_K] + 1, thesis, k0, first, t_period,
+                          b1_start, gaps, n_slots, rcv, msgs, inbox_size)
+
+
+def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
+                     b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
+                     taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
+                     speed, req, need, status, active, seg, completers, seq, pq, pq_step, dt,
+                     thesis, b1_on, first, n_min, full_speed, beacon_period, fixed_steps,
+                     t_period, b1_start, gaps, n_deployed):
+    """``TimedWorld.step`` for a world without faults and with an ideal radio (no loss,
+    unlimited range, no jitter, no task expiry). ``wf[WF_T]`` and ``wi[WI_K]`` already
+    hold the new time and step. Segments go to ``seg`` rows ``(robot, task, t0, t1)``,
+    completers to ``completers``, messages in flight to the ring buffer ``pq`` (rows as
     ``Radio.send`` makes them, one per broadcast) with their delivery step
-    ``pq_step``. Returns the observation arrays of :func:`timed_observe_py`."""
+    ``pq_step``. Returns the inbox deliveries ``(receivers (D,), messages (D, 6))``."""
     n, n_tasks = known.shape
     t, k = wf[WF_T], wi[WI_K]
     eps = 1e-9
@@ -817,7 +846,6 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
                 wf[WF_FIRST_WORK] = t
             if k0[r, j] < 0:
                 k0[r, j] = k
-                changed |= CH_K0
         for r in range(n):
             target[r] = tid[r]
         _timed_set_targets(target, next_tx, wf)
@@ -861,7 +889,7 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
             j = target[r]
             known[r, j] = False
             heard_done[r, j] = True
-            changed |= CH_KNOWN | CH_TARGETS
+            changed |= CH_TARGETS
             p = wi[WI_NSEG]
             seg[p, 0], seg[p, 1], seg[p, 2], seg[p, 3] = r, j, seg_start[r], t
             wi[WI_NSEG] = p + 1
@@ -883,15 +911,11 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
     wi[WI_DEPLOYED] += n_deployed
     wi[WI_IDLE] += n_deployed - n_work
     if t + eps >= wf[WF_NEXT_DUE]:  # ACTIVATED at each robot's period while it works
-        any_due = False
         for r in range(n):
             if target[r] >= 0 and next_tx[r] <= t + eps:
                 next_tx[r] = t + period[r]
                 o_snd[m], o_task[m], o_kind[m] = r, target[r], 0
                 m += 1
-                any_due = True
-        if any_due:
-            changed |= CH_TX
         nd = math.inf
         for r in range(n):
             if target[r] >= 0 and next_tx[r] < nd:
@@ -917,7 +941,6 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
                 if not heard_done[r, j]:
                     if not known[r, j]:
                         known[r, j] = True
-                        changed |= CH_KNOWN
                         if first_heard[r, j] != first_heard[r, j]:
                             first_heard[r, j] = t
                     last_heard[r, j] = t
@@ -936,18 +959,17 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
             j = int(pq[row, 3])
             for r in range(n):
                 heard_done[r, j] = True
-                if known[r, j]:
-                    known[r, j] = False
-                    changed |= CH_KNOWN
+                known[r, j] = False
         for r in range(n):
             rcv[d] = r
             for f in range(6):
                 msgs[d, f] = pq[row, f]
             d += 1
     wi[WI_CHANGED] = changed
-    return _timed_observe(status, speed, target, active, known, n_pub, first_heard,
-                          work_units, dt, t, k + 1, thesis, k0, first, t_period, b1_start,
-                          gaps, n_slots, rcv, msgs, inbox_size)
+    return rcv, msgs
+
+
+_timed_advance = timed_advance_py
 
 
 def use_compiled(cfg) -> bool:

@@ -26,10 +26,12 @@ Step ``k`` (sim time ``t = k * dt``) given each robot's target task id (``-1`` i
 
 An episode without faults and with an ideal radio (no loss, unlimited range, no
 jitter, no task expiry) runs steps 1 to 6 and the env's observation arrays as one
-kernel call (:meth:`TimedWorld.step_fused`, source ``kernels.timed_step_py``),
-bit-identical to :meth:`TimedWorld.step`, which runs the other episodes; its messages
-in flight sit in a ring buffer instead of ``Radio.pending``, and ``inbox_rcv`` and
-``inbox_msgs`` are not kept.
+kernel call (:meth:`TimedWorld.step_fused`, source ``kernels.timed_step_py``: the
+world kernel ``timed_advance_py`` then the observation kernel), bit-identical to
+:meth:`TimedWorld.step`, which runs the other episodes; its messages in flight sit in
+a ring buffer instead of ``Radio.pending``, and ``inbox_rcv`` and ``inbox_msgs`` are
+not kept. The timed vector env's compiled batch step
+(:mod:`alliance_marl.envs.core.timed_batched`) calls the same two kernels per world.
 
 Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
 ``slow`` fault factor; ``progress = work_units * dt`` [s]; the requirement is
@@ -191,9 +193,9 @@ class TimedWorld:
         buffer (as :meth:`_flush` would send them)."""
         cfg, n, nt = self.cfg, self.n, self.n_tasks
         self.next_tx = np.zeros(n)
-        self._wi = np.zeros(kernels.N_WI, dtype=np.int64)
+        self._wi, self._wf = self._new_rows()
         self._wi[kernels.WI_NPUB] = self.n_published
-        self._wf = np.zeros(kernels.N_WF)
+        self._seg_done = 0  # segment rows already in self.segments
         self._wf[[kernels.WF_NEXT_BEACON, kernels.WF_NEXT_DUE, kernels.WF_FIRST_WORK]] = (
             self.next_beacon, self._next_due, self.first_work_t)
         self._seg = np.zeros((4 * n + 16, 4))
@@ -219,12 +221,41 @@ class TimedWorld:
             self.b1_iters, self.k0, self.publish_at, self.t_publish, self.t_complete,
             self.completions, self.completer, self.taken_t, self.target, self.last_task,
             self.seg_start, self.next_tx, self.period, self.per_robot_completed, self.speed,
-            self.req_units, self._need_a, f.status, self.active)
+            self.req_units, self._need_a, f.status,
+            np.array(self.active))  # writeable, as an unpickled copy's: one kernel type
         self._fused_tail = (  # typed once, so every config reuses the same compiled kernel
             float(cfg.dt), bool(self.thesis), self._b1_on_a, int(cfg.thesis_first_iteration),
             int(cfg.thesis_min_b1_iterations), bool(self._full_speed),
             float(cfg.radio.beacon_period), int(fixed), int(cfg.thesis_period),
             int(cfg.thesis_b1_start), bool(cfg.thesis_feedback_gaps))
+
+    def _new_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Zeroed ``wi`` / ``wf`` rows of the fused step for a new episode."""
+        return np.zeros(kernels.N_WI, dtype=np.int64), np.zeros(kernels.N_WF)
+
+    def _sync_segments(self) -> None:
+        """The fused steps' segment rows not yet in :attr:`segments`, appended."""
+        n, d = int(self._wi[kernels.WI_NSEG]), self._seg_done
+        if n > d:
+            self._seg_done = n
+            self._segment_list().extend(
+                (int(r), int(j), t0, t1) for r, j, t0, t1 in self._seg[d:n].tolist())
+
+    def _segment_list(self) -> list:
+        return self.segments
+
+    def segment_room(self) -> bool:
+        """Make room in the fused step's segment buffer for one step's segments (at most
+        two per robot); returns whether the buffer was replaced by a larger one."""
+        if int(self._wi[kernels.WI_NSEG]) + 2 * self.n <= len(self._seg):
+            return False
+        self._seg = np.concatenate([self._seg, np.zeros_like(self._seg)])
+        return True
+
+    def refresh_target_lists(self) -> None:
+        """The Python step's target lists from ``target``, which the fused step wrote."""
+        self._tlist = tl = self.target.tolist()
+        self._pairs = [(r, j) for r, j in enumerate(tl) if j >= 0]
 
     def step_fused(self, tid: np.ndarray, n_slots: int, inbox_size: int):
         """:meth:`step` and the env's observation arrays in one kernel call (only when
@@ -236,26 +267,21 @@ class TimedWorld:
         wi, wf = self._wi, self._wf
         wi[kernels.WI_K] = k
         wf[kernels.WF_T] = t
-        seg = self._seg
-        nseg0 = int(wi[kernels.WI_NSEG])
-        if nseg0 + 2 * self.n > len(seg):
-            self._seg = seg = np.concatenate([seg, np.zeros_like(seg)])
+        self.segment_room()
         out = self._k_step(
-            tid, wi, wf, *self._fused_args, seg, self._completers, self.radio.seq, self._pq,
+            tid, wi, wf, *self._fused_args, self._seg, self._completers, self.radio.seq, self._pq,
             self._pq_step, *self._fused_tail, n_slots, inbox_size, self.n_deployed)
         (_, self.n_published, self.n_completed, self.activations, self.work_switches,
          self.redundant_finishes, self.idle_steps, self.deployed_steps, nseg, n_comp, m_sent,
-         a_sent, m_del, a_del, _, _, changed) = wi.tolist()
+         a_sent, m_del, a_del, _, _, changed) = wi[:kernels.WI_INVALID].tolist()
         (_, self.next_beacon, self._next_due, self.first_work_t, done,
          wait) = wf.tolist()
         ev = self.step_events = {"task_completed": done, "task_wait": wait}
         self.step_completers = self._completers[:n_comp].tolist() if n_comp else []
-        if nseg > nseg0:
-            self.segments.extend((int(r), int(j), t0, t1)
-                                 for r, j, t0, t1 in seg[nseg0:nseg].tolist())
+        if nseg > self._seg_done:
+            self._sync_segments()
         if changed & kernels.CH_TARGETS:
-            self._tlist = tl = self.target.tolist()
-            self._pairs = [(r, j) for r, j in enumerate(tl) if j >= 0]
+            self.refresh_target_lists()
         c = self.radio.counts
         c["messages_sent"], c["announcements_sent"] = m_sent, a_sent
         c["messages_delivered"], c["announcements_delivered"] = m_del, a_del
