@@ -1,6 +1,7 @@
 """Orchard: robots collect apple baskets from pickers and deliver them to bases.
 
-PettingZoo ``ParallelEnv`` over the numpy core in :mod:`alliance_marl.envs.core`.
+PettingZoo ``ParallelEnv`` over the core in :mod:`alliance_marl.envs.core` (numpy
+state, numba kernels); :func:`vector_env` steps ``B`` of them per call.
 
 Usage::
 

@@ -1,8 +1,9 @@
 """Timed tasks: the thesis's experiment scenario (:ref:`model §5 <model-5>`) — work, no navigation.
 
 A task board publishes tasks on a schedule; each task needs ``work_time`` seconds
-(thesis: 5 s) of active work by one robot. PettingZoo ``ParallelEnv`` over the numpy
-core in :mod:`alliance_marl.envs.core.timed`.
+(thesis: 5 s) of active work by one robot. PettingZoo ``ParallelEnv`` over the core
+in :mod:`alliance_marl.envs.core.timed` (numpy state, numba kernels);
+:func:`vector_env` steps ``B`` of them per call, in one compiled call when in scope.
 
 Usage::
 
@@ -408,14 +409,18 @@ def parallel_env(preset: str = "thesis-1", config: TimedTasksConfig | None = Non
 
 def vector_env(num_envs: int = 1, preset: str = "thesis-1", config: TimedTasksConfig | None = None,
                per_env: Sequence[Mapping[str, Any]] | None = None,
-               autoreset_mode: str = "next_step", **overrides: Any):
+               autoreset_mode: str = "next_step", fast: bool | None = None,
+               fast_parallel: bool = False, **overrides: Any):
     """``num_envs`` worlds stepped as a batch, with arrays that have a leading env
     dimension (:class:`alliance_marl.envs.vector.MultiAgentVectorEnv`). ``overrides``
-    apply to every env, ``per_env[b]`` to env ``b`` on top of them."""
+    apply to every env, ``per_env[b]`` to env ``b`` on top of them. ``fast``,
+    ``fast_parallel``: the compiled batch step (:mod:`alliance_marl.envs.core.timed_batched`)
+    as in :func:`alliance_marl.envs.orchard_v0.vector_env`; its scope is the fused
+    step's (no faults, an ideal radio, no task expiry) with ``invalid_action="ignore"``."""
     from alliance_marl.envs.vector import make_vector_env
 
     return make_vector_env(sys.modules[__name__], num_envs, preset, config, per_env,
-                           autoreset_mode, overrides)
+                           autoreset_mode, overrides, fast=fast, fast_parallel=fast_parallel)
 
 def raw_env(preset: str = "thesis-1", config: TimedTasksConfig | None = None,
             **overrides: Any):

@@ -105,6 +105,22 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
     with ``B=8`` serial and parallel, individual rewards with latency, and the fast path
     off), and ``test_fast_path_runs_in_scope_only`` that the compiled step really runs
     (and hands events to Python) in scope and is off outside it.
+
+Timed-task fast path (:mod:`alliance_marl.envs.core.timed_batched`)
+    ``timed_tasks_v0.vector_env`` batches in scope advance all worlds in one compiled
+    call too, with the same ``fast`` / ``fast_parallel`` options. Scope, per env: the
+    compiled kernels, no faults, an ideal radio, infinite ``task_expiry``,
+    ``invalid_action="ignore"``, and one ``dt`` for the batch: the episodes that the
+    single env runs on its fused step (``TimedWorld.step_fused``). Per world the call
+    runs the action parse, the fused step's world kernel (``timed_advance``) and the
+    observation kernel written into the batch arrays, the rewards, termination and
+    truncation; no event needs Python. The world's scalars live in the batch rows
+    (``core.timed_batched.TimedFastWorld``) and its ``segments`` are read from the
+    segment buffer when asked, so ``venv.envs[b].world`` and ``metrics()`` are current
+    after every step; ``step_events`` and ``step_completers`` are the last Python
+    step's. Parity is tested as for the orchard, against the timed world's general
+    step (``TimedWorld.allow_fused = False``): plain and thesis work models, shared and
+    individual rewards, latency, serial and parallel.
 """
 
 from __future__ import annotations
@@ -207,11 +223,16 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         if fast is False:
             self.fast_path_reason = "fast=False"
         else:
-            from alliance_marl.envs.core import batched
+            if e0.metadata.get("name") == "timed_tasks_v0":
+                from alliance_marl.envs.core.timed_batched import TimedFastPath as Fast
+                from alliance_marl.envs.core.timed_batched import batch_out_of_scope
+            else:
+                from alliance_marl.envs.core.batched import FastPath as Fast
+                from alliance_marl.envs.core.batched import batch_out_of_scope
 
-            self.fast_path_reason = batched.batch_out_of_scope(self.envs)
+            self.fast_path_reason = batch_out_of_scope(self.envs)
             if self.fast_path_reason is None:
-                self._fast = batched.FastPath(self.envs, parallel=fast_parallel)
+                self._fast = Fast(self.envs, parallel=fast_parallel)
             elif fast:
                 raise ValueError(f"fast=True but the fast path cannot run this batch: "
                                  f"{self.fast_path_reason}")
@@ -433,7 +454,7 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         self._ended[ended] = False
         self.episode_start[:] = ~go
         out = tuple(obs[k] for k in self.obs_keys)
-        for b in fp.step(go, acts, out, rewards, trunc, invalid).tolist():
+        for b in fp.step(go, acts, out, rewards, term, trunc, invalid).tolist():
             arrays, rew, done, tr, _info, bad = fp.python_step(b, acts[b].tolist())
             rewards[b] = rew
             term[b], trunc[b] = done, tr
@@ -485,6 +506,11 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
             return None
         self._sync()
         return tuple(e.render() for e in self.envs)
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self._fast is not None:  # the worlds' rows are views of the batch's again
+            self._fast.rebind()
 
     def close_extras(self, **kwargs: Any) -> None:
         for e in self.envs:

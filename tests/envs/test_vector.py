@@ -18,6 +18,8 @@ def _single_run(mod, preset, overrides, seed, actions_fn, steps):
     when an episode ends, like the vector env's next-step autoreset."""
     env = mod.parallel_env(preset, **overrides)
     env.allow_fast = False  # the reference: the orchard's Python step
+    if mod is timed_tasks_v0:
+        env.world.allow_fused = False  # ... and the timed world's general step
     obs, _ = env.reset(seed=seed)
     out = []
     pending_reset = False
@@ -64,6 +66,13 @@ CASES = {  # name: (module, preset, overrides, B, vector-env options)
         "n_pickers": 2, "baskets_per_picker": 1, "fill_time_mean": 20.0,
         "fill_time_std": 5.0, "max_time": 60.0}, 3, {}),
     "timed_tasks_v0": ("timed_tasks_v0", "thesis-1", {"n_robots": 3, "n_tasks": 4}, 3, {}),
+    "timed_tasks_v0-per-world": ("timed_tasks_v0", "thesis-1", {"n_robots": 3, "n_tasks": 4},
+                                 3, {"fast": False}),
+    "timed_tasks_v0-thesis-individual": ("timed_tasks_v0", "thesis-2", {
+        "n_robots": 3, "n_tasks": 12, "work_model": "thesis", "reward": {"shared": False},
+        "latency": 0.35, "max_time": 60.0}, 4, {}),
+    "timed_tasks_v0-thesis-parallel": ("timed_tasks_v0", "thesis-1", {
+        "n_robots": 4, "n_tasks": 6, "work_model": "thesis"}, 5, {"fast_parallel": True}),
 }
 
 
@@ -73,8 +82,8 @@ def test_env_b_of_a_batch_is_the_single_env_run_alone(case):
     mod = MODS[name]
     steps, seed = 900, 7
     venv = mod.vector_env(B, preset, **vkw, **ov)
-    # the orchard cases run the compiled batch step unless it is turned off
-    assert venv.fast_path == (name == "orchard_v0" and vkw.get("fast") is not False)
+    # both envs run the compiled batch step unless it is turned off
+    assert venv.fast_path == (vkw.get("fast") is not False)
     obs, _ = venv.reset(seed=seed)
     agents = venv.possible_agents
     rng = np.random.default_rng(0)
@@ -135,8 +144,80 @@ def test_fast_path_runs_in_scope_only():
             orchard_v0.vector_env(2, "small", fast=True, **ov)
     mixed = orchard_v0.vector_env(2, "small", per_env=[{}, {"loss_prob": 0.1}])
     assert not mixed.fast_path and mixed.fast_path_reason.startswith("env 1")
-    assert not timed_tasks_v0.vector_env(2, "thesis-1").fast_path
     assert not orchard_v0.vector_env(2, "small", fast=False).fast_path
+
+
+def test_timed_fast_path_runs_in_scope_only():
+    venv = timed_tasks_v0.vector_env(3, "thesis-1", n_robots=3)
+    assert venv.fast_path and venv.fast_path_reason is None
+    obs, _ = venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(600):
+        obs, *_ = venv.step(venv.sample_masked(obs, rng))
+    fp = venv._fast
+    assert fp.compiled_steps > 20 * max(fp.python_steps, 1)
+    assert all(type(e.world).__name__ == "TimedFastWorld" for e in venv.envs)
+    for ov, why in (({"loss_prob": 0.3}, "radio"), ({"comm_range": 5.0}, "radio"),
+                    ({"task_expiry": 30.0}, "task_expiry"), ({"kernels": "python"}, "python"),
+                    ({"invalid_action": "warn"}, "invalid"),
+                    ({"faults": ({"kind": "fail", "robot": 1, "at": 5.0},)}, "faults")):
+        v = timed_tasks_v0.vector_env(2, "thesis-1", **ov)
+        assert not v.fast_path and why in v.fast_path_reason, (ov, v.fast_path_reason)
+        with pytest.raises(ValueError, match="fast=True"):
+            timed_tasks_v0.vector_env(2, "thesis-1", fast=True, **ov)
+
+
+def test_timed_batch_world_is_current_after_every_step():
+    """A batch world's counters and segments are the single env's after each step."""
+    venv = timed_tasks_v0.vector_env(2, "thesis-1", n_robots=3, n_tasks=6)
+    env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, n_tasks=6)
+    obs, _ = venv.reset(seed=5)
+    env.reset(seed=5)
+    rng = np.random.default_rng(2)
+    wd, ref = venv.envs[0].world, env.world
+    for step in range(800):  # mostly keep working on the first slot; switch now and then
+        a = (venv.sample_masked(obs, rng) if step % 9 == 0
+             else (obs["action_mask"][:, :, 1] == 1).astype(np.int64))
+        obs, *_ = venv.step(a)
+        env.step({ag: int(a[0, i]) for i, ag in enumerate(env.possible_agents)})
+        if not env.agents:
+            break
+        for name in ("t", "k", "n_published", "n_completed", "activations", "work_switches",
+                     "idle_steps", "deployed_steps", "next_beacon", "invalid_actions"):
+            assert getattr(wd, name) == getattr(ref, name), name
+        assert wd.segments == ref.segments
+    assert ref.n_completed > 0 and ref.segments
+
+
+@pytest.mark.parametrize("name", ["orchard_v0", "timed_tasks_v0"])
+def test_a_copied_batch_continues_identically(name):
+    import copy
+    import pickle
+
+    preset, ov = {"orchard_v0": ("small", {"max_time": 100.0}),  # full baskets: Python steps
+                  "timed_tasks_v0": SHORT["timed_tasks_v0"]}[name]
+    venv = MODS[name].vector_env(3, preset, **ov)
+    assert venv.fast_path
+    obs, _ = venv.reset(seed=1)
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        obs, *_ = venv.step(venv.sample_masked(obs, rng))
+    batches = [venv, pickle.loads(pickle.dumps(venv)), copy.deepcopy(venv)]
+    rngs = [np.random.default_rng(9) for _ in batches]
+    obs_now = [obs] * 3
+    for _ in range(800):
+        outs = [v.step(v.sample_masked(o, r)) for v, o, r in zip(batches, obs_now, rngs,
+                                                                    strict=True)]
+        o_ref, rew_ref, t_ref, tr_ref, _ = outs[0]
+        for o, rew, t, tr, _ in outs[1:]:
+            assert all(np.array_equal(o[k], o_ref[k]) for k in o_ref)
+            assert np.array_equal(rew, rew_ref) and np.array_equal(t | tr, t_ref | tr_ref)
+        obs_now = [out[0] for out in outs]
+    if name == "orchard_v0":  # the copies crossed Python steps (full baskets)
+        assert batches[0]._fast.python_steps > 0
+    for v in batches[1:]:
+        assert all(_same_metrics(x, y) for x, y in zip(v.metrics(), venv.metrics(),
+                                                      strict=True))
 
 
 def test_batch_of_one_is_the_single_env():
@@ -226,6 +307,40 @@ def test_seeding_int_list_and_determinism():
     assert not np.array_equal(oa["tasks"][0], oa["tasks"][1])  # seeds 5 and 6 differ
     with pytest.raises(ValueError, match="expected None, an int, or 3 ints"):
         a.reset(seed=[1, 2])
+
+
+@pytest.mark.parametrize("name", ["orchard_v0", "timed_tasks_v0"])
+def test_per_env_configs_on_the_compiled_step(name):
+    """Worlds with their own configs in one compiled batch: each is the single env with
+    its own overrides."""
+    mod = MODS[name]
+    preset, ov = SHORT[name]
+    per_env = ([{"max_time": 25.0}, {"v_max": 0.6, "reward": {"shared": False}}, {}]
+               if name == "orchard_v0" else
+               [{"work_model": "thesis"}, {"max_time": 12.0, "broadcast_period": 0.5},
+                {"work_time": 2.0, "reward": {"shared": False}}])
+    venv = mod.vector_env(3, preset, per_env=per_env, **ov)
+    assert venv.fast_path
+    obs, _ = venv.reset(seed=11)
+    rng = np.random.default_rng(3)
+    actions, got = [], []
+    for _ in range(500):
+        a = venv.sample_masked(obs, rng)
+        actions.append(a)
+        obs, rew, term, trunc, _ = venv.step(a)
+        got.append(({k: v.copy() for k, v in obs.items()}, rew.copy()))
+    agents = venv.possible_agents
+    for b in range(3):
+        ref, _ = _single_run(mod, preset, {**ov, **per_env[b]}, 11 + b,
+                             lambda t, o, b=b: {a: int(actions[t][b, i])
+                                                for i, a in enumerate(agents)}, 500)
+        for t, (kind, o_ref, extra) in enumerate(ref):
+            o_b, rew = got[t]
+            rows = _rows(o_b, b, agents)
+            assert all(np.array_equal(rows[a][k], o_ref[a][k]) for a in agents
+                       for k in o_ref[a]), (b, t)
+            if kind == "step":
+                assert rew[b].tolist() == [extra[0][a] for a in agents], (b, t)
 
 
 def test_per_env_configs_must_keep_the_shapes():

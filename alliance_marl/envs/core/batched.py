@@ -413,14 +413,14 @@ def batch_step(parallel: bool = False):
     _prange = numba.prange  # a plain range where parallel is off
     if parallel:
         fn = numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)(
-            _clone(batch_step_py, "batch_step_parallel"))
+            clone_function(batch_step_py, "batch_step_parallel"))
     else:
         fn = numba.njit(cache=True, fastmath=False, nogil=True)(batch_step_py)
     _built[parallel] = fn
     return fn
 
 
-def _clone(fn, name):
+def clone_function(fn, name):
     """A copy of ``fn`` under another name (its own numba cache entry)."""
     import types
 
@@ -440,8 +440,7 @@ def out_of_scope(env) -> str | None:
         (cfg.physics == "kinematic", "physics is not kinematic"),
         (cfg.action_mode == "task", "action_mode is not 'task'"),
         (kernels.use_compiled(cfg), "kernels is 'python'"),
-        (math.isinf(cfg.radio.comm_range) and cfg.radio.loss_model != "gilbert_elliott"
-         and cfg.radio.loss_prob == 0.0 and cfg.radio.jitter == 0.0, "radio not ideal"),
+        (ideal_radio(cfg.radio), "radio not ideal"),
         (math.isinf(cfg.radio.task_expiry), "finite task_expiry"),
         (not cfg.faults.events and math.isinf(cfg.faults.mttf), "faults"),
         (cfg.gps_noise == 0 and cfg.compass_noise == 0, "GPS / compass noise"),
@@ -450,16 +449,26 @@ def out_of_scope(env) -> str | None:
         (bool(np.all(wd.load_time - cfg.dt > _EPS) and np.all(wd.unload_time - cfg.dt > _EPS)),
          "load / unload time within one step"),
     ]
-    for ok, why in checks:
-        if not ok:
-            return why
-    return None
+    return first_failed(checks)
 
 
-def batch_out_of_scope(envs) -> str | None:
-    """Why the fast path cannot run the batch ``envs``, or None."""
+def ideal_radio(r) -> bool:
+    """Whether the radio config ``r`` loses, delays or limits nothing beyond its fixed
+    latency (Bernoulli model, ``loss_prob=0``, infinite ``comm_range``, ``jitter=0``)."""
+    return (math.isinf(r.comm_range) and r.loss_model != "gilbert_elliott"
+            and r.loss_prob == 0.0 and r.jitter == 0.0)
+
+
+def first_failed(checks) -> str | None:
+    """The reason of the first ``(ok, reason)`` pair that is not ok, or None."""
+    return next((why for ok, why in checks if not ok), None)
+
+
+def batch_out_of_scope(envs, one=out_of_scope) -> str | None:
+    """Why the fast path cannot run the batch ``envs``, or None (``one``: the check of
+    one env)."""
     for b, e in enumerate(envs):
-        why = out_of_scope(e)
+        why = one(e)
         if why:
             return f"env {b}: {why}"
     if len({e.config.dt for e in envs}) != 1:
@@ -535,11 +544,39 @@ class RingRadio:
 
 
 # ---------------------------------------------------------------- the fast path
+def step_times(dt: float, max_time: float) -> np.ndarray:
+    """The clock of an episode of up to ``max_time`` [s] (and a few steps more), as the
+    worlds advance it: ``t = round(t + dt, 9)`` with Python's ``round``."""
+    t, times = 0.0, [0.0]
+    for _ in range(int(max_time / dt) + 8):
+        t = round(t + dt, 9)
+        times.append(t)
+    return np.array(times)
+
+
+class FastPathBase:
+    """What the orchard's and the timed tasks' fast paths share: pickling, and the
+    Python step of one world (``to_python``, the env's ``_advance``, ``from_python``)."""
+
+    def __getstate__(self) -> dict:
+        d = self.__dict__.copy()
+        d["_list"] = None  # numba's typed List does not pickle; rebuilt on the next step
+        return d
+
+    def python_step(self, b: int, row: list[int]):
+        """World ``b``'s step by the single env's own code (its ``_advance``)."""
+        self.to_python(b)
+        out = self.envs[b]._advance(row, None)
+        self.from_python(b)
+        self.python_steps += 1
+        return out
+
+
 _RING_FIELDS = [WI_MSG_SENT, WI_MSG_DELIVERED, WI_ANN_SENT, WI_ANN_DELIVERED, WI_HEAD,
                 WI_TAIL, WI_NSTARTS, WI_PYTHON, WI_ERROR]
 
 
-def _scalar(name: str, row: str, i: int, kind: type) -> property:
+def scalar_property(name: str, row: str, i: int, kind: type) -> property:
     def get(self):
         return kind(getattr(self, row)[i])
 
@@ -555,12 +592,12 @@ class FastWorld(OrchardWorld):
     announced) are properties over its rows of ``FastPath.wi`` / ``wf``, so the world
     object is current after every step, whichever side ran it."""
 
-    t = _scalar("t", "_fast_wf", WF_T, float)
-    next_beacon = _scalar("next_beacon", "_fast_wf", WF_NEXT_BEACON, float)
-    k = _scalar("k", "_fast_wi", WI_K, int)
-    invalid_actions = _scalar("invalid_actions", "_fast_wi", WI_INVALID, int)
-    dropped_inbox = _scalar("dropped_inbox", "_fast_wi", WI_DROPPED, int)
-    _eow_sent = _scalar("_eow_sent", "_fast_wi", WI_EOW_SENT, bool)
+    t = scalar_property("t", "_fast_wf", WF_T, float)
+    next_beacon = scalar_property("next_beacon", "_fast_wf", WF_NEXT_BEACON, float)
+    k = scalar_property("k", "_fast_wi", WI_K, int)
+    invalid_actions = scalar_property("invalid_actions", "_fast_wi", WI_INVALID, int)
+    dropped_inbox = scalar_property("dropped_inbox", "_fast_wi", WI_DROPPED, int)
+    _eow_sent = scalar_property("_eow_sent", "_fast_wi", WI_EOW_SENT, bool)
     SCALARS = ("t", "next_beacon", "k", "invalid_actions", "dropped_inbox", "_eow_sent")
 
     @classmethod
@@ -573,7 +610,7 @@ class FastWorld(OrchardWorld):
             setattr(wd, name, v)
 
 
-class FastPath:
+class FastPath(FastPathBase):
     """The compiled batch step of a vector env's worlds (module docstring)."""
 
     def __init__(self, envs, parallel: bool = False) -> None:
@@ -583,12 +620,7 @@ class FastPath:
         e0 = envs[0]
         cfg0 = e0.config
         self.dt = cfg0.dt
-        n_steps = int(max(e.config.max_time for e in envs) / self.dt) + 8
-        t, times = 0.0, [0.0]
-        for _ in range(n_steps):  # OrchardWorld.step's clock, Python's round
-            t = round(t + self.dt, 9)
-            times.append(t)
-        self.times = np.array(times)
+        self.times = step_times(self.dt, max(e.config.max_time for e in envs))
         r = cfg0.n_robots
         n_pk = max(e.config.n_pickers for e in envs)
         fixed = max(max(1, math.ceil(e.config.radio.latency / self.dt - 1e-9)) for e in envs)
@@ -605,11 +637,6 @@ class FastPath:
         self.python_steps = 0
         """Steps run by the single env's Python code (events), since construction."""
         self.compiled_steps = 0
-
-    def __getstate__(self):
-        d = self.__dict__.copy()
-        d["_list"] = None  # numba's typed List does not pickle; rebuilt on the next step
-        return d
 
     def rebind(self) -> None:
         """After a copy (pickle, deepcopy): make the worlds' batch rows views of
@@ -693,14 +720,6 @@ class FastPath:
                 keep[...] = now
                 setattr(owner, attr, keep)
 
-    def python_step(self, b: int, row: list[int]):
-        """World ``b``'s step by the single env's own code (``OrchardEnv._advance``)."""
-        self.to_python(b)
-        out = self.envs[b]._advance(row, None)
-        self.from_python(b)
-        self.python_steps += 1
-        return out
-
     def step_one(self, acts: np.ndarray, out: tuple, rewards: np.ndarray,
                  trunc: np.ndarray, invalid: np.ndarray) -> bool:
         """:meth:`step` of a batch of one (the single env's fast path) with less
@@ -730,9 +749,10 @@ class FastPath:
 
     # -------------------------------------------------------------- the batch
     def step(self, go: np.ndarray, acts: np.ndarray, out: tuple, rewards: np.ndarray,
-             trunc: np.ndarray, invalid: np.ndarray) -> np.ndarray:
+             term: np.ndarray, trunc: np.ndarray, invalid: np.ndarray) -> np.ndarray:
         """The compiled step of the worlds ``go``; returns the worlds left to
-        :meth:`python_step` (untouched)."""
+        :meth:`python_step` (untouched). ``term`` stays as it is: an orchard episode
+        ends with a completion, which a Python step runs."""
         if self._list is None:
             from numba import typed
 

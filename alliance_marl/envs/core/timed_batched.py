@@ -1,0 +1,377 @@
+"""The timed-task vector env's fast path: every world of a batch advanced by one compiled
+call per step (:class:`TimedFastPath`; used by :mod:`alliance_marl.envs.vector`).
+
+A world in scope (:func:`out_of_scope`: compiled kernels, no faults, an ideal radio, no
+task expiry, ``invalid_action="ignore"``) runs its episodes on the fused step
+(:meth:`TimedWorld.step_fused`). :func:`batch_step_py` does, for every world, what
+``TimedTasksEnv._advance`` does on that path, with the same kernels:
+
+- the action parse and mask check (:func:`parse_py`);
+- the world step, :func:`kernels.timed_advance_py`;
+- the observation, :func:`kernels.timed_observe_into_py`, written straight into the
+  batch arrays (and into the mask and slot table the next parse reads);
+- the rewards (:func:`rewards_py`), termination and truncation.
+
+Before the call, a world whose segment buffer could overflow this step gets a larger
+one (as :meth:`TimedWorld.step_fused` grows it); a world whose clock passes the
+precomputed times is left untouched and stepped by the env's own Python code
+(:meth:`TimedFastPath.python_step`). The world becomes a
+:class:`TimedFastWorld`: its scalars (time, step, counters) are properties over its
+``wi`` / ``wf`` rows of the batch, so it is current after every step, and
+``segments`` reads the new segment rows when asked. ``step_events``,
+``step_completers`` and ``inbox_rcv`` / ``inbox_msgs`` are the last Python step's.
+
+Every float operation is the single env's, in the same order, so env ``b`` of a batch
+gives the same observations, rewards, flags and ``metrics()`` as the single env run
+alone with the same seed and actions (``tests/envs/test_vector.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from alliance_marl.envs.core import batched, kernels
+from alliance_marl.envs.core.batched import clone_function, scalar_property
+from alliance_marl.envs.core.kernels import (
+    WF_COMPLETED,
+    WF_FIRST_WORK,
+    WF_NEXT_BEACON,
+    WF_NEXT_DUE,
+    WF_T,
+    WF_WAIT,
+    WI_ACTIVATIONS,
+    WI_DEPLOYED,
+    WI_DROPPED,
+    WI_HEAD,
+    WI_IDLE,
+    WI_INVALID,
+    WI_K,
+    WI_MSG_SENT,
+    WI_NCOMP,
+    WI_NCOMPLETERS,
+    WI_NPUB,
+    WI_NSEG,
+    WI_PYTHON,
+    WI_REDUNDANT,
+    WI_SWITCHES,
+)
+from alliance_marl.envs.core.timed import TimedWorld
+
+# a world's entry in the compiled step: a plain tuple, fields at these positions
+(E_WI, E_WF, E_ARGS, E_SEG, E_COMPLETERS, E_SEQ, E_PQ, E_PQ_STEP, E_TAIL, E_N_DEPLOYED,
+ E_MASK, E_IDS, E_WEIGHTS, E_SHARED, E_N_TASKS, E_MAX_TIME) = range(16)
+# positions in TimedWorld._fused_args / _fused_tail
+A_KNOWN, A_FIRST_HEARD, A_WORK_UNITS, A_K0, A_TARGET, A_SPEED, A_STATUS, A_ACTIVE = (
+    0, 2, 4, 6, 13, 19, 22, 23)
+T_DT, T_THESIS, T_FIRST, T_PERIOD, T_B1_START, T_GAPS = 0, 1, 3, 8, 9, 10
+_EPS = 1e-9
+_advance = kernels.timed_advance_py
+_observe_into = kernels.timed_observe_into_py
+
+
+def parse_py(acts, mask, ids, active, tid, bad):
+    """``TimedTasksEnv._advance``'s parse: each robot's task id (-1 idle); an action
+    outside the mask is idle and ``bad``. Returns the masked-out choices of robots able
+    to act (``invalid_actions``)."""
+    n_invalid = 0
+    for i in range(acts.shape[0]):
+        a = acts[i]
+        tid[i] = -1
+        if a:
+            if mask[i, a]:
+                tid[i] = ids[i, a]
+            else:
+                bad[i] = True
+                if active[i]:
+                    n_invalid += 1
+    return n_invalid
+
+
+def rewards_py(wi, wf, completers, weights, shared, out):
+    """``TimedTasksEnv._advance``'s rewards from the step's terms, sums in the same
+    order."""
+    n = out.shape[0]
+    done, wait = wf[WF_COMPLETED], wf[WF_WAIT]
+    if shared:
+        team = done * weights[0] + wait * weights[1]
+        for r in range(n):
+            out[r] = team
+        return
+    each = wait * weights[1] / n
+    for r in range(n):
+        out[r] = each
+    for q in range(wi[WI_NCOMPLETERS] if done else 0):
+        c = completers[q]
+        out[c] = out[c] + weights[0]
+
+
+def world_step_py(w, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewards, invalid):
+    """One world's step; returns ``(terminated, truncated)``, or leaves the world
+    untouched (``wi[WI_PYTHON]`` = 1) when the Python step has to run it."""
+    wi, wf, args, tail = w[E_WI], w[E_WF], w[E_ARGS], w[E_TAIL]
+    target = args[A_TARGET]
+    n = target.shape[0]
+    k = wi[WI_K] + 1
+    if k >= times.shape[0] or wi[WI_NSEG] + 2 * n > w[E_SEG].shape[0]:
+        wi[WI_PYTHON] = 1
+        return False, False
+    wi[WI_PYTHON] = 0
+    mask, ids = w[E_MASK], w[E_IDS]
+    tid = np.empty(n, dtype=np.int64)
+    wi[WI_INVALID] += parse_py(acts[b], mask, ids, args[A_ACTIVE], tid, invalid[b])
+    t = times[k]
+    wi[WI_K] = k
+    wf[WF_T] = t
+    rcv, msgs = _advance(tid, wi, wf, *args, w[E_SEG], w[E_COMPLETERS], w[E_SEQ], w[E_PQ],
+                         w[E_PQ_STEP], *tail, w[E_N_DEPLOYED])
+    wi[WI_DROPPED] += _observe_into(
+        o_self[b], o_tasks[b], o_inbox[b], mask, ids, args[A_STATUS], args[A_SPEED], target,
+        args[A_ACTIVE], args[A_KNOWN], wi[WI_NPUB], args[A_FIRST_HEARD], args[A_WORK_UNITS],
+        tail[T_DT], t, k + 1, tail[T_THESIS], args[A_K0], tail[T_FIRST], tail[T_PERIOD],
+        tail[T_B1_START], tail[T_GAPS], rcv, msgs)
+    om = o_mask[b]
+    for r in range(n):
+        for q in range(mask.shape[1]):
+            om[r, q] = mask[r, q]
+    rewards_py(wi, wf, w[E_COMPLETERS], w[E_WEIGHTS], w[E_SHARED], rewards[b])
+    done = wi[WI_NCOMP] >= w[E_N_TASKS]
+    return done, (not done) and t >= w[E_MAX_TIME] - _EPS
+
+
+def batch_step_py(worlds, go, acts, times, o_self, o_tasks, o_inbox, o_mask, o_time, rewards,
+                  term, trunc, invalid):
+    """Step every world ``b`` with ``go[b]`` (:func:`world_step_py`); the ``o_*`` are
+    the batch observation arrays."""
+    for b in _prange(len(worlds)):
+        if go[b]:
+            w = worlds[b]
+            done, tr = world_step_py(w, b, acts, times, o_self, o_tasks, o_inbox, o_mask,
+                                     rewards, invalid)
+            term[b] = done
+            trunc[b] = tr
+            o_time[b, 0] = w[E_WF][WF_T]
+
+
+_prange = range
+_built: dict[bool, Any] = {}
+
+
+def batch_step(parallel: bool = False):
+    """The compiled :func:`batch_step_py` (``parallel``: worlds over numba's threads),
+    compiled or loaded from numba's cache on first call."""
+    fn = _built.get(parallel)
+    if fn is not None:
+        return fn
+    import numba
+
+    global _advance, _observe_into, _prange, parse_py, rewards_py, world_step_py
+    if not _built:
+        _advance = kernels.kernel("timed_advance")
+        _observe_into = kernels.kernel("timed_observe_into")
+        jit = numba.njit(cache=True, fastmath=False, nogil=True)
+        parse_py, rewards_py = jit(parse_py), jit(rewards_py)
+        world_step_py = jit(world_step_py)
+    _prange = numba.prange
+    src = clone_function(batch_step_py, "timed_batch_step_parallel") if parallel else batch_step_py
+    fn = numba.njit(cache=True, fastmath=False, nogil=True, parallel=parallel)(src)
+    _built[parallel] = fn
+    return fn
+
+
+# ---------------------------------------------------------------- scope
+def out_of_scope(env) -> str | None:
+    """Why the fast path cannot run ``env`` (a ``TimedTasksEnv``), or None."""
+    if getattr(env, "metadata", {}).get("name") != "timed_tasks_v0":
+        return "not a timed-task env"
+    cfg, wd = env.config, env.world
+    r = cfg.radio
+    return batched.first_failed([
+        (wd.compiled, "kernels is 'python'"),
+        (wd.allow_fused, "TimedWorld.allow_fused is False"),
+        (not cfg.faults.events and math.isinf(cfg.faults.mttf), "faults"),
+        (batched.ideal_radio(r), "radio not ideal"),
+        (math.isinf(r.task_expiry), "finite task_expiry"),
+        (cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
+    ])
+
+
+def batch_out_of_scope(envs) -> str | None:
+    """Why the fast path cannot run the batch ``envs``, or None."""
+    return batched.batch_out_of_scope(envs, out_of_scope)
+
+
+# ---------------------------------------------------------------- the world
+class TimedFastWorld(TimedWorld):
+    """A :class:`TimedWorld` of a fast-path batch: its scalars are properties over its
+    rows of ``TimedFastPath.wi`` / ``wf`` (the fused step's own ``_wi`` / ``_wf``), so
+    the object is current after every step; ``segments`` takes in the new segment rows
+    when read."""
+
+    t = scalar_property("t", "_wf", WF_T, float)
+    k = scalar_property("k", "_wi", WI_K, int)
+    n_published = scalar_property("n_published", "_wi", WI_NPUB, int)
+    n_completed = scalar_property("n_completed", "_wi", WI_NCOMP, int)
+    activations = scalar_property("activations", "_wi", WI_ACTIVATIONS, int)
+    work_switches = scalar_property("work_switches", "_wi", WI_SWITCHES, int)
+    redundant_finishes = scalar_property("redundant_finishes", "_wi", WI_REDUNDANT, int)
+    idle_steps = scalar_property("idle_steps", "_wi", WI_IDLE, int)
+    deployed_steps = scalar_property("deployed_steps", "_wi", WI_DEPLOYED, int)
+    invalid_actions = scalar_property("invalid_actions", "_wi", WI_INVALID, int)
+    dropped_inbox = scalar_property("dropped_inbox", "_wi", WI_DROPPED, int)
+    next_beacon = scalar_property("next_beacon", "_wf", WF_NEXT_BEACON, float)
+    _next_due = scalar_property("_next_due", "_wf", WF_NEXT_DUE, float)
+    first_work_t = scalar_property("first_work_t", "_wf", WF_FIRST_WORK, float)
+    SCALARS = {"_wi": (("k", WI_K), ("n_published", WI_NPUB), ("n_completed", WI_NCOMP),
+                       ("activations", WI_ACTIVATIONS), ("work_switches", WI_SWITCHES),
+                       ("redundant_finishes", WI_REDUNDANT), ("idle_steps", WI_IDLE),
+                       ("deployed_steps", WI_DEPLOYED), ("invalid_actions", WI_INVALID),
+                       ("dropped_inbox", WI_DROPPED)),
+               "_wf": (("t", WF_T), ("next_beacon", WF_NEXT_BEACON),
+                       ("_next_due", WF_NEXT_DUE), ("first_work_t", WF_FIRST_WORK))}
+    """The properties, by row and field."""
+
+    @classmethod
+    def adopt(cls, wd: TimedWorld, wi: np.ndarray, wf: np.ndarray) -> None:
+        """Make ``wd`` (just reset, on the fused step) a TimedFastWorld over the rows
+        ``wi``, ``wf`` (values kept)."""
+        wi[:], wf[:] = wd._wi, wd._wf
+        values = {name: wd.__dict__.pop(name)
+                  for fields in cls.SCALARS.values() for name, _ in fields}
+        segments = wd.__dict__.pop("segments")
+        radio = wd.__dict__.pop("radio")
+        wd.__class__ = cls
+        wd._wi, wd._wf = wi, wf
+        for name, v in values.items():
+            setattr(wd, name, v)
+        wd._segs = segments
+        wd._radio = radio
+
+    def _new_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The batch rows, with every field that is not a property zeroed (the
+        properties were set by ``reset``)."""
+        for row_name, fields in self.SCALARS.items():
+            row = getattr(self, row_name)
+            kept = [i for _, i in fields]
+            values = row[kept].copy()
+            row[:] = 0
+            row[kept] = values
+        return self._wi, self._wf
+
+    @property
+    def segments(self) -> list:
+        self._sync_segments()
+        return self._segs
+
+    @segments.setter
+    def segments(self, value: list) -> None:
+        self._segs = list(value)
+        self._seg_done = int(self._wi[WI_NSEG])
+
+    def _segment_list(self) -> list:
+        return self._segs
+
+    @property
+    def radio(self):
+        """The world's ``Radio``, its message counters read from the batch row."""
+        r = self._radio
+        c = r.counts
+        (c["messages_sent"], c["announcements_sent"], c["messages_delivered"],
+         c["announcements_delivered"]) = self._wi[WI_MSG_SENT:WI_HEAD].tolist()
+        return r
+
+    @radio.setter
+    def radio(self, value) -> None:
+        self._radio = value
+
+
+# ---------------------------------------------------------------- the fast path
+class TimedFastPath(batched.FastPathBase):
+    """The compiled batch step of a timed-task vector env's worlds (module docstring);
+    the interface of :class:`alliance_marl.envs.core.batched.FastPath`."""
+
+    def __init__(self, envs, parallel: bool = False) -> None:
+        self.envs = envs
+        self.parallel = parallel
+        B = len(envs)
+        self.dt = envs[0].config.dt
+        self.times = batched.step_times(self.dt, max(e.config.max_time for e in envs))
+        self.wi = np.zeros((B, kernels.N_WI), dtype=np.int64)
+        self.wf = np.zeros((B, kernels.N_WF))
+        self._entries: list[tuple | None] = [None] * B
+        self._seg_rows = np.zeros(B, dtype=np.int64)  # each world's segment buffer rows
+        self._list = None
+        self.python_steps = 0
+        """Steps run by the env's Python code, since construction."""
+        self.compiled_steps = 0
+
+    def rebind(self) -> None:
+        """After a copy (pickle, deepcopy): make the worlds' rows views of :attr:`wi` /
+        :attr:`wf` again; the values are the worlds'."""
+        for b, env in enumerate(self.envs):
+            wd = env.world
+            if isinstance(wd, TimedFastWorld):
+                self.wi[b], self.wf[b] = wd._wi, wd._wf
+                wd._wi, wd._wf = self.wi[b], self.wf[b]
+                self._set_entry(b)
+        self._list = None
+
+    def _entry(self, b: int) -> tuple:
+        env = self.envs[b]
+        wd = env.world
+        return (wd._wi, wd._wf, wd._fused_args, wd._seg, wd._completers, wd.radio.seq, wd._pq,
+                wd._pq_step, wd._fused_tail, int(wd.n_deployed), env._mask, env._slot_ids,
+                np.array([env._w_done, env._w_wait]), bool(env.config.reward.shared),
+                int(wd.n_tasks), float(env.config.max_time))
+
+    def _set_entry(self, b: int) -> None:
+        w = self._entries[b] = self._entry(b)
+        self._seg_rows[b] = len(w[E_SEG])
+        if self._list is not None:
+            self._list[b] = w
+
+    def attach(self, b: int) -> None:
+        """World ``b`` was just reset: its rows join the batch, its arrays the entry."""
+        wd = self.envs[b].world
+        if not wd.fused:
+            raise RuntimeError(f"env {b}: this episode does not run the fused step")
+        if not isinstance(wd, TimedFastWorld):
+            TimedFastWorld.adopt(wd, self.wi[b], self.wf[b])
+        self._set_entry(b)
+
+    def to_python(self, b: int) -> None:
+        """Bring world ``b``'s target lists up to date (the Python step reads them)."""
+        self.envs[b].world.refresh_target_lists()
+
+    def from_python(self, b: int) -> None:
+        """After a Python step: keep the mask and slot table the compiled step holds as
+        the env's, and take in a grown segment buffer."""
+        env = self.envs[b]
+        w = self._entries[b]
+        for pos, attr in ((E_MASK, "_mask"), (E_IDS, "_slot_ids")):
+            keep, now = w[pos], getattr(env, attr)
+            if now is not keep:
+                keep[...] = now
+                setattr(env, attr, keep)
+        if env.world._seg is not w[E_SEG]:
+            self._set_entry(b)
+
+    def step(self, go: np.ndarray, acts: np.ndarray, out: tuple, rewards: np.ndarray,
+             term: np.ndarray, trunc: np.ndarray, invalid: np.ndarray) -> np.ndarray:
+        """The compiled step of the worlds ``go``; returns the worlds left to
+        :meth:`python_step` (untouched)."""
+        n = self.envs[0].world.n
+        for b in np.flatnonzero(go & (self.wi[:, WI_NSEG] + 2 * n > self._seg_rows)).tolist():
+            if self.envs[b].world.segment_room():  # as step_fused makes it
+                self._set_entry(b)
+        if self._list is None:
+            from numba import typed
+
+            self._list = typed.List(self._entries)
+        batch_step(self.parallel)(self._list, go, acts, self.times, *out, rewards, term,
+                                  trunc, invalid)
+        py = go & (self.wi[:, WI_PYTHON] != 0)
+        self.compiled_steps += int(go.sum()) - int(py.sum())
+        return np.flatnonzero(py)
