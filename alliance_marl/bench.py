@@ -181,24 +181,28 @@ def time_vector(venv, env_steps: int, seed: int = 0, policy=None) -> float:
 
 def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int,
                  seed: int, repeat: int, alliance: bool, policies: tuple[str, ...],
-                 fast_parallel: bool = False) -> None:
+                 fast_parallel: bool = False, env_name: str = "orchard",
+                 per_world: bool = False) -> None:
     """The vector env beside the single env, in the same run: random masked actions,
     or (``alliance``) the batched policies beside the single-env policies. The vector
     env runs its fast path (the compiled batch step) whenever the config is in its
     scope; the ``path`` column says which step ran (``fast``, ``fast-par`` with
-    ``fast_parallel``, or ``per-world``)."""
-    from alliance_marl.envs import orchard_v0
+    ``fast_parallel``, or ``per-world``). ``env_name``: ``"orchard"`` or ``"timed"``;
+    ``per_world``: also a row with the fast path off (``fast=False``) at each ``B``."""
+    from alliance_marl.envs import orchard_v0, timed_tasks_v0
     from alliance_marl.policies.batched import BatchedTeamPolicy
 
+    mod = timed_tasks_v0 if env_name == "timed" else orchard_v0
     what = ", ".join(policies) if alliance else "random masked actions"
-    print(f"orchard_v0 preset={preset} vector_env, {what}, {steps} env-steps per row, "
+    print(f"{mod.__name__.rsplit('.', 1)[-1]} preset={preset} vector_env, {what}, "
+          f"{steps} env-steps per row, "
           f"best of {repeat}; single = one parallel_env in the same run "
           f"({'policy and env' if alliance else 'env.step alone'})")
     print(f"{'robots':>6} {'policy':>14} {'B':>6} {'path':>9} {'vector env-steps/s':>19} "
           f"{'single env-steps/s':>19} {'ratio':>6}")
     for n in robots:
         for name in (policies if alliance else ("random",)):
-            env = orchard_v0.parallel_env(preset, n_robots=n)
+            env = mod.parallel_env(preset, n_robots=n)
             if alliance:  # real-time factor / dt = env-steps/s
                 single = max(time_alliance(env, steps, seed, policy=name)[0]
                              for _ in range(repeat)) / env.unwrapped.config.dt
@@ -206,15 +210,16 @@ def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int
                 single = max(time_env(env, steps, seed)[2] for _ in range(repeat))
             env.close()
             for b in num_envs:
-                venv = orchard_v0.vector_env(b, preset, n_robots=n,
-                                             fast_parallel=fast_parallel)
-                path = ("per-world" if not venv.fast_path
-                        else "fast-par" if fast_parallel else "fast")
-                pol = BatchedTeamPolicy.from_vector_env(name, venv) if alliance else None
-                vec = max(time_vector(venv, steps, seed, pol) for _ in range(repeat))
-                venv.close()
-                print(f"{n:>6} {name:>14} {b:>6} {path:>9} {vec:>19,.0f} {single:>19,.0f} "
-                      f"{vec / single:>6.2f}")
+                for fast in ((None, False) if per_world else (None,)):
+                    venv = mod.vector_env(b, preset, n_robots=n, fast=fast,
+                                          fast_parallel=fast_parallel)
+                    path = ("per-world" if not venv.fast_path
+                            else "fast-par" if fast_parallel else "fast")
+                    pol = BatchedTeamPolicy.from_vector_env(name, venv) if alliance else None
+                    vec = max(time_vector(venv, steps, seed, pol) for _ in range(repeat))
+                    venv.close()
+                    print(f"{n:>6} {name:>14} {b:>6} {path:>9} {vec:>19,.0f} "
+                          f"{single:>19,.0f} {vec / single:>6.2f}")
 
 
 def time_vmas(scenario: str, num_envs: int, n_agents: int, env_steps: int,
@@ -238,9 +243,11 @@ def time_vmas(scenario: str, num_envs: int, n_agents: int, env_steps: int,
     return calls * num_envs / (time.perf_counter() - t0)
 
 
-def vmas_rows(num_envs: list[int], steps: int, seed: int, repeat: int) -> None:
+def vmas_rows(num_envs: list[int], steps: int, seed: int, repeat: int,
+              fast_parallel: bool = False) -> None:
     """VMAS ``transport`` (4 agents) at each ``B``, torch CPU, beside the orchard vector
-    env's fast path with 3 robots measured in the same run."""
+    env's fast path with 3 robots measured in the same run (``fast_parallel``: over
+    numba's threads, as VMAS uses torch's)."""
     from alliance_marl.envs import orchard_v0
 
     try:
@@ -249,12 +256,12 @@ def vmas_rows(num_envs: list[int], steps: int, seed: int, repeat: int) -> None:
         print("VMAS comparison skipped: pip install vmas")
         return
     print(f"VMAS transport (4 agents, torch CPU, {__import__('torch').get_num_threads()} "
-          "threads) beside orchard_v0 vector_env (3 robots, default preset, fast path), "
-          "same run")
+          "threads) beside orchard_v0 vector_env (3 robots, default preset, fast path"
+          f"{', fast_parallel' if fast_parallel else ''}), same run")
     print(f"{'B':>6} {'VMAS env-steps/s':>17} {'orchard env-steps/s':>20} {'ratio':>6}")
     for b in num_envs:
         vm = max(time_vmas("transport", b, 4, steps, seed) for _ in range(repeat))
-        venv = orchard_v0.vector_env(b, "default", n_robots=3)
+        venv = orchard_v0.vector_env(b, "default", n_robots=3, fast_parallel=fast_parallel)
         orc = max(time_vector(venv, steps, seed) for _ in range(repeat))
         venv.close()
         print(f"{b:>6} {vm:>17,.0f} {orc:>20,.0f} {orc / vm:>6.2f}")
@@ -345,13 +352,19 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --vector: batch sizes B")
     p.add_argument("--vmas", action="store_true",
                    help="with --vector: also VMAS transport (4 agents) at each --num-envs "
-                        "beside the orchard's fast path (needs pip install vmas)")
+                        "beside the orchard's fast path, over numba's threads with "
+                        "--fast-parallel (needs pip install vmas)")
     p.add_argument("--mappo", action="store_true",
                    help="instead: MAPPO / IPPO training env-steps/s (collection plus "
                         "updates) beside the raw vector env, at each --num-envs "
                         "(needs the train extra)")
     p.add_argument("--fast-parallel", action="store_true",
                    help="with --vector: the fast path over numba's threads (prange)")
+    p.add_argument("--env", choices=["orchard", "timed"], default="orchard",
+                   help="with --vector: orchard_v0 or timed_tasks_v0 (whose --preset "
+                        "default is thesis-1)")
+    p.add_argument("--per-world", action="store_true",
+                   help="with --vector: also each B with the fast path off, same run")
     args = p.parse_args(argv)
     if args.repeat < 1:
         p.error(f"--repeat {args.repeat}: expected >= 1")
@@ -361,10 +374,13 @@ def main(argv: list[str] | None = None) -> int:
         mappo_rows(args.num_envs, args.preset, args.steps, args.seed, args.repeat)
         return 0
     if args.vector:
-        vector_table(args.robots, args.num_envs, args.preset, args.steps, args.seed,
-                     args.repeat, args.alliance, tuple(args.policies), args.fast_parallel)
+        preset = ("thesis-1" if args.env == "timed" and args.preset == "default"
+                  else args.preset)
+        vector_table(args.robots, args.num_envs, preset, args.steps, args.seed,
+                     args.repeat, args.alliance, tuple(args.policies), args.fast_parallel,
+                     args.env, args.per_world)
         if args.vmas:
-            vmas_rows(args.num_envs, args.steps, args.seed, args.repeat)
+            vmas_rows(args.num_envs, args.steps, args.seed, args.repeat, args.fast_parallel)
         return 0
     if args.alliance:
         alliance_table(args.robots, args.steps, args.seed, args.repeat, args.kernels,

@@ -30,8 +30,8 @@ def compile_all() -> list[tuple[str, float]]:
         for _ in range(steps):
             obs, *_ = env.step(pol.act(obs))
 
-    def batch(parallel):
-        venv = orchard_v0.vector_env(2, "small", fast_parallel=parallel)
+    def batch(parallel, mod=orchard_v0, preset="small"):
+        venv = mod.vector_env(2, preset, fast_parallel=parallel)
         pol = BatchedTeamPolicy.from_vector_env("alliance", venv)
         pol.reset(seed=0)
         obs, _ = venv.reset(seed=0)
@@ -46,6 +46,8 @@ def compile_all() -> list[tuple[str, float]]:
         ("timed tasks, ALLIANCE", lambda: single(timed_tasks_v0, "thesis-1")),
         ("vector env, batched ALLIANCE", lambda: batch(False)),
         ("vector env, parallel", lambda: batch(True)),
+        ("timed vector env", lambda: batch(False, timed_tasks_v0, "thesis-1")),
+        ("timed vector env, parallel", lambda: batch(True, timed_tasks_v0, "thesis-1")),
     ]
     if importlib.util.find_spec("pybullet") is not None:
         paths.append(("orchard on pybullet", lambda: single(orchard_v0, "small", steps=5,

@@ -188,6 +188,12 @@ def test_bench_prints_its_tables(capsys):
     out = capsys.readouterr().out
     assert "best of 2" in out and out.count(" 2 ") >= 4
     assert sum(" alliance-eta " in line for line in out.splitlines()) == 2  # both envs
+    assert bench.main(["--vector", "--env", "timed", "--robots", "2", "--num-envs", "1", "4",
+                       "--steps", "40", "--repeat", "1", "--per-world"]) == 0
+    out = capsys.readouterr().out
+    assert "timed_tasks_v0 preset=thesis-1" in out
+    paths = [line.split()[3] for line in out.splitlines() if line.split()[:1] == ["2"]]
+    assert paths == ["fast", "per-world", "fast", "per-world"]
     with pytest.raises(SystemExit):
         bench.main(["--repeat", "0"])
 
