@@ -96,7 +96,14 @@ Speed
     The observation arrays and, for an episode without faults and with an ideal radio,
     the whole step are numba kernels (:mod:`alliance_marl.envs.core.kernels`);
     ``kernels="python"`` runs the same functions uncompiled, for debugging, with
-    bit-identical trajectories.
+    bit-identical trajectories. Such an episode (compiled kernels, no faults, an ideal
+    radio, no task expiry) runs on the vector env's compiled batch step with a batch of
+    one (``env.unwrapped.fast_path``, :mod:`alliance_marl.envs.core.timed_batched`): the
+    action parse, world step, observation and rewards in one call. Masked-out actions
+    are checked in Python first, so ``invalid_action="raise"`` raises before the step.
+    ``allow_fast = False`` on the instance, before ``reset``, calls the same fused step
+    from Python instead (``TimedWorld.step_fused``); the tests check the two, and the
+    general step, against each other.
 
 Version history
     v0: initial release.
@@ -167,6 +174,13 @@ class TimedTasksEnv(ParallelEnv):
         self._w_wait = float(config.reward.task_wait)
         self._rows = np.arange(n)
         self._rng: np.random.Generator | None = None
+        self._solo = None  # this episode's batch of one (fast_path)
+        self._solo_fp = None
+        ins, ns = config.radio.inbox_size, self.n_slots
+        self._solo_shapes = ((1, n, L.N_SELF), (1, n, ns, L.N_TASK), (1, n, ins, L.N_INBOX))
+        self._solo_mask = (1, n, self.n_targets)
+        self._solo_flags = (np.empty((1, 1), dtype=np.float32), np.zeros(1, dtype=bool),
+                            np.zeros(1, dtype=bool), np.zeros((1, n), dtype=bool))
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -181,8 +195,32 @@ class TimedTasksEnv(ParallelEnv):
         return spaces.Box(-np.inf, np.inf, (n,), dtype=np.float32)
 
     # ------------------------------------------------------------------ reset / step
+    allow_fast = True
+    """Whether an episode on the fused step runs the vector env's compiled batch step
+    with a batch of one (:attr:`fast_path`). Set it to False on an instance, before
+    ``reset``, for the fused step called from Python; the tests do, to check the two
+    against each other."""
+
+    @property
+    def fast_path(self) -> bool:
+        """Whether this episode's steps run the compiled batch step of
+        :mod:`alliance_marl.envs.core.timed_batched` as a batch of one (same
+        trajectories)."""
+        return self._solo is not None
+
     def reset(self, seed: int | None = None, options: dict | None = None):
-        return self._pack(*self._reset_arrays(seed)), {a: {} for a in self.agents}
+        arrays = self._reset_arrays(seed)
+        self._solo = None
+        if self.allow_fast:
+            from alliance_marl.envs.core import timed_batched
+
+            if timed_batched.out_of_scope(self, solo=True) is None:
+                if self._solo_fp is None:
+                    self._solo_fp = timed_batched.TimedFastPath([self])
+                self._solo = self._solo_fp
+                self._solo.attach(0)  # the compiled steps write into the env's mask array
+                arrays = (*arrays[:3], arrays[3].copy(), arrays[4])
+        return self._pack(*arrays), {a: {} for a in self.agents}
 
     def _reset_arrays(self, seed: int | None) -> tuple:
         """Start an episode; returns the first observation arrays (see
@@ -209,7 +247,10 @@ class TimedTasksEnv(ParallelEnv):
                 raise KeyError(f"action for unknown agent {agent!r}; agents are "
                                f"{self.possible_agents}")
             a_idx[i] = check_discrete_action(agent, act, nt, space)
-        arrays, rew, done, trunc, info, bad = self._advance(a_idx, None)
+        if self._solo is not None:
+            arrays, rew, done, trunc, info, bad = self._step_solo(a_idx)
+        else:
+            arrays, rew, done, trunc, info, bad = self._advance(a_idx, None)
         obs = self._pack(*arrays)
         rewards, terminations, truncations, infos = step_dicts(
             self.agents, self.possible_agents, rew, self.config.reward.shared, done, trunc,
@@ -218,25 +259,49 @@ class TimedTasksEnv(ParallelEnv):
             self.agents = []
         return obs, rewards, terminations, truncations, infos
 
+    def _check_mask(self, a_idx: list[int]) -> list[tuple[int, int]]:
+        """The ``(robot, action)`` pairs outside the mask, after the ``invalid_action``
+        feedback (which may raise, before the step)."""
+        mask = self._mask
+        bad = [(i, a) for i, a in enumerate(a_idx) if a and not mask.item(i, a)]
+        if bad:
+            self._feedback.check([(self.possible_agents[i], a) for i, a in bad], mask,
+                                 self._index, self.world.t)
+        return bad
+
+    def _step_solo(self, a_idx: list[int]):
+        """:meth:`_advance` by the compiled batch step, the env a batch of one."""
+        bad = self._check_mask(a_idx)
+        fp, wd = self._solo, self.world
+        out = (*(np.empty(shape, dtype=np.float32) for shape in self._solo_shapes),
+               np.empty(self._solo_mask, dtype=np.int8))
+        o_time, term, trunc, invalid = self._solo_flags
+        rewards = np.empty((1, wd.n))
+        if fp.step_one(np.array([a_idx], dtype=np.int64), (*out, o_time), rewards, term, trunc,
+                       invalid):
+            return fp.python_step(0, a_idx)
+        wi, wf = wd._wi, wd._wf
+        done = wf.item(kernels.WF_COMPLETED)
+        terms = wd.step_events = {"task_completed": done, "task_wait": wf.item(kernels.WF_WAIT)}
+        n_comp = wi.item(kernels.WI_NCOMPLETERS)
+        wd.step_completers = wd._completers[:n_comp].tolist() if n_comp else []
+        if wi.item(kernels.WI_CHANGED) & kernels.CH_TARGETS:
+            wd.refresh_target_lists()
+        arrays = (out[0][0], out[1][0], out[2][0], out[3][0], wd.t)
+        return (arrays, rewards[0].tolist(), term.item(0), trunc.item(0),
+                {"reward_terms": terms}, bad)
+
     def _advance(self, a_idx: list[int], twist: None = None):
         """One step from checked action indices: ``(observation arrays, rewards (R
         floats), terminated, truncated, info, invalid)``, with ``invalid`` the
         ``(robot, action)`` pairs outside the mask. Shared by :meth:`step` and the
         vector env."""
         wd = self.world
-        tid = [-1] * wd.n
         mask, ids = self._mask, self._slot_ids
-        bad: list[tuple[int, int]] = []
-        for i, a in enumerate(a_idx):
-            if a:
-                if mask.item(i, a):
-                    tid[i] = ids.item(i, a)
-                else:
-                    bad.append((i, a))
+        bad = self._check_mask(a_idx)
         if bad:  # masked out: idle, flagged, counted for robots able to act
-            self._feedback.check([(self.possible_agents[i], a) for i, a in bad], mask,
-                                 self._index, wd.t)
             wd.invalid_actions += sum(wd.active.item(i) for i, _ in bad)
+        tid = [ids.item(i, a) if a and mask.item(i, a) else -1 for i, a in enumerate(a_idx)]
         if wd.fused:
             terms, (s, tasks, inbox, mask, self._slot_ids, dropped) = wd.step_fused(
                 np.array(tid, dtype=np.int64), self.n_slots, self.config.radio.inbox_size)
@@ -358,6 +423,11 @@ class TimedTasksEnv(ParallelEnv):
 
     def __getstate__(self):
         return self.__dict__.copy()
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        if self._solo_fp is not None:
+            self._solo_fp.rebind()
 
 
 # ---------------------------------------------------------------------- rendering

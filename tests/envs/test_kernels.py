@@ -132,33 +132,39 @@ def _world_state(w) -> dict:
 ], ids=["plain", "thesis-few-slots-truncated", "latency-beacons", "random-policy"])
 def test_timed_fused_step_matches_python(preset, kw, policy):
     """Without faults and with an ideal radio the compiled env runs the fused world
-    step (``TimedWorld.step_fused``); every step's observations, rewards, flags and
-    world state equal those of the general step, ``TimedWorld.step``."""
+    step: as the compiled batch step with a batch of one (``env.fast_path``), or
+    ``TimedWorld.step_fused`` called from Python (``allow_fast = False``). Every step's
+    observations, rewards, flags and world state equal those of the general step,
+    ``TimedWorld.step``."""
     from alliance_marl.policies.registry import make_policy
 
-    envs = [timed_tasks_v0.parallel_env(preset, **kw) for _ in range(2)]
+    envs = [timed_tasks_v0.parallel_env(preset, **kw) for _ in range(3)]
     envs[0].unwrapped.world.allow_fused = False
+    envs[1].unwrapped.allow_fast = False
     pols = [make_policy(policy, env) for env in envs]
     obs = []
     for env, pol in zip(envs, pols, strict=True):
         pol.reset(seed=4)
         obs.append(env.reset(seed=4)[0])
-    assert envs[1].unwrapped.world.fused and not envs[0].unwrapped.world.fused
+    assert [e.unwrapped.world.fused for e in envs] == [False, True, True]
+    assert [e.unwrapped.fast_path for e in envs] == [False, False, True]
     steps = 0
     while envs[0].agents:
         acts = [pol.act(o) for pol, o in zip(pols, obs, strict=True)]
-        assert acts[0] == acts[1], f"step {steps}"
+        assert acts[0] == acts[1] == acts[2], f"step {steps}"
         outs = [env.step(a) for env, a in zip(envs, acts, strict=True)]
         h = [hashlib.sha256() for _ in outs]
         for hh, out in zip(h, outs, strict=True):
             _digest(hh, out[0], out[1])
-        assert h[0].digest() == h[1].digest() and outs[0][2:] == outs[1][2:], f"step {steps}"
-        assert _world_state(envs[0].unwrapped.world) == _world_state(envs[1].unwrapped.world)
+        for e, o, hh in zip(envs[1:], outs[1:], h[1:], strict=True):
+            assert h[0].digest() == hh.digest() and outs[0][2:] == o[2:], f"step {steps}"
+            assert _world_state(envs[0].unwrapped.world) == _world_state(e.unwrapped.world)
         obs = [out[0] for out in outs]
         steps += 1
-    assert not envs[1].agents
+    assert not envs[1].agents and not envs[2].agents
     m = [repr(sorted(env.unwrapped.metrics().items())) for env in envs]
-    assert m[0] == m[1] and envs[0].unwrapped.world.n_completed > 0
+    assert m[0] == m[1] == m[2] and envs[0].unwrapped.world.n_completed > 0
+    assert envs[2].unwrapped._solo.compiled_steps == steps
 
 
 @pytest.mark.parametrize("kw", [dict(loss_prob=0.1), dict(comm_range=5.0), dict(jitter=0.2),

@@ -1,6 +1,7 @@
-"""The single orchard env as a batch of one: an episode in the batched core's scope
-runs its compiled step (``OrchardEnv.fast_path``) with the same observations,
-rewards, flags, infos and metrics as the Python step."""
+"""The single env as a batch of one: an orchard or timed-task episode in the batched
+core's scope runs its compiled batch step (``env.fast_path``) with the same
+observations, rewards, flags, infos and metrics as the env's step called from Python
+(``allow_fast = False``)."""
 
 from __future__ import annotations
 
@@ -10,12 +11,12 @@ import pickle
 import numpy as np
 import pytest
 
-from alliance_marl.envs import orchard_v0
+from alliance_marl.envs import orchard_v0, timed_tasks_v0
 from tests.conftest import masked_random_actions
 
 
-def _make(fast: bool, preset: str = "small", **kw):
-    env = orchard_v0.parallel_env(preset, **kw)
+def _make(fast: bool, preset: str = "small", mod=orchard_v0, **kw):
+    env = mod.parallel_env(preset, **kw)
     env.allow_fast = fast
     return env
 
@@ -53,13 +54,20 @@ def _same_obs(a: dict, b: dict) -> None:
                "fill_time_std": 5.0, "max_time": 60.0}),  # episodes end with the work done
     ("default", {"max_time": 60.0, "fill_time_mean": 25.0, "reward": {"shared": False},
                  "latency": 0.35}),
+    ("thesis-1", {"n_robots": 3, "n_tasks": 6, "reward": {"shared": False}}),
+    ("thesis-2", {"n_robots": 3, "n_tasks": 12, "work_model": "thesis", "latency": 0.35,
+                  "inbox_size": 2, "max_time": 40.0}),  # truncated
 ])
 def test_fast_path_equals_the_python_step(preset, kw):
-    fast, slow = _make(True, preset, **kw), _make(False, preset, **kw)
+    mod = timed_tasks_v0 if preset.startswith("thesis") else orchard_v0
+    fast, slow = _make(True, preset, mod, **kw), _make(False, preset, mod, **kw)
     a, b = _run(fast, 3, 1300, bad_every=7), _run(slow, 3, 1300, bad_every=7)
     assert fast.fast_path and not slow.fast_path
     fp = fast._solo
-    assert fp.compiled_steps > 10 * fp.python_steps > 0
+    if mod is orchard_v0:  # baskets and loads that end are the Python step's
+        assert fp.compiled_steps > 10 * fp.python_steps > 0
+    else:  # the timed batch step has no event for Python
+        assert fp.compiled_steps > 1000 and fp.python_steps == 0
     assert len(a[0]) == len(b[0])
     for oa, ob in zip(a[0], b[0], strict=True):  # kept observations were not overwritten
         _same_obs(oa, ob)
@@ -77,11 +85,36 @@ def test_fast_path_runs_only_in_scope():
     env = orchard_v0.parallel_env("small")
     env.reset(seed=0)
     assert env.fast_path
+    for kw in ({"loss_prob": 0.2}, {"task_expiry": 3.0}, {"kernels": "python"},
+               {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
+        env = timed_tasks_v0.parallel_env("thesis-1", **kw)
+        env.reset(seed=0)
+        assert not env.fast_path, kw
+    env = timed_tasks_v0.parallel_env("thesis-1", invalid_action="warn")
+    env.reset(seed=0)
+    assert env.fast_path
 
 
+def test_timed_fast_path_raises_before_the_step():
+    """``invalid_action="raise"`` on the compiled path: the error comes before the
+    step, which leaves the world as it was."""
+    env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, invalid_action="raise")
+    obs, _ = env.reset(seed=0)
+    assert env.fast_path
+    masked = [a for a in range(env.n_targets) if not obs["robot_1"]["action_mask"][a]]
+    t, k = env.world.t, env.world.k
+    with pytest.raises(ValueError, match="robot_1"):
+        env.step({"robot_0": 0, "robot_1": masked[0], "robot_2": 0})
+    assert (env.world.t, env.world.k) == (t, k)
+    env.step({a: 0 for a in env.agents})
+    assert env.world.k == k + 1
+
+
+@pytest.mark.parametrize("mod,preset", [(orchard_v0, "small"), (timed_tasks_v0, "thesis-1")],
+                         ids=["orchard", "timed"])
 @pytest.mark.parametrize("how", ["pickle", "deepcopy"])
-def test_copy_mid_episode_continues_identically(how):
-    env = orchard_v0.parallel_env("small")
+def test_copy_mid_episode_continues_identically(how, mod, preset):
+    env = mod.parallel_env(preset)
     obs, _ = env.reset(seed=5)
     rng = np.random.default_rng(1)
     for _ in range(150):

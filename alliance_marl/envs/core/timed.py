@@ -30,8 +30,10 @@ kernel call (:meth:`TimedWorld.step_fused`, source ``kernels.timed_step_py``: th
 world kernel ``timed_advance_py`` then the observation kernel), bit-identical to
 :meth:`TimedWorld.step`, which runs the other episodes; its messages in flight sit in
 a ring buffer instead of ``Radio.pending``, and ``inbox_rcv`` and ``inbox_msgs`` are
-not kept. The timed vector env's compiled batch step
-(:mod:`alliance_marl.envs.core.timed_batched`) calls the same two kernels per world.
+not kept. The compiled batch step of :mod:`alliance_marl.envs.core.timed_batched`
+calls the same two kernels per world; the vector env and, as a batch of one, the
+single env run those episodes on it (``step_fused`` stays for the env's step called
+from Python: ``allow_fast = False`` and the batch's fallback).
 
 Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
 ``slow`` fault factor; ``progress = work_units * dt`` [s]; the requirement is

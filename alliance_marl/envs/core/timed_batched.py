@@ -24,6 +24,13 @@ precomputed times is left untouched and stepped by the env's own Python code
 Every float operation is the single env's, in the same order, so env ``b`` of a batch
 gives the same observations, rewards, flags and ``metrics()`` as the single env run
 alone with the same seed and actions (``tests/envs/test_vector.py``).
+
+The single env runs its episodes in scope as a batch of one
+(:meth:`TimedFastPath.step_one`; ``TimedTasksEnv.fast_path``), checking masked-out
+actions in Python first, so any ``invalid_action`` mode is in its scope
+(``out_of_scope(env, solo=True)``); ``tests/envs/test_single_fast.py`` and
+``tests/envs/test_kernels.py`` compare it with the fused step called from Python and
+with the general step.
 """
 
 from __future__ import annotations
@@ -182,8 +189,10 @@ def batch_step(parallel: bool = False):
 
 
 # ---------------------------------------------------------------- scope
-def out_of_scope(env) -> str | None:
-    """Why the fast path cannot run ``env`` (a ``TimedTasksEnv``), or None."""
+def out_of_scope(env, solo: bool = False) -> str | None:
+    """Why the fast path cannot run ``env`` (a ``TimedTasksEnv``) in a batch, or alone
+    (``solo``: the single env checks masked-out actions itself, so any
+    ``invalid_action`` mode), or None."""
     if getattr(env, "metadata", {}).get("name") != "timed_tasks_v0":
         return "not a timed-task env"
     cfg, wd = env.config, env.world
@@ -194,7 +203,7 @@ def out_of_scope(env) -> str | None:
         (not cfg.faults.events and math.isinf(cfg.faults.mttf), "faults"),
         (batched.ideal_radio(r), "radio not ideal"),
         (math.isinf(r.task_expiry), "finite task_expiry"),
-        (cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
+        (solo or cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
     ])
 
 
@@ -303,6 +312,7 @@ class TimedFastPath(batched.FastPathBase):
         self._entries: list[tuple | None] = [None] * B
         self._seg_rows = np.zeros(B, dtype=np.int64)  # each world's segment buffer rows
         self._list = None
+        self._go = np.ones(1, dtype=bool)  # step_one's
         self.python_steps = 0
         """Steps run by the env's Python code, since construction."""
         self.compiled_steps = 0
@@ -358,6 +368,27 @@ class TimedFastPath(batched.FastPathBase):
         if env.world._seg is not w[E_SEG]:
             self._set_entry(b)
 
+    def step_one(self, acts: np.ndarray, out: tuple, rewards: np.ndarray, term: np.ndarray,
+                 trunc: np.ndarray, invalid: np.ndarray) -> bool:
+        """:meth:`step` of a batch of one (the single env's fast path) with less
+        bookkeeping; returns whether the step was left to :meth:`python_step`."""
+        if self.wi.item(0, WI_NSEG) + 2 * self.envs[0].world.n > self._seg_rows.item(0):
+            if self.envs[0].world.segment_room():
+                self._set_entry(0)
+        self._call(self._go, acts, out, rewards, term, trunc, invalid)
+        if self.wi.item(0, WI_PYTHON):
+            return True
+        self.compiled_steps += 1
+        return False
+
+    def _call(self, go, acts, out, rewards, term, trunc, invalid) -> None:
+        if self._list is None:
+            from numba import typed
+
+            self._list = typed.List(self._entries)
+        batch_step(self.parallel)(self._list, go, acts, self.times, *out, rewards, term,
+                                  trunc, invalid)
+
     def step(self, go: np.ndarray, acts: np.ndarray, out: tuple, rewards: np.ndarray,
              term: np.ndarray, trunc: np.ndarray, invalid: np.ndarray) -> np.ndarray:
         """The compiled step of the worlds ``go``; returns the worlds left to
@@ -366,12 +397,7 @@ class TimedFastPath(batched.FastPathBase):
         for b in np.flatnonzero(go & (self.wi[:, WI_NSEG] + 2 * n > self._seg_rows)).tolist():
             if self.envs[b].world.segment_room():  # as step_fused makes it
                 self._set_entry(b)
-        if self._list is None:
-            from numba import typed
-
-            self._list = typed.List(self._entries)
-        batch_step(self.parallel)(self._list, go, acts, self.times, *out, rewards, term,
-                                  trunc, invalid)
+        self._call(go, acts, out, rewards, term, trunc, invalid)
         py = go & (self.wi[:, WI_PYTHON] != 0)
         self.compiled_steps += int(go.sum()) - int(py.sum())
         return np.flatnonzero(py)
