@@ -30,7 +30,11 @@ Autoreset (Gymnasium's ``autoreset_mode``)
     reset in the step that ends it; ``infos["final_obs"][b]`` (a dict of ``(R,
     ...)`` arrays) and ``infos["final_info"]`` hold what the final step returned.
     ``"disabled"``: stepping an ended env raises; reset it with
-    ``reset(options={"reset_mask": mask})``. After every step ``episode_start[b]``
+    ``reset(options={"reset_mask": mask})``. With ``hold_ended = True`` (``disabled``
+    mode only) an ended env is held instead: the steps leave it as it is (its rows
+    repeat the last observation, with reward 0 and both flags False) until that reset,
+    for loops that run each env's episode once (the experiment runner's batches). After
+    every step ``episode_start[b]``
     says whether the observation of env ``b`` is the first of an episode (what a
     policy with per-episode state, such as ALLIANCE, needs to know), and
     ``awaiting_reset[b]`` whether its next action will be ignored by an autoreset.
@@ -214,6 +218,7 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         self._buf_spec = {k: (sp.shape, sp.dtype)
                           for k, sp in self.observation_space.spaces.items()}
         self._ended = np.zeros(self.num_envs, dtype=bool)  # needs a reset (next_step)
+        self._hold = False
         self._started = False
         self.episode_start = np.zeros(self.num_envs, dtype=bool)
         """``episode_start[b]``: the last observation of env ``b`` is an episode's first."""
@@ -241,6 +246,18 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
     def fast_path(self) -> bool:
         """Whether ``step`` runs the compiled batch step (module docstring)."""
         return self._fast is not None
+
+    @property
+    def hold_ended(self) -> bool:
+        """In ``disabled`` mode: hold ended envs instead of raising when stepped
+        (module docstring, Autoreset)."""
+        return self._hold
+
+    @hold_ended.setter
+    def hold_ended(self, value: bool) -> None:
+        if value and self.autoreset_mode != AutoresetMode.DISABLED:
+            raise ValueError("hold_ended needs autoreset_mode 'disabled'")
+        self._hold = bool(value)
 
     @property
     def awaiting_reset(self) -> np.ndarray:
@@ -381,7 +398,11 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         obs, rewards, term, trunc, invalid = self._new_step_arrays()
         infos: dict[str, Any] = {}
         rows = acts.tolist()
+        held = self._held(obs)
         for b, env in enumerate(self.envs):
+            if held is not None and held[b]:
+                self.episode_start[b] = False
+                continue
             if self._ended[b]:
                 self._check_autoreset(b)
                 self._write(obs, b, self._reset_one(b, None))  # action ignored
@@ -408,6 +429,16 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         B, R = self.num_envs, self.n_agents
         return (self._empty(), np.zeros((B, R), dtype=np.float64), np.zeros(B, dtype=bool),
                 np.zeros(B, dtype=bool), np.zeros((B, R), dtype=bool))
+
+    def _held(self, obs: dict[str, np.ndarray]) -> np.ndarray | None:
+        """With :attr:`hold_ended`: the envs held this step, their rows of ``obs``
+        written from the last step's (else None)."""
+        if not (self._hold and self._ended.any()):
+            return None
+        held = self._ended.copy()
+        for k, v in obs.items():
+            v[held] = self._last[k][held]
+        return held
 
     def _check_autoreset(self, b: int) -> None:
         """Stepping env ``b``, which ended, is an error in ``disabled`` mode."""
@@ -445,14 +476,15 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         fp = self._fast
         obs, rewards, term, trunc, invalid = self._new_step_arrays()
         infos: dict[str, Any] = {}
-        ended = np.flatnonzero(self._ended)
+        held = self._held(obs)
+        ended = np.flatnonzero(self._ended) if held is None else np.zeros(0, dtype=np.int64)
         if len(ended):
             self._check_autoreset(int(ended[0]))
         go = ~self._ended
         for b in ended.tolist():
             self._write(obs, b, self._reset_one(b, None))  # action ignored
         self._ended[ended] = False
-        self.episode_start[:] = ~go
+        self.episode_start[:] = ~go if held is None else False
         out = tuple(obs[k] for k in self.obs_keys)
         for b in fp.step(go, acts, out, rewards, term, trunc, invalid).tolist():
             arrays, rew, done, tr, _info, bad = fp.python_step(b, acts[b].tolist())

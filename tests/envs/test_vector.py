@@ -287,6 +287,37 @@ def test_disabled_autoreset_needs_a_masked_reset():
     assert venv.state().shape == (2, venv.envs[0].state_space.shape[0])
 
 
+@pytest.mark.parametrize("mod,preset,kw", [
+    (orchard_v0, "small", {}), (orchard_v0, "small", {"loss_prob": 0.2}),
+    (timed_tasks_v0, "thesis-1", {})], ids=["orchard", "orchard-per-world", "timed"])
+def test_hold_ended_leaves_ended_envs_unstepped(mod, preset, kw):
+    with pytest.raises(ValueError, match="disabled"):
+        mod.vector_env(2, preset).hold_ended = True
+    venv = mod.vector_env(3, preset, autoreset_mode="disabled",
+                          per_env=[{"max_time": 2.0}, {"max_time": 3.0}, {}], **kw)
+    assert venv.fast_path is not bool(kw)
+    venv.hold_ended = True
+    obs, _ = venv.reset(seed=0)
+    zero = np.zeros((3, venv.n_agents), dtype=np.int64)
+    ends = {}
+    for k in range(40):
+        obs, rew, term, trunc, _ = venv.step(zero)
+        for b in np.flatnonzero(term | trunc).tolist():
+            assert b not in ends  # each env ends once: a held env does not step again
+            ends[b] = (k, {f: obs[f][b].copy() for f in obs}, venv.envs[b].world.k)
+        for b, (_, final, steps) in ends.items():
+            assert venv.envs[b].world.k == steps
+            assert all(np.array_equal(obs[f][b], final[f]) for f in obs)
+            assert not venv.episode_start[b]
+            if k > ends[b][0]:
+                assert not (term[b] or trunc[b]) and not rew[b].any()
+    assert sorted(ends) == [0, 1] and ends[0][0] == 19 and ends[1][0] == 29
+    assert venv.awaiting_reset.tolist() == [True, True, False]
+    obs, _ = venv.reset(options={"reset_mask": np.array([True, False, False])})
+    venv.step(zero)
+    assert venv.envs[0].world.k == 1 and venv.envs[1].world.k == ends[1][2]
+
+
 def test_batched_state_needs_equal_task_capacity():
     venv = orchard_v0.vector_env(2, "small", per_env=[{}, {"baskets_per_picker": 9}])
     venv.reset(seed=0)
