@@ -22,6 +22,13 @@ Durability
     journal there). ``skip`` maps job indices to rows already known (a resumed run):
     those jobs are not run.
 
+Groups
+    With ``group`` (a key of a job) and ``group_fn``, jobs of the same key go to a
+    worker together, at most ``group_size`` at a time, and ``group_fn(list of jobs)``
+    returns their rows in that order (:func:`alliance_marl.policies.rollout.run_job_group`
+    runs them as one vector env). Rows, ``on_row`` and ``skip`` stay per job; a group
+    whose worker died is retried whole, and a group that fails fails all its jobs.
+
 The function must be importable by name in a fresh process (a module-level function):
 the pool's workers start with ``forkserver`` or ``spawn``, and Ray ships it to its
 workers.
@@ -45,6 +52,8 @@ __all__ = ["run_jobs", "JobsFailed", "Interrupted", "RETRIES"]
 
 RETRIES = 2
 """Times a job is retried after its worker died."""
+GROUP_SIZE = 64
+"""Most jobs of one group run together (``run_jobs(group=...)``)."""
 
 
 class JobsFailed(RuntimeError):
@@ -123,9 +132,13 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
              desc: str = "jobs", *,
              on_row: Callable[[int, dict[str, Any]], None] | None = None,
              skip: Mapping[int, dict[str, Any]] | None = None,
-             retries: int = RETRIES) -> list[dict[str, Any]]:
+             retries: int = RETRIES,
+             group: Callable[[dict[str, Any]], Any] | None = None,
+             group_fn: Callable[[list[dict[str, Any]]], list[Any]] | None = None,
+             group_size: int = GROUP_SIZE) -> list[dict[str, Any]]:
     """``fn(job)`` for every job; rows come back in job order (see the module
-    docstring).
+    docstring). With ``group`` and ``group_fn``: jobs of one key run together
+    (module docstring, Groups).
 
     ``backend="local"``: ``workers`` processes (default: CPU count; 1 = in this
     process). ``backend="ray"``: one Ray task per job on ``ray.init(address=address)``
@@ -153,22 +166,52 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
             on_row(i, row)
         bar.update(1)
 
+    units, unit_fn, unit_done = jobs, fn, done
+    if group is not None:
+        if group_fn is None:
+            raise ValueError("run_jobs: group needs group_fn")
+        if isinstance(group_size, bool) or not isinstance(group_size, int) or group_size < 1:
+            raise ValueError(f"group_size = {group_size!r}: expected an integer >= 1")
+        members = _groups(jobs, todo, group, group_size)
+        units = [[jobs[i] for i in m] for m in members]
+        unit_fn = group_fn
+
+        def unit_done(u: int, out: list[Any]) -> None:
+            if len(out) != len(members[u]):
+                raise RuntimeError(f"group_fn returned {len(out)} rows for a group of "
+                                   f"{len(members[u])} jobs")
+            for i, row in zip(members[u], out, strict=True):
+                done(i, row)
+
+        todo = list(range(len(units)))
     try:
         if backend == "ray":
-            _run_ray(jobs, todo, address, done, fn)
+            _run_ray(units, todo, address, unit_done, unit_fn)
         else:
             workers = workers or os.cpu_count() or 1
             if workers == 1 or len(todo) <= 1:
                 for i in todo:
-                    done(i, fn(jobs[i]))
+                    unit_done(i, unit_fn(units[i]))
             else:
-                failures = _Pool(min(workers, len(todo)), fn, retries).run(jobs, todo, done,
-                                                                           rows)
+                failures = _Pool(min(workers, len(todo)), unit_fn, retries).run(
+                    units, todo, unit_done, rows)
+                if failures and group is not None:  # per job, as without groups
+                    failures = {i: why for u, why in failures.items() for i in members[u]}
                 if failures:
                     raise JobsFailed(failures, rows)
     finally:
         bar.close()
     return rows
+
+
+def _groups(jobs: list[dict[str, Any]], todo: list[int], key: Callable[[dict[str, Any]], Any],
+            size: int) -> list[list[int]]:
+    """The jobs ``todo`` by ``key``, in order of first appearance, in chunks of at most
+    ``size`` (job order inside each)."""
+    by: dict[Any, list[int]] = {}
+    for i in todo:
+        by.setdefault(key(jobs[i]), []).append(i)
+    return [m[a:a + size] for m in by.values() for a in range(0, len(m), size)]
 
 
 # --------------------------------------------------------------------------- local pool
