@@ -93,7 +93,7 @@ def _run_and_report(names: list[Any], args: argparse.Namespace) -> int:
                               backend=args.backend, address=args.address,
                               policies=args.policies, make_plots=not args.no_plots,
                               latex=args.latex, resume=args.resume,
-                              overwrite=args.overwrite)
+                              overwrite=args.overwrite, batch=not args.no_batch)
     except (OutputExists, ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -163,6 +163,10 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--overwrite", action="store_true",
                    help="replace the results already in OUT")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-batch", action="store_true",
+                   help="run every episode in its own env (by default the episodes of one "
+                   "env config run as one vector env where its compiled batch step can; "
+                   "same results but for wall_time)")
 
 
 def _names_epilog() -> str:

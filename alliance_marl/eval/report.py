@@ -27,6 +27,13 @@ and runs only the others, so an interrupted run that is resumed writes the same
 ``results.csv`` and ``tables.md`` as an uninterrupted one, apart from wall times. A
 folder that already holds results is refused unless ``resume`` or ``overwrite`` is
 given (:class:`OutputExists`).
+
+Speed: with ``batch`` (the default; ``--no-batch`` on the command line turns it off)
+the episodes of one env config (env id, preset, overrides) go to a worker together
+and run as one vector env where its compiled batch step can, with a batched team
+policy (:func:`alliance_marl.policies.rollout.run_job_group`); every row is the one
+the episode gives alone, except ``wall_time`` (the batch's over its episodes). A
+batch's rows reach the journal when the batch ends.
 """
 
 from __future__ import annotations
@@ -142,7 +149,7 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
                     address: str | None = None, policies: Sequence[str] | None = None,
                     make_plots: bool = True, latex: bool = False,
                     quiet: bool = False, resume: bool = False,
-                    overwrite: bool = False) -> dict[str, Any]:
+                    overwrite: bool = False, batch: bool = True) -> dict[str, Any]:
     """Run the named experiments (names, groups, or :class:`Experiment` objects); returns
     ``{"rows", "records", "wall_time", "out", "resumed"}`` (see the module docstring for
     ``resume`` and ``overwrite``)."""
@@ -176,7 +183,8 @@ def run_experiments(names: Sequence[str | Experiment] | str, seeds: int | None =
     t0 = time.perf_counter()
     try:
         rows = run_jobs(jobs, workers=workers, backend=backend, address=address,
-                        on_row=lambda i, row: journal.append(keys[i], row), skip=skip)
+                        on_row=lambda i, row: journal.append(keys[i], row), skip=skip,
+                        batch=batch)
     finally:
         journal.close()
     wall = time.perf_counter() - t0

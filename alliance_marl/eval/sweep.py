@@ -2,7 +2,11 @@
 
 Each job (a plain dict from :meth:`Experiment.jobs`) runs one episode through
 :func:`run_job`; the result rows are returned in job order, so every backend and
-worker count gives identical results for the same seeds. The pool, its handling of
+worker count gives identical results for the same seeds. With ``batch`` (the
+default) the jobs of one env config go to a worker together and run as one vector
+env where its compiled batch step can
+(:func:`alliance_marl.policies.rollout.run_job_group`): the same rows, but for
+``wall_time``. The pool, its handling of
 dead workers, interrupts, ``on_row`` and ``skip`` are
 :func:`alliance_marl.util.jobs.run_jobs` (its docstring); :func:`run_job` is
 :func:`alliance_marl.policies.rollout.run_job`. Both are re-exported here.
@@ -15,7 +19,7 @@ import json
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-from alliance_marl.policies.rollout import run_job
+from alliance_marl.policies.rollout import group_key, run_job, run_job_group
 from alliance_marl.util import jobs as _jobs
 from alliance_marl.util.jobs import (  # noqa: F401 - re-exported
     PROGRESS_EVERY,
@@ -34,11 +38,16 @@ def run_jobs(jobs: Iterable[dict[str, Any]], workers: int | None = None,
              fn: Callable[[dict[str, Any]], dict[str, Any]] = run_job, *,
              on_row: Callable[[int, dict[str, Any]], None] | None = None,
              skip: Mapping[int, dict[str, Any]] | None = None,
-             retries: int = RETRIES) -> list[dict[str, Any]]:
+             retries: int = RETRIES, batch: bool = False) -> list[dict[str, Any]]:
     """Run every job (by default one episode each, :func:`run_job`); rows come back in
-    job order (see :func:`alliance_marl.util.jobs.run_jobs`)."""
+    job order (see :func:`alliance_marl.util.jobs.run_jobs`). ``batch``: the episode
+    jobs of one env config together (module docstring; ``fn`` must be
+    :func:`run_job`)."""
+    if batch and fn is not run_job:
+        raise ValueError("run_jobs: batch runs episode jobs (fn=run_job) only")
     return _jobs.run_jobs(jobs, fn, workers, backend, address, desc, on_row=on_row,
-                          skip=skip, retries=retries)
+                          skip=skip, retries=retries, group=group_key if batch else None,
+                          group_fn=run_job_group)
 
 
 def job_key(job: Mapping[str, Any]) -> str:

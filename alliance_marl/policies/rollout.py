@@ -9,17 +9,30 @@ observations. The row holds every key of ``env.unwrapped.metrics()`` plus
 :func:`alliance_marl.util.jobs.run_jobs` returns). Evaluation
 (:mod:`alliance_marl.eval.runner` re-exports these) and training both run their
 episodes here.
+
+:func:`run_job_group` runs jobs of one env config (:func:`group_key`: env id, preset
+and overrides; any policies and seeds) as one vector env, when its compiled batch
+step can run them (``venv.fast_path``): a
+:class:`~alliance_marl.policies.batched.BatchedTeamPolicy` of the jobs' policies acts
+for all of them, and each row is the one :func:`run_job` gives for that job (env
+``b`` of a batch plays the single env's trajectory, the batched policy the per-env
+decisions), except ``wall_time``: the batch's wall time over its episodes. Other
+groups run their jobs one after the other, in the group's envs.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from alliance_marl.envs.factory import make_env
 
-__all__ = ["make_team_policy", "run_episode", "run_job", "write_video"]
+__all__ = ["make_team_policy", "run_episode", "run_job", "run_job_group", "group_key",
+           "write_video"]
 
 
 def make_team_policy(policy: Any, env, seed: int | None = None,
@@ -88,14 +101,81 @@ def write_video(path: str, frames: list, fps: int = 10) -> None:
         imageio.mimsave(path, frames, fps=5)
 
 
-def run_job(job: dict[str, Any]) -> dict[str, Any]:
+def run_job(job: dict[str, Any], env=None) -> dict[str, Any]:
     """One episode of a job dict → its result row (job columns, then metrics; with
-    ``job["completion_times"]`` also the tasks' completion times)."""
+    ``job["completion_times"]`` also the tasks' completion times). ``env``: run it in
+    this env (made from the job's env id, preset and overrides)."""
     metrics = run_episode(job.get("policy_name", job["policy"]), env_id=job["env_id"],
                           preset=job["preset"], seed=job["seed"], overrides=job["overrides"],
                           policy_kwargs=job.get("policy_kwargs"),
-                          completion_times=bool(job.get("completion_times")))
+                          completion_times=bool(job.get("completion_times")), env=env)
+    return _job_row(job, metrics)
+
+
+def _job_row(job: Mapping[str, Any], metrics: Mapping[str, Any]) -> dict[str, Any]:
     row = {"experiment": job["experiment"], "condition": job["condition"],
            "policy": job["policy"], "seed": job["seed"], **job["columns"]}
     row.update(metrics)
     return row
+
+
+def group_key(job: Mapping[str, Any]) -> str:
+    """The env config of a job (env id, preset, overrides): jobs of one key can run as
+    one vector env (:func:`run_job_group`)."""
+    return json.dumps([job["env_id"], job["preset"], job["overrides"]], sort_keys=True,
+                      default=repr)
+
+
+def run_job_group(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of ``jobs`` (one :func:`group_key`), as one vector env when its
+    compiled batch step runs them (module docstring)."""
+    from alliance_marl.envs.factory import DEFAULT_PRESETS, env_module
+    from alliance_marl.envs.vector import make_vector_env
+    from alliance_marl.policies.batched import BatchedTeamPolicy
+
+    if not jobs:
+        return []
+    keys = {group_key(j) for j in jobs}
+    if len(keys) > 1:
+        raise ValueError(f"run_job_group: the jobs have {len(keys)} env configs: expected "
+                         "one (env id, preset, overrides)")
+    j0, n = jobs[0], len(jobs)
+    venv = make_vector_env(env_module(j0["env_id"]), n,
+                           j0["preset"] or DEFAULT_PRESETS[j0["env_id"]], None, None,
+                           "disabled", j0["overrides"])
+    if n == 1 or not venv.fast_path:
+        return [run_job(j, env=e) for j, e in zip(jobs, venv.envs, strict=True)]
+    seeds = [int(j["seed"]) for j in jobs]
+    team = BatchedTeamPolicy(
+        [make_team_policy(j.get("policy_name", j["policy"]), e, s, j.get("policy_kwargs"))
+         for j, e, s in zip(jobs, venv.envs, seeds, strict=True)],
+        venv.possible_agents, velocity=venv.velocity)
+    team.reset(seed=seeds)
+    venv.hold_ended = True  # an env whose episode ended waits for the others, unstepped
+    obs, _ = venv.reset(seed=seeds)
+    metrics: list[dict[str, Any] | None] = [None] * n
+    steps = np.zeros(n, dtype=np.int64)
+    running = np.ones(n, dtype=bool)
+    t0 = time.perf_counter()
+    while running.any():
+        obs, _rew, term, trunc, _info = venv.step(
+            team.act(obs, venv.episode_start, venv.awaiting_reset))
+        steps[running] += 1
+        for b in np.flatnonzero(running & (term | trunc)).tolist():
+            running[b] = False
+            env = venv.envs[b]
+            m = dict(env.metrics())
+            m["steps"] = int(steps[b])
+            if jobs[b].get("completion_times"):
+                m["completion_times"] = env.task_times()[1].tolist()
+            metrics[b] = m
+    wall = (time.perf_counter() - t0) / n
+    rows = []
+    for j, m in zip(jobs, metrics, strict=True):
+        ct = m.pop("completion_times", None)
+        m["wall_time"] = wall
+        if ct is not None:
+            m["completion_times"] = ct
+        rows.append(_job_row(j, m))
+    venv.close()
+    return rows

@@ -142,9 +142,10 @@ def test_signals_stop_the_workers(tmp_path, sig):
 
 def test_cli_sigint_keeps_rows_and_resume_finishes(tmp_path):
     out = tmp_path / "r"
+    # --no-batch: each episode reaches the journal as it ends (a batch's at its end)
     cmd = [sys.executable, "-m", "alliance_marl.cli", "compare", "--conditions", "no-faults",
            "--policies", "alliance", "greedy", "--seeds", "4", "--workers", "2",
-           "--no-plots", "--out", str(out)]
+           "--no-plots", "--no-batch", "--out", str(out)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while time.time() < deadline:
@@ -194,7 +195,7 @@ def test_cli_run_survives_a_killed_worker(tmp_path):
     out, ref = tmp_path / "r", tmp_path / "ref"
     cmd = [sys.executable, "-m", "alliance_marl.cli", "compare", "--conditions", "no-faults",
            "--policies", "alliance", "greedy", "--seeds", "4", "--workers", "2",
-           "--no-plots", "--out"]
+           "--no-plots", "--no-batch", "--out"]
     p = subprocess.Popen(cmd + [str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     deadline, victim = time.time() + 120, None

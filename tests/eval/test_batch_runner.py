@@ -1,0 +1,110 @@
+"""Episodes of one env config run as one vector env (``run_job_group``; the runner's
+``batch``): the rows equal those of the episodes run alone, but for ``wall_time``."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from alliance_marl.envs.factory import env_module
+from alliance_marl.envs.vector import make_vector_env
+from alliance_marl.eval.report import run_experiments
+from alliance_marl.policies.rollout import group_key, run_job, run_job_group
+from alliance_marl.util.jobs import JobsFailed, run_jobs
+from tests.eval.test_durable import TINY, WALL
+
+
+def _jobs(env_id, preset, overrides, policies, seeds, times=False):
+    return [{"experiment": "x", "condition": "c", "policy": p, "policy_name": p, "seed": s,
+             "env_id": env_id, "preset": preset, "overrides": dict(overrides),
+             "columns": {"k": 1}, "policy_kwargs": {}, "completion_times": times}
+            for p in policies for s in seeds]
+
+
+def _strip(row):
+    return {k: v for k, v in row.items() if k not in WALL}
+
+
+@pytest.mark.parametrize("env_id,preset,overrides,policies,fast", [
+    ("timed_tasks_v0", "thesis-1", {"n_robots": 3}, ("alliance", "greedy"), True),
+    ("orchard_v0", "small", {"max_time": 90.0}, ("alliance", "greedy", "random"), True),
+    ("orchard_v0", "small", {"max_time": 90.0, "loss_prob": 0.3}, ("alliance",), False),
+], ids=["timed", "orchard", "orchard-lossy"])
+def test_a_group_gives_the_rows_of_its_episodes_alone(env_id, preset, overrides, policies,
+                                                      fast):
+    jobs = _jobs(env_id, preset, overrides, policies, (3, 4, 5), times=True)
+    venv = make_vector_env(env_module(env_id), len(jobs), preset, None, None, "next_step",
+                           overrides)
+    assert venv.fast_path is fast  # the group runs batched, or falls back to one by one
+    alone = [run_job(j) for j in jobs]
+    together = run_job_group(jobs)
+    assert [list(r) for r in together] == [list(r) for r in alone]  # same keys, same order
+    assert repr([_strip(r) for r in together]) == repr([_strip(r) for r in alone])
+    metrics = {repr({k: v for k, v in _strip(r).items() if k not in ("seed", "policy")})
+               for r in together}
+    assert len(metrics) > len(policies)  # the seeds' episodes differ
+    assert all(r["wall_time"] > 0 for r in together)
+
+
+def test_a_group_has_one_env_config():
+    jobs = (_jobs("timed_tasks_v0", "thesis-1", {}, ("alliance",), (0,))
+            + _jobs("timed_tasks_v0", "thesis-1", {"loss_prob": 0.1}, ("alliance",), (0,)))
+    assert group_key(jobs[0]) != group_key(jobs[1])
+    with pytest.raises(ValueError, match="2 env configs"):
+        run_job_group(jobs)
+
+
+def _tag(job):
+    return {"seed": job["seed"], "g": job["g"]}
+
+
+def _tag_group(jobs):
+    if any(j.get("boom") for j in jobs):
+        raise RuntimeError("boom")
+    n = len(jobs)
+    return [{"seed": j["seed"], "g": j["g"], "size": n} for j in jobs]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_run_jobs_groups_by_key_in_chunks(workers):
+    jobs = [{"seed": s, "g": s % 2} for s in range(7)]
+    seen = []
+    rows = run_jobs(jobs, _tag, workers=workers, group=lambda j: j["g"], group_fn=_tag_group,
+                    group_size=3, on_row=lambda i, r: seen.append(i), skip={2: {"seed": 2}})
+    assert [r["seed"] for r in rows] == list(range(7))  # job order
+    assert sorted(seen) == [0, 1, 3, 4, 5, 6]  # every job once; the skipped one not run
+    assert rows[2] == {"seed": 2}
+    # even seeds 0, 4, 6 (2 skipped) form one chunk; odd 1, 3, 5 another
+    assert [r["size"] for i, r in enumerate(rows) if i != 2] == [3, 3, 3, 3, 3, 3]
+    if workers == 2:  # the pool reports every job of a group that failed
+        jobs[3]["boom"] = True
+        with pytest.raises(JobsFailed) as exc:
+            run_jobs(jobs, _tag, workers=2, group=lambda j: j["g"], group_fn=_tag_group,
+                     group_size=3)
+        assert sorted(exc.value.failures) == [1, 3, 5]
+        assert [r is None for r in exc.value.rows] == [False, True, False, True, False,
+                                                        True, False]
+
+
+def _odd(job):
+    return job["g"]
+
+
+def test_group_options_are_checked():
+    with pytest.raises(ValueError, match="group_fn"):
+        run_jobs([{"seed": 0, "g": 0}], _tag, group=_odd)
+    with pytest.raises(ValueError, match="group_size"):
+        run_jobs([{"seed": 0, "g": 0}], _tag, group=_odd, group_fn=_tag_group, group_size=0)
+
+
+def test_experiments_batched_and_not_write_the_same_results(tmp_path):
+    def rows(d):
+        with open(d / "results.csv", newline="") as fh:
+            return [{k: v for k, v in r.items() if k not in WALL} for r in csv.DictReader(fh)]
+
+    for batch in (True, False):
+        run_experiments([TINY], out=str(tmp_path / str(batch)), workers=2, make_plots=False,
+                        quiet=True, batch=batch)
+    assert rows(tmp_path / "True") == rows(tmp_path / "False")
+    assert len(rows(tmp_path / "True")) == 12
