@@ -10,9 +10,10 @@ observations. The row holds every key of ``env.unwrapped.metrics()`` plus
 (:mod:`alliance_marl.eval.runner` re-exports these) and training both run their
 episodes here.
 
-:func:`run_job_group` runs jobs of one env config (:func:`group_key`: env id, preset
+:func:`run_job_group` runs jobs of one env config (:func:`env_key`: env id, preset
 and overrides; any policies and seeds) as one vector env, when its compiled batch
-step can run them (``venv.fast_path``): a
+step can run them (``venv.fast_path``; :func:`group_key` is None for other configs,
+whose jobs the runner sends out alone): a
 :class:`~alliance_marl.policies.batched.BatchedTeamPolicy` of the jobs' policies acts
 for all of them, and each row is the one :func:`run_job` gives for that job (env
 ``b`` of a batch plays the single env's trajectory, the batched policy the per-env
@@ -31,7 +32,8 @@ import numpy as np
 
 from alliance_marl.envs.factory import make_env
 
-__all__ = ["make_team_policy", "run_episode", "run_job", "run_job_group", "group_key",
+__all__ = ["make_team_policy", "run_episode", "run_job", "run_job_group", "env_key",
+           "group_key",
            "write_video"]
 
 
@@ -119,15 +121,42 @@ def _job_row(job: Mapping[str, Any], metrics: Mapping[str, Any]) -> dict[str, An
     return row
 
 
-def group_key(job: Mapping[str, Any]) -> str:
-    """The env config of a job (env id, preset, overrides): jobs of one key can run as
-    one vector env (:func:`run_job_group`)."""
+def env_key(job: Mapping[str, Any]) -> str:
+    """The env config of a job (env id, preset, overrides) as a string."""
     return json.dumps([job["env_id"], job["preset"], job["overrides"]], sort_keys=True,
                       default=repr)
 
 
+_BATCHABLE: dict[str, bool] = {}
+
+
+def group_key(job: Mapping[str, Any]) -> str | None:
+    """The :func:`env_key` of a job when the vector env's compiled batch step can run
+    its config, so that jobs of one key run together (:func:`run_job_group`); else None:
+    a batch would run such jobs one by one anyway, so they go out alone and keep the
+    workers evenly loaded. A config that cannot be built is None too (its job then
+    reports the error itself)."""
+    key = env_key(job)
+    ok = _BATCHABLE.get(key)
+    if ok is None:
+        from alliance_marl.envs.factory import DEFAULT_PRESETS, env_module
+        from alliance_marl.envs.vector import make_vector_env
+
+        try:
+            venv = make_vector_env(env_module(job["env_id"]), 1,
+                                   job["preset"] or DEFAULT_PRESETS[job["env_id"]], None,
+                                   None, "disabled", job["overrides"])
+        except Exception:  # noqa: BLE001 - the job runs alone and raises there
+            ok = False
+        else:
+            ok = venv.fast_path
+            venv.close()
+        _BATCHABLE[key] = ok
+    return key if ok else None
+
+
 def run_job_group(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The rows of ``jobs`` (one :func:`group_key`), as one vector env when its
+    """The rows of ``jobs`` (one :func:`env_key`), as one vector env when its
     compiled batch step runs them (module docstring)."""
     from alliance_marl.envs.factory import DEFAULT_PRESETS, env_module
     from alliance_marl.envs.vector import make_vector_env
@@ -135,7 +164,7 @@ def run_job_group(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
     if not jobs:
         return []
-    keys = {group_key(j) for j in jobs}
+    keys = {env_key(j) for j in jobs}
     if len(keys) > 1:
         raise ValueError(f"run_job_group: the jobs have {len(keys)} env configs: expected "
                          "one (env id, preset, overrides)")

@@ -24,7 +24,8 @@ Durability
 
 Groups
     With ``group`` (a key of a job) and ``group_fn``, jobs of the same key go to a
-    worker together, at most ``group_size`` at a time, and ``group_fn(list of jobs)``
+    worker together, at most ``group_size`` at a time (a job whose key is None goes
+    alone), and ``group_fn(list of jobs)``
     returns their rows in that order (:func:`alliance_marl.policies.rollout.run_job_group`
     runs them as one vector env). Rows, ``on_row`` and ``skip`` stay per job; a group
     whose worker died is retried whole, and a group that fails fails all its jobs.
@@ -207,10 +208,11 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
 def _groups(jobs: list[dict[str, Any]], todo: list[int], key: Callable[[dict[str, Any]], Any],
             size: int) -> list[list[int]]:
     """The jobs ``todo`` by ``key``, in order of first appearance, in chunks of at most
-    ``size`` (job order inside each)."""
+    ``size`` (job order inside each); a job whose key is None is a group of its own."""
     by: dict[Any, list[int]] = {}
     for i in todo:
-        by.setdefault(key(jobs[i]), []).append(i)
+        k = key(jobs[i])
+        by.setdefault(("alone", i) if k is None else ("key", k), []).append(i)
     return [m[a:a + size] for m in by.values() for a in range(0, len(m), size)]
 
 

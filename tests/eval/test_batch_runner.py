@@ -10,7 +10,7 @@ import pytest
 from alliance_marl.envs.factory import env_module
 from alliance_marl.envs.vector import make_vector_env
 from alliance_marl.eval.report import run_experiments
-from alliance_marl.policies.rollout import group_key, run_job, run_job_group
+from alliance_marl.policies.rollout import env_key, group_key, run_job, run_job_group
 from alliance_marl.util.jobs import JobsFailed, run_jobs
 from tests.eval.test_durable import TINY, WALL
 
@@ -50,7 +50,9 @@ def test_a_group_gives_the_rows_of_its_episodes_alone(env_id, preset, overrides,
 def test_a_group_has_one_env_config():
     jobs = (_jobs("timed_tasks_v0", "thesis-1", {}, ("alliance",), (0,))
             + _jobs("timed_tasks_v0", "thesis-1", {"loss_prob": 0.1}, ("alliance",), (0,)))
-    assert group_key(jobs[0]) != group_key(jobs[1])
+    assert env_key(jobs[0]) != env_key(jobs[1])
+    # a lossy radio is out of the batch step's scope: its jobs run alone
+    assert group_key(jobs[0]) == env_key(jobs[0]) and group_key(jobs[1]) is None
     with pytest.raises(ValueError, match="2 env configs"):
         run_job_group(jobs)
 
@@ -77,6 +79,10 @@ def test_run_jobs_groups_by_key_in_chunks(workers):
     assert rows[2] == {"seed": 2}
     # even seeds 0, 4, 6 (2 skipped) form one chunk; odd 1, 3, 5 another
     assert [r["size"] for i, r in enumerate(rows) if i != 2] == [3, 3, 3, 3, 3, 3]
+    # a None key: the job goes alone
+    rows = run_jobs(jobs, _tag, workers=workers, group=lambda j: j["g"] or None,
+                    group_fn=_tag_group, group_size=3)
+    assert [r["size"] for r in rows] == [1, 3, 1, 3, 1, 3, 1]
     if workers == 2:  # the pool reports every job of a group that failed
         jobs[3]["boom"] = True
         with pytest.raises(JobsFailed) as exc:
