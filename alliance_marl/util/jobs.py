@@ -25,7 +25,9 @@ Durability
 Groups
     With ``group`` (a key of a job) and ``group_fn``, jobs of the same key go to a
     worker together, at most ``group_size`` at a time (a job whose key is None goes
-    alone), and ``group_fn(list of jobs)``
+    alone, and so does each job of a chunk smaller than ``group_min``: a vector env of
+    two or three episodes is slower than running them one by one), and
+    ``group_fn(list of jobs)``
     returns their rows in that order (:func:`alliance_marl.policies.rollout.run_job_group`
     runs them as one vector env). Rows, ``on_row`` and ``skip`` stay per job; a group
     whose worker died is retried whole, and a group that fails fails all its jobs.
@@ -55,6 +57,11 @@ RETRIES = 2
 """Times a job is retried after its worker died."""
 GROUP_SIZE = 64
 """Most jobs of one group run together (``run_jobs(group=...)``)."""
+GROUP_MIN = 4
+"""Fewest jobs of one group run together; smaller chunks go out job by job. With
+ALLIANCE on the vector env's compiled step, a batch of 2 took 1.3-1.7x as long as its
+episodes one by one, 3 0.95-1.2x, 4 0.8-0.9x and 8 0.5-0.6x (default orchard and
+thesis-2)."""
 
 
 class JobsFailed(RuntimeError):
@@ -136,7 +143,8 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
              retries: int = RETRIES,
              group: Callable[[dict[str, Any]], Any] | None = None,
              group_fn: Callable[[list[dict[str, Any]]], list[Any]] | None = None,
-             group_size: int = GROUP_SIZE) -> list[dict[str, Any]]:
+             group_size: int = GROUP_SIZE,
+             group_min: int = GROUP_MIN) -> list[dict[str, Any]]:
     """``fn(job)`` for every job; rows come back in job order (see the module
     docstring). With ``group`` and ``group_fn``: jobs of one key run together
     (module docstring, Groups).
@@ -171,9 +179,10 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
     if group is not None:
         if group_fn is None:
             raise ValueError("run_jobs: group needs group_fn")
-        if isinstance(group_size, bool) or not isinstance(group_size, int) or group_size < 1:
-            raise ValueError(f"group_size = {group_size!r}: expected an integer >= 1")
-        members = _groups(jobs, todo, group, group_size)
+        for name, v in (("group_size", group_size), ("group_min", group_min)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} = {v!r}: expected an integer >= 1")
+        members = _groups(jobs, todo, group, group_size, group_min)
         units = [[jobs[i] for i in m] for m in members]
         unit_fn = group_fn
 
@@ -206,14 +215,16 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
 
 
 def _groups(jobs: list[dict[str, Any]], todo: list[int], key: Callable[[dict[str, Any]], Any],
-            size: int) -> list[list[int]]:
+            size: int, least: int = 1) -> list[list[int]]:
     """The jobs ``todo`` by ``key``, in order of first appearance, in chunks of at most
-    ``size`` (job order inside each); a job whose key is None is a group of its own."""
+    ``size`` (job order inside each); a job whose key is None, and each job of a chunk
+    smaller than ``least``, is a group of its own."""
     by: dict[Any, list[int]] = {}
     for i in todo:
         k = key(jobs[i])
         by.setdefault(("alone", i) if k is None else ("key", k), []).append(i)
-    return [m[a:a + size] for m in by.values() for a in range(0, len(m), size)]
+    chunks = [m[a:a + size] for m in by.values() for a in range(0, len(m), size)]
+    return [g for c in chunks for g in ([c] if len(c) >= least else [[i] for i in c])]
 
 
 # --------------------------------------------------------------------------- local pool

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 
 import pytest
 
@@ -73,7 +74,8 @@ def test_run_jobs_groups_by_key_in_chunks(workers):
     jobs = [{"seed": s, "g": s % 2} for s in range(7)]
     seen = []
     rows = run_jobs(jobs, _tag, workers=workers, group=lambda j: j["g"], group_fn=_tag_group,
-                    group_size=3, on_row=lambda i, r: seen.append(i), skip={2: {"seed": 2}})
+                    group_size=3, group_min=3, on_row=lambda i, r: seen.append(i),
+                    skip={2: {"seed": 2}})
     assert [r["seed"] for r in rows] == list(range(7))  # job order
     assert sorted(seen) == [0, 1, 3, 4, 5, 6]  # every job once; the skipped one not run
     assert rows[2] == {"seed": 2}
@@ -81,13 +83,20 @@ def test_run_jobs_groups_by_key_in_chunks(workers):
     assert [r["size"] for i, r in enumerate(rows) if i != 2] == [3, 3, 3, 3, 3, 3]
     # a None key: the job goes alone
     rows = run_jobs(jobs, _tag, workers=workers, group=lambda j: j["g"] or None,
-                    group_fn=_tag_group, group_size=3)
+                    group_fn=_tag_group, group_size=3, group_min=3)
     assert [r["size"] for r in rows] == [1, 3, 1, 3, 1, 3, 1]
+    # chunks smaller than group_min (default 4) go out job by job
+    rows = run_jobs(jobs, _tag, workers=workers, group=lambda j: j["g"], group_fn=_tag_group,
+                    group_size=5)
+    assert [r["size"] for r in rows] == [4, 1, 4, 1, 4, 1, 4]  # 4 even seeds, 3 odd
+    rows = run_jobs(jobs + [{"seed": 7, "g": 1}], _tag, workers=workers,
+                    group=lambda j: j["g"], group_fn=_tag_group, group_size=5)
+    assert [r["size"] for r in rows] == [4] * 8
     if workers == 2:  # the pool reports every job of a group that failed
         jobs[3]["boom"] = True
         with pytest.raises(JobsFailed) as exc:
             run_jobs(jobs, _tag, workers=2, group=lambda j: j["g"], group_fn=_tag_group,
-                     group_size=3)
+                     group_size=3, group_min=3)
         assert sorted(exc.value.failures) == [1, 3, 5]
         assert [r is None for r in exc.value.rows] == [False, True, False, True, False,
                                                         True, False]
@@ -102,6 +111,8 @@ def test_group_options_are_checked():
         run_jobs([{"seed": 0, "g": 0}], _tag, group=_odd)
     with pytest.raises(ValueError, match="group_size"):
         run_jobs([{"seed": 0, "g": 0}], _tag, group=_odd, group_fn=_tag_group, group_size=0)
+    with pytest.raises(ValueError, match="group_min"):
+        run_jobs([{"seed": 0, "g": 0}], _tag, group=_odd, group_fn=_tag_group, group_min=True)
 
 
 def test_experiments_batched_and_not_write_the_same_results(tmp_path):
@@ -109,8 +120,9 @@ def test_experiments_batched_and_not_write_the_same_results(tmp_path):
         with open(d / "results.csv", newline="") as fh:
             return [{k: v for k, v in r.items() if k not in WALL} for r in csv.DictReader(fh)]
 
+    exp = dataclasses.replace(TINY, seeds=4)  # groups of 4 ideal-radio episodes
     for batch in (True, False):
-        run_experiments([TINY], out=str(tmp_path / str(batch)), workers=2, make_plots=False,
+        run_experiments([exp], out=str(tmp_path / str(batch)), workers=2, make_plots=False,
                         quiet=True, batch=batch)
     assert rows(tmp_path / "True") == rows(tmp_path / "False")
-    assert len(rows(tmp_path / "True")) == 12
+    assert len(rows(tmp_path / "True")) == 16
