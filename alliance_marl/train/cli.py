@@ -38,6 +38,10 @@ import os
 import sys
 from typing import Any
 
+NO_BATCH_HELP = ("run every episode in its own env (by default the episodes of one env "
+                 "config that the vector env's compiled batch step can run go as one "
+                 "vector env; the same results but for wall times)")
+
 __all__ = ["add_train_parser", "run_train_job"]
 
 
@@ -168,6 +172,7 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     u.add_argument("--workers", type=int, default=1)
     u.add_argument("--backend", choices=["local", "ray"], default="local")
     u.add_argument("--quiet", action="store_true")
+    u.add_argument("--no-batch", action="store_true", help=NO_BATCH_HELP)
     u.set_defaults(func=cmd_tune)
 
     e = ts.add_parser("es", help="CMA-ES over the task parameter function of ALLIANCE "
@@ -188,6 +193,7 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     e.add_argument("--out", default="es-params.json")
     e.add_argument("--curve", default=None, help="learning-curve CSV (default: beside --out)")
     e.add_argument("--quiet", action="store_true")
+    e.add_argument("--no-batch", action="store_true", help=NO_BATCH_HELP)
     e.set_defaults(func=cmd_es)
 
     c = ts.add_parser("l-alliance-curve", help="L-ALLIANCE's learning curve: validation "
@@ -434,7 +440,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                          max_factor=args.max_factor, base_params=_parse_set(args.base),
                          objective=args.objective, seed=args.seed, out=args.out,
                          workers=args.workers, backend=args.backend,
-                         progress=not args.quiet)
+                         progress=not args.quiet, batch=not args.no_batch)
     print(f"wrote {args.out}: best {args.objective} {res['value']:.3f} "
           f"(hand-set {res['hand_set_value']:.3f}) with "
           + ", ".join(f"{k}={v:.4g}" for k, v in res["params"].items()))
@@ -455,7 +461,8 @@ def cmd_es(args: argparse.Namespace) -> int:
                    val_every=args.val_every, env=args.env, preset=args.preset,
                    sigma0=args.sigma0, seed=args.seed, workers=args.workers,
                    backend=args.backend, address=args.address, out=args.out,
-                   curve=args.curve, command=cmd.strip(), progress=not args.quiet)
+                   curve=args.curve, command=cmd.strip(), progress=not args.quiet,
+                   batch=not args.no_batch)
     tr = art["training"]
     first, last = tr["curve"][0], tr["curve"][-1]
     print(f"wrote {args.out}: {tr['episodes']} episodes, {tr['env_steps']} env steps, "

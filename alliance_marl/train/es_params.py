@@ -21,7 +21,12 @@ episodes, so candidates are compared on paired seeds. A candidate's score is the
 ``T_task_mean`` over its episodes plus ``penalty`` per missing percent of ``F_ratio``.
 CMA-ES is rank-based, so the conditions' different scales do not need weighting.
 The episodes run through :func:`alliance_marl.util.jobs.run_jobs`: a local process
-pool (``workers``) or Ray (``backend="ray"``, ``address``), unchanged.
+pool (``workers``) or Ray (``backend="ray"``, ``address``), unchanged. With ``batch``
+(the default; ``--no-batch`` turns it off) the episodes of one condition that the
+vector env's compiled batch step can run (no faults, an ideal radio: ``no-faults``) go
+to a worker together and run as one vector env
+(:func:`alliance_marl.policies.rollout.run_job_group`); the scores and the artefact are
+the same either way, but for the wall times.
 
 The learning curve (:data:`CURVE_COLUMNS`) records, per generation, the episodes and
 env steps used so far, the best and mean training score, and every ``val_every``
@@ -162,12 +167,14 @@ def train_es(*, generations: int = 20, popsize: int = 8, seeds_per_candidate: in
              train_seed0: int = 0, penalty: float = 10.0, workers: int = 1,
              backend: str = "local", address: str | None = None, out: str | None = None,
              curve: str | None = None, command: str | None = None,
-             progress: bool = True) -> dict[str, Any]:
+             progress: bool = True, batch: bool = True) -> dict[str, Any]:
     """Run CMA-ES (see the module docstring); returns the artefact dict (also written
     to ``out``). ``curve``: the learning-curve CSV path (default ``out`` with
     ``-curve.csv``); a PNG beside it when matplotlib imports."""
-    from alliance_marl.policies.rollout import run_job
+    from alliance_marl.policies.rollout import group_key, run_job, run_job_group
     from alliance_marl.util.jobs import run_jobs
+
+    grouped = {"group": group_key if batch else None, "group_fn": run_job_group}
 
     for name, v, lo in (("generations", generations, 1), ("popsize", popsize, 2),
                         ("seeds_per_candidate", seeds_per_candidate, 1),
@@ -192,7 +199,7 @@ def train_es(*, generations: int = 20, popsize: int = 8, seeds_per_candidate: in
             return math.nan, math.nan
         fn = genes_to_function(START + SCALE * x)
         rows = run_jobs(_jobs([fn], val_seed_list, env, preset, "es-val"), run_job,
-                        workers=workers, backend=backend, address=address,
+                        workers=workers, backend=backend, address=address, **grouped,
                         desc=f"validation {gen}")
         episodes += len(rows)
         env_steps += sum(int(r["steps"]) for r in rows)
@@ -210,7 +217,7 @@ def train_es(*, generations: int = 20, popsize: int = 8, seeds_per_candidate: in
         s0 = train_seed0 + (gen - 1) * seeds_per_candidate
         seeds = list(range(s0, s0 + seeds_per_candidate))
         rows = run_jobs(_jobs(fns, seeds, env, preset, "es-train"), run_job,
-                        workers=workers, backend=backend, address=address,
+                        workers=workers, backend=backend, address=address, **grouped,
                         desc=f"generation {gen}")
         scores, steps, _ = _scores(rows, len(xs), seeds_per_candidate, penalty)
         episodes += len(rows)

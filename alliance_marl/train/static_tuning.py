@@ -10,6 +10,11 @@ parameters are returned and written as JSON::
     {"kind": "tuned-constants", "params": {"phi": ..., ...}, "alliance_kwargs": {...},
      "objective": "T_task_mean", "value": ..., "trials": [...], "config": {...}}
 
+A trial of 4 or more seeds (:data:`alliance_marl.util.jobs.GROUP_MIN`) runs them as one
+vector env when its compiled batch step can run the config (``batch``, the default:
+:func:`alliance_marl.policies.rollout.run_job_group`; the same scores as one episode at
+a time).
+
 Use them with ``make_policy("alliance", env, **tuned_alliance_kwargs(path))``.
 Optuna is part of the ``train`` extra and imported only here.
 """
@@ -41,14 +46,6 @@ def _optuna():
     return optuna
 
 
-def _episode(job: dict[str, Any]) -> dict[str, Any]:
-    from alliance_marl.policies.rollout import run_episode
-
-    return run_episode("alliance", env_id=job["env_id"], preset=job["preset"],
-                       seed=job["seed"], overrides=job["overrides"],
-                       policy_kwargs=job["policy_kwargs"])
-
-
 def tune_constants(env: str = "orchard_v0", preset: str | None = None,
                    overrides: Mapping[str, Any] | None = None, *, n_trials: int = 20,
                    seeds: Sequence[int] = (0, 1, 2),
@@ -58,12 +55,14 @@ def tune_constants(env: str = "orchard_v0", preset: str | None = None,
                    alliance_kwargs: Mapping[str, Any] | None = None,
                    objective: str = "T_task_mean", penalty: float = 1000.0,
                    seed: int = 0, out: str | None = None, workers: int = 1,
-                   backend: str = "local", progress: bool = True) -> dict[str, Any]:
+                   backend: str = "local", progress: bool = True,
+                   batch: bool = True) -> dict[str, Any]:
     """Optuna search over constant parameters (see the module docstring); returns the
     result dict (also written to ``out`` as JSON when given). The first trial is the
     hand-set setting (all multipliers 1)."""
     optuna = _optuna()
     from alliance_marl.envs.factory import DEFAULT_PRESETS
+    from alliance_marl.policies.rollout import group_key, run_job, run_job_group
     from alliance_marl.util.jobs import run_jobs
 
     seeds = [int(s) for s in seeds]
@@ -83,9 +82,11 @@ def tune_constants(env: str = "orchard_v0", preset: str | None = None,
 
     def evaluate(values: dict[str, float]) -> tuple[float, dict[str, Any]]:
         kw = {**opts, **base, **values}
-        jobs = [{"env_id": env, "preset": preset, "seed": s, "overrides": dict(overrides or {}),
-                 "policy_kwargs": kw} for s in seeds]
-        rows = run_jobs(jobs, workers=workers, backend=backend, desc="tuning", fn=_episode)
+        jobs = [{"experiment": "tuning", "condition": "", "policy": "alliance", "seed": s,
+                 "env_id": env, "preset": preset, "overrides": dict(overrides or {}),
+                 "columns": {}, "policy_kwargs": kw} for s in seeds]
+        rows = run_jobs(jobs, run_job, workers, backend, desc="tuning",
+                        group=group_key if batch else None, group_fn=run_job_group)
         vals = [float(r[objective]) for r in rows]
         fr = [float(r["F_ratio"]) for r in rows]
         score = float(np.mean(vals)) if all(math.isfinite(v) for v in vals) else penalty

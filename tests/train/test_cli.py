@@ -67,7 +67,7 @@ def test_train_marl_smoke(tmp_path, capsys):
 def test_train_tune_smoke(tmp_path, capsys):
     pytest.importorskip("optuna")
     out = tmp_path / "best.json"
-    rc = main(["tune", "--trials", "3", "--tune-seeds", "0", "1", "--out", str(out),
+    rc = main(["tune", "--trials", "3", "--tune-seeds", "0", "1", "2", "3", "--out", str(out),
                "--env", "timed_tasks_v0", "--set", "n_robots=2", "--set", "n_tasks=4",
                "--quiet"])
     assert rc == 0
@@ -77,6 +77,14 @@ def test_train_tune_smoke(tmp_path, capsys):
     from alliance_marl.train.static_tuning import tuned_alliance_kwargs
 
     assert set(data["params"]) <= set(tuned_alliance_kwargs(str(out)))
+    # a trial's seeds ran as one vector env; one by one the trials are the same
+    rc = main(["tune", "--trials", "3", "--tune-seeds", "0", "1", "2", "3", "--out", str(out),
+               "--env", "timed_tasks_v0", "--set", "n_robots=2", "--set", "n_tasks=4",
+               "--quiet", "--no-batch"])
+    assert rc == 0
+    alone = json.loads(out.read_text())
+    assert repr(alone["trials"]) == repr(data["trials"])
+    assert len({t["value"] for t in data["trials"]}) > 1
 
 
 def test_info_on_a_corrupted_file(tmp_path, capsys):

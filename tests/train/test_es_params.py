@@ -80,6 +80,29 @@ def test_tiny_training_writes_artefact_and_curve(tiny_run):
         assert os.path.getsize(curve.removesuffix(".csv") + ".png") > 1000
 
 
+def test_batched_and_unbatched_training_agree(tmp_path):
+    """The no-faults episodes of a generation (here 4 candidates x 1 seed) run as one
+    vector env by default; one by one (``--no-batch``) the search, its curve and its
+    result are the same."""
+    pytest.importorskip("cma")
+    from alliance_marl.train.cli import main as train_main
+
+    def train(*extra):
+        out = tmp_path / f"es{len(extra)}.json"
+        assert train_main(["es", "--generations", "2", "--popsize", "4",
+                           "--seeds-per-candidate", "2", "--val-seeds", "1", "--val-every",
+                           "2", "--preset", "small", "--workers", "1", "--out", str(out),
+                           "--quiet", *extra]) == 0
+        art = load_es(str(out))
+        tr = {k: v for k, v in art["training"].items() if k not in ("wall_time_s", "command")}
+        tr["curve"] = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in tr["curve"]]
+        return {**{k: v for k, v in art.items() if k != "sha256"}, "training": tr}
+
+    batched, alone = train(), train("--no-batch")
+    assert repr(batched) == repr(alone)
+    assert batched["function"] != genes_to_function(START).as_dict()  # the search moved
+
+
 def test_artefact_acts_through_the_registry(tiny_run):
     m = run_episode(f"es-params:{tiny_run}", preset="small", seed=3)
     assert m["F_ratio"] == 100.0
