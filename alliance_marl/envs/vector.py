@@ -263,7 +263,8 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
     def awaiting_reset(self) -> np.ndarray:
         """``(B,)`` bool: env ``b`` ended and has not been reset yet: in ``next_step``
         mode its next step resets it, ignoring its action; in ``disabled`` mode it
-        must be reset with ``reset_mask`` before the next step."""
+        must be reset with ``reset_mask`` before the next step (with
+        :attr:`hold_ended`, the steps until then leave it as it is)."""
         return self._ended.copy()
 
     def state(self) -> np.ndarray:
@@ -541,6 +542,7 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self.__dict__.setdefault("_hold", False)  # pickled before hold_ended existed
         if self._fast is not None:  # the worlds' rows are views of the batch's again
             self._fast.rebind()
 

@@ -3,7 +3,8 @@
 Each job (a plain dict from :meth:`Experiment.jobs`) runs one episode through
 :func:`run_job`; the result rows are returned in job order, so every backend and
 worker count gives identical results for the same seeds. With ``batch`` (the
-default) the jobs of one env config go to a worker together and run as one vector
+default of :func:`alliance_marl.eval.report.run_experiments`, not of
+:func:`run_jobs` here) the jobs of one env config go to a worker together and run as one vector
 env where its compiled batch step can
 (:func:`alliance_marl.policies.rollout.run_job_group`): the same rows, but for
 ``wall_time``. The pool, its handling of

@@ -124,7 +124,13 @@ def _job_row(job: Mapping[str, Any], metrics: Mapping[str, Any]) -> dict[str, An
 def env_key(job: Mapping[str, Any]) -> str:
     """The env config of a job (env id, preset, overrides) as a string."""
     return json.dumps([job["env_id"], job["preset"], job["overrides"]], sort_keys=True,
-                      default=repr)
+                      default=_plain)
+
+
+def _plain(x: Any) -> Any:
+    """JSON for what ``json`` cannot write: arrays and numpy scalars by value, else the
+    repr."""
+    return x.tolist() if isinstance(x, (np.ndarray, np.generic)) else repr(x)
 
 
 _BATCHABLE: dict[str, bool] = {}
@@ -160,7 +166,6 @@ def run_job_group(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     compiled batch step runs them (module docstring)."""
     from alliance_marl.envs.factory import DEFAULT_PRESETS, env_module
     from alliance_marl.envs.vector import make_vector_env
-    from alliance_marl.policies.batched import BatchedTeamPolicy
 
     if not jobs:
         return []
@@ -172,8 +177,19 @@ def run_job_group(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     venv = make_vector_env(env_module(j0["env_id"]), n,
                            j0["preset"] or DEFAULT_PRESETS[j0["env_id"]], None, None,
                            "disabled", j0["overrides"])
-    if n == 1 or not venv.fast_path:
-        return [run_job(j, env=e) for j, e in zip(jobs, venv.envs, strict=True)]
+    try:
+        if n == 1 or not venv.fast_path:
+            return [run_job(j, env=e) for j, e in zip(jobs, venv.envs, strict=True)]
+        return _run_batched(jobs, venv)
+    finally:
+        venv.close()
+
+
+def _run_batched(jobs: list[dict[str, Any]], venv) -> list[dict[str, Any]]:
+    """:func:`run_job_group` on the compiled batch step: ``venv`` has one env per job."""
+    from alliance_marl.policies.batched import BatchedTeamPolicy
+
+    n = len(jobs)
     seeds = [int(j["seed"]) for j in jobs]
     team = BatchedTeamPolicy(
         [make_team_policy(j.get("policy_name", j["policy"]), e, s, j.get("policy_kwargs"))
@@ -206,5 +222,4 @@ def run_job_group(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if ct is not None:
             m["completion_times"] = ct
         rows.append(_job_row(j, m))
-    venv.close()
     return rows

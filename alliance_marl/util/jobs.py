@@ -7,9 +7,10 @@ shows on stderr. Experiments (:mod:`alliance_marl.eval.sweep`) and learners
 (:mod:`alliance_marl.train`) run their episodes through it.
 
 Faults (local pool)
-    Each worker is a process that runs one job at a time, so the runner knows which
-    job a worker held when it died. A worker that dies (killed, out of memory, a
-    crash in native code) is replaced and its job retried, at most ``retries`` times;
+    Each worker is a process that runs one job (or one group, below) at a time, so the
+    runner knows which jobs a worker held when it died. A worker that dies (killed, out
+    of memory, a crash in native code) is replaced and its job retried, at most
+    ``retries`` times;
     then the job is reported as failed and the others still run. A job that raises a
     Python exception fails at once (it would raise again). Failed jobs end the run
     with :class:`JobsFailed`, which carries the rows that did finish.
@@ -24,13 +25,15 @@ Durability
 
 Groups
     With ``group`` (a key of a job) and ``group_fn``, jobs of the same key go to a
-    worker together, at most ``group_size`` at a time (a job whose key is None goes
-    alone, and so does each job of a chunk smaller than ``group_min``: a vector env of
-    two or three episodes is slower than running them one by one), and
-    ``group_fn(list of jobs)``
+    worker together, and ``group_fn(list of jobs)``
     returns their rows in that order (:func:`alliance_marl.policies.rollout.run_job_group`
-    runs them as one vector env). Rows, ``on_row`` and ``skip`` stay per job; a group
-    whose worker died is retried whole, and a group that fails fails all its jobs.
+    runs them as one vector env). The jobs of a key are split evenly into chunks of at
+    most ``group_size`` and of at most a ``workers``-th of the key's jobs, so that every
+    worker gets a share. A job whose key is None, and each job of a chunk smaller than
+    ``group_min`` (a vector env of two or three episodes is slower than running them
+    one by one), runs alone through ``fn``. Rows, ``on_row`` and ``skip`` stay per job;
+    a group whose worker died is retried whole, and a group that fails (raises, or
+    returns the wrong number of rows) fails all its jobs.
 
 The function must be importable by name in a fresh process (a module-level function):
 the pool's workers start with ``forkserver`` or ``spawn``, and Ray ships it to its
@@ -150,7 +153,8 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
     (module docstring, Groups).
 
     ``backend="local"``: ``workers`` processes (default: CPU count; 1 = in this
-    process). ``backend="ray"``: one Ray task per job on ``ray.init(address=address)``
+    process). ``backend="ray"``: one Ray task per job (or group) on
+    ``ray.init(address=address)``
     (Ray core only; ``pip install 'alliance_marl[distributed]'``); Ray retries tasks
     whose worker died itself.
     """
@@ -175,35 +179,36 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
             on_row(i, row)
         bar.update(1)
 
-    units, unit_fn, unit_done = jobs, fn, done
+    units, unit_fn, unit_done, names = jobs, fn, done, None
     if group is not None:
         if group_fn is None:
             raise ValueError("run_jobs: group needs group_fn")
         for name, v in (("group_size", group_size), ("group_min", group_min)):
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} = {v!r}: expected an integer >= 1")
-        members = _groups(jobs, todo, group, group_size, group_min)
-        units = [[jobs[i] for i in m] for m in members]
-        unit_fn = group_fn
+        members = _groups(jobs, todo, group, group_size, group_min, workers or _cpus())
+        units = [(fn, group_fn, [jobs[i] for i in m]) for m in members]
+        unit_fn = _run_unit
 
         def unit_done(u: int, out: list[Any]) -> None:
-            if len(out) != len(members[u]):
-                raise RuntimeError(f"group_fn returned {len(out)} rows for a group of "
-                                   f"{len(members[u])} jobs")
             for i, row in zip(members[u], out, strict=True):
                 done(i, row)
+
+        def names(u: int) -> str:
+            m = members[u]
+            return f"job {m[0]}" if len(m) == 1 else f"the group of jobs {m[0]}..{m[-1]}"
 
         todo = list(range(len(units)))
     try:
         if backend == "ray":
             _run_ray(units, todo, address, unit_done, unit_fn)
         else:
-            workers = workers or os.cpu_count() or 1
+            workers = workers or _cpus()
             if workers == 1 or len(todo) <= 1:
                 for i in todo:
                     unit_done(i, unit_fn(units[i]))
             else:
-                failures = _Pool(min(workers, len(todo)), unit_fn, retries).run(
+                failures = _Pool(min(workers, len(todo)), unit_fn, retries, names).run(
                     units, todo, unit_done, rows)
                 if failures and group is not None:  # per job, as without groups
                     failures = {i: why for u, why in failures.items() for i in members[u]}
@@ -214,17 +219,40 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
     return rows
 
 
+def _cpus() -> int:
+    return os.cpu_count() or 1
+
+
 def _groups(jobs: list[dict[str, Any]], todo: list[int], key: Callable[[dict[str, Any]], Any],
-            size: int, least: int = 1) -> list[list[int]]:
-    """The jobs ``todo`` by ``key``, in order of first appearance, in chunks of at most
-    ``size`` (job order inside each); a job whose key is None, and each job of a chunk
-    smaller than ``least``, is a group of its own."""
+            group_size: int, group_min: int = 1, workers: int = 1) -> list[list[int]]:
+    """The jobs ``todo`` by ``key``, in order of first appearance, each key's split
+    evenly into chunks (job order inside each) of at most ``group_size`` jobs and of at
+    most a ``workers``-th of them; a job whose key is None, and each job of a chunk
+    smaller than ``group_min``, is a group of its own."""
     by: dict[Any, list[int]] = {}
     for i in todo:
         k = key(jobs[i])
         by.setdefault(("alone", i) if k is None else ("key", k), []).append(i)
-    chunks = [m[a:a + size] for m in by.values() for a in range(0, len(m), size)]
-    return [g for c in chunks for g in ([c] if len(c) >= least else [[i] for i in c])]
+    out: list[list[int]] = []
+    for m in by.values():
+        cap = min(group_size, -(-len(m) // workers))
+        n = -(-len(m) // cap)  # chunks
+        for c in range(n):
+            chunk = m[len(m) * c // n:len(m) * (c + 1) // n]
+            out.extend([chunk] if len(chunk) >= group_min else [[i] for i in chunk])
+    return out
+
+
+def _run_unit(unit: tuple[Callable, Callable, list[dict[str, Any]]]) -> list[Any]:
+    """A group's rows: ``fn(job)`` for a job alone, else ``group_fn(jobs)``, checked."""
+    fn, group_fn, jobs = unit
+    if len(jobs) == 1:
+        return [fn(jobs[0])]
+    out = list(group_fn(jobs))
+    if len(out) != len(jobs):
+        raise RuntimeError(f"group_fn returned {len(out)} rows for a group of {len(jobs)} "
+                           "jobs")
+    return out
 
 
 # --------------------------------------------------------------------------- local pool
@@ -266,10 +294,12 @@ def _worker(conn: Any, lifeline: Any, fn: Callable[[dict[str, Any]], Any]) -> No
 class _Pool:
     """Worker processes, one job each at a time (see the module docstring)."""
 
-    def __init__(self, n: int, fn: Callable[[dict[str, Any]], Any], retries: int) -> None:
+    def __init__(self, n: int, fn: Callable[[dict[str, Any]], Any], retries: int,
+                 names: Callable[[int], str] | None = None) -> None:
         method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         self.ctx = mp.get_context(method)
         self.n, self.fn, self.retries = n, fn, retries
+        self.names = names or (lambda i: f"job {i}")
         self.procs: dict[int, tuple[Any, Any]] = {}  # worker id -> (process, conn)
         self.lifelines: dict[int, Any] = {}  # worker id -> the end it never reads
         self._next = 0
@@ -352,9 +382,9 @@ class _Pool:
                         failures[i] = (f"worker died (exit code {p.exitcode}) on each of "
                                        f"{tries[i]} attempts")
                     else:
-                        print(f"[sweep] worker died (exit code {p.exitcode}) running job "
-                              f"{i}; retry {tries[i]} of {self.retries}", file=sys.stderr,
-                              flush=True)
+                        print(f"[sweep] worker died (exit code {p.exitcode}) running "
+                              f"{self.names(i)}; retry {tries[i]} of {self.retries}",
+                              file=sys.stderr, flush=True)
                         queue.append(i)
                     if queue or busy:
                         self._spawn()

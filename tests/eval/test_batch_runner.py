@@ -11,8 +11,9 @@ import pytest
 from alliance_marl.envs.factory import env_module
 from alliance_marl.envs.vector import make_vector_env
 from alliance_marl.eval.report import run_experiments
+from alliance_marl.policies.batched import BatchedTeamPolicy
 from alliance_marl.policies.rollout import env_key, group_key, run_job, run_job_group
-from alliance_marl.util.jobs import JobsFailed, run_jobs
+from alliance_marl.util.jobs import JobsFailed, _groups, run_jobs
 from tests.eval.test_durable import TINY, WALL
 
 
@@ -33,13 +34,18 @@ def _strip(row):
     ("orchard_v0", "small", {"max_time": 90.0, "loss_prob": 0.3}, ("alliance",), False),
 ], ids=["timed", "orchard", "orchard-lossy"])
 def test_a_group_gives_the_rows_of_its_episodes_alone(env_id, preset, overrides, policies,
-                                                      fast):
+                                                      fast, monkeypatch):
     jobs = _jobs(env_id, preset, overrides, policies, (3, 4, 5), times=True)
     venv = make_vector_env(env_module(env_id), len(jobs), preset, None, None, "next_step",
                            overrides)
-    assert venv.fast_path is fast  # the group runs batched, or falls back to one by one
+    assert venv.fast_path is fast
     alone = [run_job(j) for j in jobs]
+    calls = []
+    act = BatchedTeamPolicy.act
+    monkeypatch.setattr(BatchedTeamPolicy, "act",
+                        lambda self, *a, **k: calls.append(1) or act(self, *a, **k))
     together = run_job_group(jobs)
+    assert bool(calls) is fast  # the group ran batched, or fell back to one by one
     assert [list(r) for r in together] == [list(r) for r in alone]  # same keys, same order
     assert repr([_strip(r) for r in together]) == repr([_strip(r) for r in alone])
     metrics = {repr({k: v for k, v in _strip(r).items() if k not in ("seed", "policy")})
@@ -69,37 +75,51 @@ def _tag_group(jobs):
     return [{"seed": j["seed"], "g": j["g"], "size": n} for j in jobs]
 
 
+def _short_group(jobs):
+    return _tag_group(jobs)[:-1]
+
+
+def test_groups_split_each_key_evenly_over_the_workers():
+    jobs = [{"g": s % 2} for s in range(7)]
+    todo = list(range(7))
+
+    def key(j):
+        return j["g"]
+
+    # even jobs 0 2 4 6, odd 1 3 5, by first appearance; at most 3 per chunk
+    assert _groups(jobs, todo, key, 3) == [[0, 2], [4, 6], [1, 3, 5]]
+    # and at most half of a key's jobs with 2 workers
+    assert _groups(jobs, todo, key, 3, 1, 2) == [[0, 2], [4, 6], [1], [3, 5]]
+    assert _groups(jobs, todo, key, 64, 1, 2) == [[0, 2], [4, 6], [1], [3, 5]]
+    # chunks smaller than group_min and None keys: one job each
+    assert _groups(jobs, todo, key, 3, 3) == [[0], [2], [4], [6], [1, 3, 5]]
+    assert _groups(jobs, todo, lambda j: j["g"] or None, 3) == [[0], [1, 3, 5], [2], [4],
+                                                                [6]]
+    assert _groups(jobs, [1, 3, 6], key, 3) == [[1, 3], [6]]  # only the jobs to run
+
+
 @pytest.mark.parametrize("workers", [1, 2])
-def test_run_jobs_groups_by_key_in_chunks(workers):
-    jobs = [{"seed": s, "g": s % 2} for s in range(7)]
+def test_run_jobs_groups_by_key(workers):
+    jobs = [{"seed": s, "g": s % 2} for s in range(8)]
     seen = []
     rows = run_jobs(jobs, _tag, workers=workers, group=lambda j: j["g"], group_fn=_tag_group,
-                    group_size=3, group_min=3, on_row=lambda i, r: seen.append(i),
-                    skip={2: {"seed": 2}})
-    assert [r["seed"] for r in rows] == list(range(7))  # job order
-    assert sorted(seen) == [0, 1, 3, 4, 5, 6]  # every job once; the skipped one not run
+                    group_min=2, on_row=lambda i, r: seen.append(i), skip={2: {"seed": 2}})
+    assert [r["seed"] for r in rows] == list(range(8))  # job order
+    assert sorted(seen) == [0, 1, 3, 4, 5, 6, 7]  # every job once; the skipped one not run
     assert rows[2] == {"seed": 2}
-    # even seeds 0, 4, 6 (2 skipped) form one chunk; odd 1, 3, 5 another
-    assert [r["size"] for i, r in enumerate(rows) if i != 2] == [3, 3, 3, 3, 3, 3]
-    # a None key: the job goes alone
-    rows = run_jobs(jobs, _tag, workers=workers, group=lambda j: j["g"] or None,
-                    group_fn=_tag_group, group_size=3, group_min=3)
-    assert [r["size"] for r in rows] == [1, 3, 1, 3, 1, 3, 1]
-    # chunks smaller than group_min (default 4) go out job by job
-    rows = run_jobs(jobs, _tag, workers=workers, group=lambda j: j["g"], group_fn=_tag_group,
-                    group_size=5)
-    assert [r["size"] for r in rows] == [4, 1, 4, 1, 4, 1, 4]  # 4 even seeds, 3 odd
-    rows = run_jobs(jobs + [{"seed": 7, "g": 1}], _tag, workers=workers,
-                    group=lambda j: j["g"], group_fn=_tag_group, group_size=5)
-    assert [r["size"] for r in rows] == [4] * 8
+    # even seeds 0, 4, 6 (2 skipped) and odd 1, 3, 5, 7; with 2 workers each key is split
+    # in two, and a job alone runs through fn (no "size")
+    size = [r.get("size", "fn") for i, r in enumerate(rows) if i != 2]
+    assert size == ([3, 4, 4, 3, 4, 3, 4] if workers == 1 else ["fn", 2, 2, 2, 2, 2, 2])
     if workers == 2:  # the pool reports every job of a group that failed
         jobs[3]["boom"] = True
-        with pytest.raises(JobsFailed) as exc:
-            run_jobs(jobs, _tag, workers=2, group=lambda j: j["g"], group_fn=_tag_group,
-                     group_size=3, group_min=3)
-        assert sorted(exc.value.failures) == [1, 3, 5]
-        assert [r is None for r in exc.value.rows] == [False, True, False, True, False,
-                                                        True, False]
+        for group_fn in (_tag_group, _short_group):  # raises; returns a row too few
+            with pytest.raises(JobsFailed) as exc:
+                run_jobs(jobs, _tag, workers=2, group=lambda j: j["g"], group_fn=group_fn,
+                         group_min=2)
+            failed = [1, 3] if group_fn is _tag_group else [0, 1, 2, 3, 4, 5, 6, 7]
+            assert sorted(exc.value.failures) == failed
+            assert [r is None for r in exc.value.rows] == [i in failed for i in range(8)]
 
 
 def _odd(job):
