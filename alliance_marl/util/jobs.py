@@ -25,15 +25,15 @@ Durability
 
 Groups
     With ``group`` (a key of a job) and ``group_fn``, jobs of the same key go to a
-    worker together, and ``group_fn(list of jobs)``
-    returns their rows in that order (:func:`alliance_marl.policies.rollout.run_job_group`
-    runs them as one vector env). The jobs of a key are split evenly into chunks of at
-    most ``group_size`` and of at most a ``workers``-th of the key's jobs, so that every
-    worker gets a share. A job whose key is None, and each job of a chunk smaller than
-    ``group_min`` (a vector env of two or three episodes is slower than running them
-    one by one), runs alone through ``fn``. Rows, ``on_row`` and ``skip`` stay per job;
-    a group whose worker died is retried whole, and a group that fails (raises, or
-    returns the wrong number of rows) fails all its jobs.
+    worker together, and ``group_fn(list of jobs)`` returns their rows in that order
+    (:func:`alliance_marl.policies.rollout.run_job_group` runs them as one vector env).
+    The jobs of a key are split evenly into chunks of at most ``group_size``, and of at
+    most a ``workers``-th of a key's jobs when there would be fewer groups than
+    workers, so that every worker gets a share. A job whose key is None, and each job
+    of a chunk smaller than ``group_min`` (a vector env of two or three episodes is
+    slower than running them one by one), runs alone through ``fn``. Rows, ``on_row``
+    and ``skip`` stay per job; a group whose worker died is retried whole, and a group
+    that fails (raises, or returns the wrong number of rows) fails all its jobs.
 
 The function must be importable by name in a fresh process (a module-level function):
 the pool's workers start with ``forkserver`` or ``spawn``, and Ray ships it to its
@@ -226,21 +226,27 @@ def _cpus() -> int:
 def _groups(jobs: list[dict[str, Any]], todo: list[int], key: Callable[[dict[str, Any]], Any],
             group_size: int, group_min: int = 1, workers: int = 1) -> list[list[int]]:
     """The jobs ``todo`` by ``key``, in order of first appearance, each key's split
-    evenly into chunks (job order inside each) of at most ``group_size`` jobs and of at
-    most a ``workers``-th of them; a job whose key is None, and each job of a chunk
-    smaller than ``group_min``, is a group of its own."""
+    evenly into chunks (job order inside each) of at most ``group_size`` jobs, and of at
+    most a ``workers``-th of them when there would be fewer groups than workers; a job
+    whose key is None, and each job of a chunk smaller than ``group_min``, is a group
+    of its own."""
     by: dict[Any, list[int]] = {}
     for i in todo:
         k = key(jobs[i])
         by.setdefault(("alone", i) if k is None else ("key", k), []).append(i)
-    out: list[list[int]] = []
-    for m in by.values():
-        cap = min(group_size, -(-len(m) // workers))
-        n = -(-len(m) // cap)  # chunks
-        for c in range(n):
-            chunk = m[len(m) * c // n:len(m) * (c + 1) // n]
-            out.extend([chunk] if len(chunk) >= group_min else [[i] for i in chunk])
-    return out
+
+    def split(share: int) -> list[list[int]]:
+        out: list[list[int]] = []
+        for m in by.values():
+            cap = min(group_size, -(-len(m) // share))
+            n = -(-len(m) // cap)  # chunks
+            for c in range(n):
+                chunk = m[len(m) * c // n:len(m) * (c + 1) // n]
+                out.extend([chunk] if len(chunk) >= group_min else [[i] for i in chunk])
+        return out
+
+    out = split(1)
+    return out if len(out) >= workers else split(workers)
 
 
 def _run_unit(unit: tuple[Callable, Callable, list[dict[str, Any]]]) -> list[Any]:

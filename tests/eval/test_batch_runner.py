@@ -79,7 +79,7 @@ def _short_group(jobs):
     return _tag_group(jobs)[:-1]
 
 
-def test_groups_split_each_key_evenly_over_the_workers():
+def test_groups_split_each_key_evenly():
     jobs = [{"g": s % 2} for s in range(7)]
     todo = list(range(7))
 
@@ -88,9 +88,13 @@ def test_groups_split_each_key_evenly_over_the_workers():
 
     # even jobs 0 2 4 6, odd 1 3 5, by first appearance; at most 3 per chunk
     assert _groups(jobs, todo, key, 3) == [[0, 2], [4, 6], [1, 3, 5]]
-    # and at most half of a key's jobs with 2 workers
-    assert _groups(jobs, todo, key, 3, 1, 2) == [[0, 2], [4, 6], [1], [3, 5]]
-    assert _groups(jobs, todo, key, 64, 1, 2) == [[0, 2], [4, 6], [1], [3, 5]]
+    # as many groups as workers or more: as they are
+    assert _groups(jobs, todo, key, 3, 1, 2) == [[0, 2], [4, 6], [1, 3, 5]]
+    assert _groups(jobs, todo, key, 64, 1, 2) == [[0, 2, 4, 6], [1, 3, 5]]
+    # fewer: a key's chunks hold at most a workers-th of its jobs
+    assert _groups(jobs, todo, key, 64, 1, 3) == [[0, 2], [4, 6], [1], [3], [5]]
+    assert _groups([{"g": 0}] * 8, list(range(8)), key, 64, 1, 2) == [[0, 1, 2, 3],
+                                                                       [4, 5, 6, 7]]
     # chunks smaller than group_min and None keys: one job each
     assert _groups(jobs, todo, key, 3, 3) == [[0], [2], [4], [6], [1, 3, 5]]
     assert _groups(jobs, todo, lambda j: j["g"] or None, 3) == [[0], [1, 3, 5], [2], [4],
@@ -107,17 +111,23 @@ def test_run_jobs_groups_by_key(workers):
     assert [r["seed"] for r in rows] == list(range(8))  # job order
     assert sorted(seen) == [0, 1, 3, 4, 5, 6, 7]  # every job once; the skipped one not run
     assert rows[2] == {"seed": 2}
-    # even seeds 0, 4, 6 (2 skipped) and odd 1, 3, 5, 7; with 2 workers each key is split
-    # in two, and a job alone runs through fn (no "size")
-    size = [r.get("size", "fn") for i, r in enumerate(rows) if i != 2]
-    assert size == ([3, 4, 4, 3, 4, 3, 4] if workers == 1 else ["fn", 2, 2, 2, 2, 2, 2])
+    # even seeds 0, 4, 6 (2 skipped) and odd 1, 3, 5, 7
+    assert [r["size"] for i, r in enumerate(rows) if i != 2] == [3, 4, 4, 3, 4, 3, 4]
+    # a job alone runs through fn (its row has no "size")
+    rows = run_jobs(jobs, _tag, workers=workers, group=lambda j: j["g"] or None,
+                    group_fn=_tag_group, group_min=2)
+    assert [r.get("size", "fn") for r in rows] == ["fn", 4] * 4
+    # one key: split so that each worker gets a group
+    rows = run_jobs([{"seed": s, "g": 0} for s in range(8)], _tag, workers=workers,
+                    group=lambda j: j["g"], group_fn=_tag_group)
+    assert [r["size"] for r in rows] == [8 // workers] * 8
     if workers == 2:  # the pool reports every job of a group that failed
         jobs[3]["boom"] = True
         for group_fn in (_tag_group, _short_group):  # raises; returns a row too few
             with pytest.raises(JobsFailed) as exc:
                 run_jobs(jobs, _tag, workers=2, group=lambda j: j["g"], group_fn=group_fn,
                          group_min=2)
-            failed = [1, 3] if group_fn is _tag_group else [0, 1, 2, 3, 4, 5, 6, 7]
+            failed = [1, 3, 5, 7] if group_fn is _tag_group else list(range(8))
             assert sorted(exc.value.failures) == failed
             assert [r is None for r in exc.value.rows] == [i in failed for i in range(8)]
 
