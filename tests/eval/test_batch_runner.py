@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import os
 
 import pytest
 
@@ -156,3 +157,29 @@ def test_experiments_batched_and_not_write_the_same_results(tmp_path):
                         quiet=True, batch=batch)
     assert rows(tmp_path / "True") == rows(tmp_path / "False")
     assert len(rows(tmp_path / "True")) == 16
+
+
+def _die_group(jobs):
+    """Kill this worker while it holds the group with seed 1 (once, or every time)."""
+    from tests.eval.test_durable import _die_once
+
+    return [_die_once(j) for j in jobs]
+
+
+def test_a_group_whose_worker_died_is_retried_whole(tmp_path):
+    def jobs(always):
+        return [{"seed": s, "g": s % 2, "dir": str(tmp_path), "die": [1], "always": always}
+                for s in range(8)]
+
+    rows = run_jobs(jobs(False), _tag, workers=2, group=lambda j: j["g"],
+                    group_fn=_die_group, group_min=2)
+    assert [r["seed"] for r in rows] == list(range(8))
+    assert os.path.exists(tmp_path / "died-1")
+    # the odd group was run again whole, in another worker: its rows share one pid
+    assert len({rows[i]["pid"] for i in (1, 3, 5, 7)}) == 1
+    with pytest.raises(JobsFailed) as exc:
+        run_jobs(jobs(True), _tag, workers=2, group=lambda j: j["g"], group_fn=_die_group,
+                 group_min=2, retries=1)
+    assert sorted(exc.value.failures) == [1, 3, 5, 7]
+    assert all("2 attempts" in why for why in exc.value.failures.values())
+    assert [r is None for r in exc.value.rows] == [s % 2 == 1 for s in range(8)]
