@@ -196,7 +196,10 @@ def run_jobs(jobs: Iterable[dict[str, Any]], fn: Callable[[dict[str, Any]], Any]
 
         def names(u: int) -> str:
             m = members[u]
-            return f"job {m[0]}" if len(m) == 1 else f"the group of jobs {m[0]}..{m[-1]}"
+            if len(m) == 1:
+                return f"job {m[0]}"
+            ids = ", ".join(map(str, m)) if len(m) <= 6 else f"{m[0]}, {m[1]}, ..., {m[-1]}"
+            return f"the group of {len(m)} jobs {ids}"
 
         todo = list(range(len(units)))
     try:
