@@ -33,8 +33,7 @@ import numpy as np
 from alliance_marl.envs.factory import make_env
 
 __all__ = ["make_team_policy", "run_episode", "run_job", "run_job_group", "env_key",
-           "group_key",
-           "write_video"]
+           "group_key", "write_video"]
 
 
 def make_team_policy(policy: Any, env, seed: int | None = None,
