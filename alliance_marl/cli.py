@@ -21,7 +21,7 @@ import math
 import sys
 from typing import Any
 
-from alliance_marl.cli_args import parse_set  # also the old import path
+from alliance_marl.cli_args import add_no_batch, parse_set  # parse_set: also the old path
 
 
 def workers_arg(text: str) -> int | None:
@@ -163,10 +163,7 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--overwrite", action="store_true",
                    help="replace the results already in OUT")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    p.add_argument("--no-batch", action="store_true",
-                   help="run every episode in its own env (by default the episodes of one "
-                   "env config run as one vector env where its compiled batch step can; "
-                   "same results but for wall_time)")
+    add_no_batch(p)
 
 
 def _names_epilog() -> str:

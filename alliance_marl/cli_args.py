@@ -1,5 +1,6 @@
 """Argument parsing shared by the command lines (:mod:`alliance_marl.cli` and
-:mod:`alliance_marl.train.cli`): ``--set``/``--base``/``--reward`` ``key=value`` pairs.
+:mod:`alliance_marl.train.cli`): ``--set``/``--base``/``--reward`` ``key=value`` pairs,
+and ``--no-batch``.
 Standard library and PyYAML only, so either command line imports it without the other.
 """
 
@@ -8,10 +9,19 @@ from __future__ import annotations
 import re
 from typing import Any
 
-__all__ = ["parse_set"]
+__all__ = ["parse_set", "add_no_batch"]
 
 _NUMBER = re.compile(r"[+-]?((\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|inf(inity)?|nan)",
                      re.IGNORECASE)
+
+
+def add_no_batch(p: Any) -> None:
+    """``--no-batch`` on the parser ``p`` (the runner's batches:
+    :func:`alliance_marl.policies.rollout.run_job_group`)."""
+    p.add_argument("--no-batch", action="store_true",
+                   help="run every episode in its own env (by default the episodes of one "
+                   "env config that the vector env's compiled batch step can run go as "
+                   "one vector env; the same results but for wall times)")
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:

@@ -38,9 +38,7 @@ import os
 import sys
 from typing import Any
 
-NO_BATCH_HELP = ("run every episode in its own env (by default the episodes of one env "
-                 "config that the vector env's compiled batch step can run go as one "
-                 "vector env; the same results but for wall times)")
+from alliance_marl.cli_args import add_no_batch
 
 __all__ = ["add_train_parser", "run_train_job"]
 
@@ -172,7 +170,7 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     u.add_argument("--workers", type=int, default=1)
     u.add_argument("--backend", choices=["local", "ray"], default="local")
     u.add_argument("--quiet", action="store_true")
-    u.add_argument("--no-batch", action="store_true", help=NO_BATCH_HELP)
+    add_no_batch(u)
     u.set_defaults(func=cmd_tune)
 
     e = ts.add_parser("es", help="CMA-ES over the task parameter function of ALLIANCE "
@@ -193,7 +191,7 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     e.add_argument("--out", default="es-params.json")
     e.add_argument("--curve", default=None, help="learning-curve CSV (default: beside --out)")
     e.add_argument("--quiet", action="store_true")
-    e.add_argument("--no-batch", action="store_true", help=NO_BATCH_HELP)
+    add_no_batch(e)
     e.set_defaults(func=cmd_es)
 
     c = ts.add_parser("l-alliance-curve", help="L-ALLIANCE's learning curve: validation "
