@@ -3,12 +3,11 @@
 Each job (a plain dict from :meth:`Experiment.jobs`) runs one episode through
 :func:`run_job`; the result rows are returned in job order, so every backend and
 worker count gives identical results for the same seeds. With ``batch`` (the
-default of :func:`alliance_marl.eval.report.run_experiments`, not of
-:func:`run_jobs` here) the jobs of one env config go to a worker together and run as one vector
-env where its compiled batch step can
-(:func:`alliance_marl.policies.rollout.run_job_group`): the same rows, but for
-``wall_time``. The pool, its handling of
-dead workers, interrupts, ``on_row`` and ``skip`` are
+default of :func:`alliance_marl.eval.report.run_experiments`, not of :func:`run_jobs`
+here) the jobs of one env config go to a worker together and run as one vector env
+where its compiled batch step can (:func:`alliance_marl.policies.rollout.run_job_group`):
+the same rows, but for ``wall_time``. The pool, its handling of dead workers,
+interrupts, ``on_row`` and ``skip`` are
 :func:`alliance_marl.util.jobs.run_jobs` (its docstring); :func:`run_job` is
 :func:`alliance_marl.policies.rollout.run_job`. Both are re-exported here.
 """
@@ -20,7 +19,7 @@ import json
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-from alliance_marl.policies.rollout import group_key, run_job, run_job_group
+from alliance_marl.policies.rollout import grouping, run_job
 from alliance_marl.util import jobs as _jobs
 from alliance_marl.util.jobs import (  # noqa: F401 - re-exported
     PROGRESS_EVERY,
@@ -47,8 +46,7 @@ def run_jobs(jobs: Iterable[dict[str, Any]], workers: int | None = None,
     if batch and fn is not run_job:
         raise ValueError("run_jobs: batch runs episode jobs (fn=run_job) only")
     return _jobs.run_jobs(jobs, fn, workers, backend, address, desc, on_row=on_row,
-                          skip=skip, retries=retries, group=group_key if batch else None,
-                          group_fn=run_job_group)
+                          skip=skip, retries=retries, **grouping(batch))
 
 
 def job_key(job: Mapping[str, Any]) -> str:

@@ -33,7 +33,7 @@ import numpy as np
 from alliance_marl.envs.factory import make_env
 
 __all__ = ["make_team_policy", "run_episode", "run_job", "run_job_group", "env_key",
-           "group_key", "write_video"]
+           "group_key", "grouping", "write_video"]
 
 
 def make_team_policy(policy: Any, env, seed: int | None = None,
@@ -158,6 +158,12 @@ def group_key(job: Mapping[str, Any]) -> str | None:
             venv.close()
         _BATCHABLE[key] = ok
     return key if ok else None
+
+
+def grouping(batch: bool) -> dict[str, Any]:
+    """The ``run_jobs`` options (:func:`alliance_marl.util.jobs.run_jobs`) that run
+    episode jobs (``fn=run_job``) in batches (:func:`run_job_group`), or one by one."""
+    return {"group": group_key if batch else None, "group_fn": run_job_group}
 
 
 def run_job_group(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -171,10 +171,10 @@ def train_es(*, generations: int = 20, popsize: int = 8, seeds_per_candidate: in
     """Run CMA-ES (see the module docstring); returns the artefact dict (also written
     to ``out``). ``curve``: the learning-curve CSV path (default ``out`` with
     ``-curve.csv``); a PNG beside it when matplotlib imports."""
-    from alliance_marl.policies.rollout import group_key, run_job, run_job_group
+    from alliance_marl.policies.rollout import grouping, run_job
     from alliance_marl.util.jobs import run_jobs
 
-    grouped = {"group": group_key if batch else None, "group_fn": run_job_group}
+    grouped = grouping(batch)
 
     for name, v, lo in (("generations", generations, 1), ("popsize", popsize, 2),
                         ("seeds_per_candidate", seeds_per_candidate, 1),

@@ -62,7 +62,7 @@ def tune_constants(env: str = "orchard_v0", preset: str | None = None,
     hand-set setting (all multipliers 1)."""
     optuna = _optuna()
     from alliance_marl.envs.factory import DEFAULT_PRESETS
-    from alliance_marl.policies.rollout import group_key, run_job, run_job_group
+    from alliance_marl.policies.rollout import grouping, run_job
     from alliance_marl.util.jobs import run_jobs
 
     seeds = [int(s) for s in seeds]
@@ -85,8 +85,7 @@ def tune_constants(env: str = "orchard_v0", preset: str | None = None,
         jobs = [{"experiment": "tuning", "condition": "", "policy": "alliance", "seed": s,
                  "env_id": env, "preset": preset, "overrides": dict(overrides or {}),
                  "columns": {}, "policy_kwargs": kw} for s in seeds]
-        rows = run_jobs(jobs, run_job, workers, backend, desc="tuning",
-                        group=group_key if batch else None, group_fn=run_job_group)
+        rows = run_jobs(jobs, run_job, workers, backend, desc="tuning", **grouping(batch))
         vals = [float(r[objective]) for r in rows]
         fr = [float(r["F_ratio"]) for r in rows]
         score = float(np.mean(vals)) if all(math.isfinite(v) for v in vals) else penalty
