@@ -76,15 +76,48 @@ def test_fast_path_equals_the_python_step(preset, kw):
     assert repr(sorted(a[2].items())) == repr(sorted(b[2].items()))
 
 
+_FAULTS = [{"kind": "stall", "robot": 2, "at": 15.0, "duration": 10.0},
+           {"kind": "slow", "robot": 0, "at": 5.0, "factor": 0.5},
+           {"kind": "radio", "robot": 0, "at": 8.0, "duration": 20.0},
+           {"kind": "fail", "robot": 1, "after_tasks": 2},
+           {"kind": "join", "robot": 3, "at": 30.0}]
+
+
+@pytest.mark.parametrize("kw", [
+    {"n_robots": 4, "loss_prob": 0.3, "comm_range": 16.0, "inbox_size": 1, "faults": _FAULTS},
+    {"gps_noise": 0.05, "compass_noise": 0.02, "task_expiry": 3.0, "mttf": 30.0,
+     "mttr": 5.0, "loss_prob": 0.1},
+], ids=["faults-loss-range", "noise-expiry-random-faults"])
+def test_fast_path_with_faults_loss_and_noise_equals_the_python_step(kw):
+    """Faults and team changes are Python steps; range, loss (the world generator's
+    draws), receivers whose radio is down, sensor noise and task expiry run compiled."""
+    fast, slow = _make(True, "small", **kw), _make(False, "small", **kw)
+    a, b = _run(fast, 3, 1500, bad_every=7), _run(slow, 3, 1500, bad_every=7)
+    assert fast.fast_path and not slow.fast_path
+    fp = fast._solo
+    assert fp.compiled_steps > 10 * fp.python_steps > 0
+    for oa, ob in zip(a[0], b[0], strict=True):
+        _same_obs(oa, ob)
+    assert repr(a[1]) == repr(b[1])
+    m = a[2]
+    assert repr(sorted(m.items())) == repr(sorted(b[2].items()))
+    assert m["faults"] > 0 and m["messages_lost"] > 0  # what is tested did happen
+    if "comm_range" in kw:
+        assert m["messages_out_of_range"] > 0 and m["messages_receiver_down"] > 0
+
+
 def test_fast_path_runs_only_in_scope():
-    for kw in ({"loss_prob": 0.2}, {"action_mode": "velocity"}, {"gps_noise": 0.05},
-               {"kernels": "python"}, {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
+    for kw in ({"jitter": 0.2}, {"loss_model": "gilbert_elliott"}, {"action_mode": "velocity"},
+               {"kernels": "python"}, {"schedule": [[5.0, 3.0, 3.0, 10]]}):
         env = orchard_v0.parallel_env("small", **kw)
         env.reset(seed=0)
         assert not env.fast_path, kw
-    env = orchard_v0.parallel_env("small")
-    env.reset(seed=0)
-    assert env.fast_path
+    for kw in ({}, {"loss_prob": 0.2, "comm_range": 5.0}, {"gps_noise": 0.05},
+               {"task_expiry": 3.0}, {"mttf": 50.0},
+               {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
+        env = orchard_v0.parallel_env("small", **kw)
+        env.reset(seed=0)
+        assert env.fast_path, kw
     for kw in ({"loss_prob": 0.2}, {"task_expiry": 3.0}, {"kernels": "python"},
                {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
         env = timed_tasks_v0.parallel_env("thesis-1", **kw)

@@ -46,6 +46,7 @@ from alliance_marl.envs.core import radio as rd
 from alliance_marl.envs.core.obs_layout import (
     PHASE_LOADING,
     PHASE_UNLOADING,
+    STATUS_STALLED,
     TARGET_BASE,
     TARGET_NONE,
     TARGET_TASK,
@@ -56,10 +57,12 @@ from alliance_marl.envs.core.world import END_OF_WORK, OrchardWorld
 # world scalars in ``wi`` (int64) and ``wf`` (float64), one row per world
 (WI_K, WI_NPUB, WI_NCOMP, WI_INVALID, WI_DROPPED, WI_MSG_SENT, WI_MSG_DELIVERED,
  WI_ANN_SENT, WI_ANN_DELIVERED, WI_HEAD, WI_TAIL, WI_WORK_DONE, WI_EOW_SENT, WI_NSTARTS,
- WI_PYTHON, WI_ERROR, WI_HITS) = range(17)
-N_WI = 17
-WF_T, WF_NEXT_BEACON, WF_NEXT_FULL, WF_MAX_TIME = range(4)
-N_WF = 4
+ WI_PYTHON, WI_ERROR, WI_HITS, WI_MSG_LOST, WI_ANN_LOST, WI_MSG_RANGE, WI_ANN_RANGE,
+ WI_MSG_DOWN, WI_ANN_DOWN, WI_FAULT_AFTER) = range(24)
+N_WI = 24
+WF_T, WF_NEXT_BEACON, WF_NEXT_FULL, WF_MAX_TIME, WF_NEXT_FAULT = range(5)
+N_WF = 5
+NO_FAULT_AFTER = np.iinfo(np.int64).max  # wi[WI_FAULT_AFTER] with no after_tasks event
 ERR_RING_FULL, ERR_COMPLETION = 1, 2  # wi[WI_ERROR]: a broken invariant (never expected)
 _EPS = 1e-9
 
@@ -76,8 +79,10 @@ class WorldArrays(NamedTuple):
     mask: np.ndarray  # OrchardEnv._mask (R, n_targets) int8
     slots: np.ndarray  # OrchardEnv._slots (R, S) task ids
     no_twist: np.ndarray
-    active: np.ndarray
-    present: np.ndarray
+    active: np.ndarray  # Faults.active, present, and deployed and not failed, and
+    present: np.ndarray  # can_radio: the fast path's own copies, refreshed after every
+    dep: np.ndarray  # Python step (the only steps that change a robot's status)
+    can_radio: np.ndarray
     status: np.ndarray
     phase: np.ndarray
     target_kind: np.ndarray
@@ -119,7 +124,14 @@ class WorldArrays(NamedTuple):
     wf: np.ndarray  # ... of FastPath.wf
     pq: np.ndarray  # ring buffer of broadcasts (cap, N_FIELDS)
     pq_due: np.ndarray  # (cap,) delivery step of each row
+    pq_rx: np.ndarray  # (cap, R) bool: the robots each row reaches (range and loss)
     seq: np.ndarray  # per-node sequence numbers (Radio.seq)
+    rng: np.random.Generator  # the world's generator (loss draws, sensor noise)
+    loss_prob: float  # Bernoulli loss per delivery to another robot
+    range2: float  # comm_range ** 2 (inf: unlimited)
+    expiry: float  # task_expiry (inf: never)
+    gps_noise: float
+    compass_noise: float
 
 
 # ---------------------------------------------------------------- compiled pieces
@@ -127,13 +139,15 @@ class WorldArrays(NamedTuple):
 # slow to index) and reads its fields by these constant positions: w[W_PHASE] is
 # WorldArrays.phase.
 (W_DRIVE, W_POSE, W_PICKER_XY, W_SENSED, W_PROX, W_MASK, W_SLOTS, W_NO_TWIST, W_ACTIVE,
- W_PRESENT, W_STATUS, W_PHASE, W_TARGET_KIND, W_TARGET_ID, W_LOAD, W_CAPACITY,
- W_THRESHOLD, W_BUSY_LEFT, W_V_ACH, W_W_ACH, W_ODOMETRY, W_V_MAX0, W_SPEED_FACTOR,
- W_WORK_OVER, W_KNOWN, W_HEARD_DONE, W_FIRST_HEARD, W_LAST_HEARD, W_NEXT_TX, W_PERIOD,
- W_AMOUNT, W_PICKUP, W_TASK_STATE, W_SOURCE, W_BASE_XY, W_TMPL, W_RAY, W_RAY_MID,
- W_RAY_END, W_WEIGHTS, W_SHARED, W_DT, W_N_SLOTS, W_N_TARGETS, W_INBOX_SIZE,
- W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_SEQ) = range(52)
-assert len(WorldArrays._fields) == W_SEQ + 1
+ W_PRESENT, W_DEP, W_CAN_RADIO, W_STATUS, W_PHASE, W_TARGET_KIND, W_TARGET_ID, W_LOAD,
+ W_CAPACITY, W_THRESHOLD, W_BUSY_LEFT, W_V_ACH, W_W_ACH, W_ODOMETRY, W_V_MAX0,
+ W_SPEED_FACTOR, W_WORK_OVER, W_KNOWN, W_HEARD_DONE, W_FIRST_HEARD, W_LAST_HEARD,
+ W_NEXT_TX, W_PERIOD, W_AMOUNT, W_PICKUP, W_TASK_STATE, W_SOURCE, W_BASE_XY, W_TMPL, W_RAY,
+ W_RAY_MID, W_RAY_END, W_WEIGHTS, W_SHARED, W_DT, W_N_SLOTS, W_N_TARGETS, W_INBOX_SIZE,
+ W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_PQ_RX, W_SEQ, W_RNG,
+ W_LOSS_PROB, W_RANGE2, W_EXPIRY, W_GPS_NOISE, W_COMPASS_NOISE) = range(61)
+assert WorldArrays._fields.index("compass_noise") == W_COMPASS_NOISE == len(WorldArrays._fields) - 1
+assert WorldArrays._fields.index("pq_rx") == W_PQ_RX
 _world_drive = kernels.world_drive_py
 _observe_into = kernels.observe_into_py
 _proximity = kernels.proximity_py
@@ -159,12 +173,17 @@ def parse_actions_py(acts, mask, slots, n_slots, kind, tid, valid, bad):
 
 
 def python_due_py(w, t):
-    """Whether the step at time ``t`` has an event for the Python step: a basket full
-    (``Pickers.step``; publishing draws the amount) or a loading / unloading timer
-    running out (``_busy_timers``; the completion draws the picker's next fill time).
-    A timer started this step cannot run out (:func:`out_of_scope` checks the load
-    times)."""
-    if not (t + _EPS < w[W_WF][WF_NEXT_FULL]):
+    """Whether the step at time ``t`` has an event for the Python step: a fault or team
+    change due (``Faults.step``: a scheduled event's time or task count, a stall or
+    radio fault ending, a random failure; :meth:`FastPath.refresh_faults` keeps the
+    earliest), a basket full (``Pickers.step``; publishing draws the amount) or a
+    loading / unloading timer running out (``_busy_timers``; the completion draws the
+    picker's next fill time). A timer started this step cannot run out
+    (:func:`out_of_scope` checks the load times)."""
+    wi, wf = w[W_WI], w[W_WF]
+    if wf[WF_NEXT_FAULT] <= t + _EPS or wi[WI_NCOMP] >= wi[WI_FAULT_AFTER]:
+        return True
+    if not (t + _EPS < wf[WF_NEXT_FULL]):
         return True
     phase, active, busy_left, dt = w[W_PHASE], w[W_ACTIVE], w[W_BUSY_LEFT], w[W_DT]
     for r in range(phase.shape[0]):
@@ -183,21 +202,31 @@ def announce_py(w, k, t):
     n = w[W_PHASE].shape[0]
     if t + _EPS >= wf[WF_NEXT_BEACON]:
         wf[WF_NEXT_BEACON] += w[W_BEACON_PERIOD]
-        state, source = w[W_TASK_STATE], w[W_SOURCE]
+        state, source, pickup = w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]
         for j in range(wi[WI_NPUB]):
             if state[j] == TASK_WAITING:
-                ring_send_py(w, k, t, n + max(source[j], 0), j, rd.COLLECTION, rd.ANNOUNCE)
+                ring_send_py(w, k, t, n + max(source[j], 0), j, rd.COLLECTION, rd.ANNOUNCE,
+                             pickup[j, 0], pickup[j, 1])
         if wi[WI_WORK_DONE]:
-            ring_send_py(w, k, t, n, END_OF_WORK, rd.COLLECTION, rd.ANNOUNCE)
-            wi[WI_EOW_SENT] = 1
+            eow_send_py(w, k, t)
     elif wi[WI_WORK_DONE] and not wi[WI_EOW_SENT]:
-        ring_send_py(w, k, t, n, END_OF_WORK, rd.COLLECTION, rd.ANNOUNCE)
-        wi[WI_EOW_SENT] = 1
+        eow_send_py(w, k, t)
 
 
-def ring_send_py(w, k, t, sender, task, ttype, kind):
-    """``Radio.send`` of one broadcast on an ideal radio: a ring row, delivered at step
-    ``k + fixed_steps``."""
+def eow_send_py(w, k, t):
+    """The end-of-work announcement (from the first base)."""
+    base = w[W_BASE_XY]
+    ring_send_py(w, k, t, w[W_PHASE].shape[0], END_OF_WORK, rd.COLLECTION, rd.ANNOUNCE,
+                 base[0, 0], base[0, 1])
+    w[W_WI][WI_EOW_SENT] = 1
+
+
+def ring_send_py(w, k, t, sender, task, ttype, kind, sx, sy):
+    """``Radio.send`` of one broadcast from ``(sx, sy)``: a ring row, delivered at step
+    ``k + fixed_steps`` to the robots of its ``pq_rx`` row. ``Radio._links``: the
+    sender hears its own copy; another robot beyond ``comm_range`` (at the robots' poses
+    now) does not; one in range loses it with ``loss_prob``, one draw from the world's
+    generator per such robot, in robot order (the draws of ``Radio._draw_loss``)."""
     pq, wi, seq = w[W_PQ], w[W_WI], w[W_SEQ]
     cap = pq.shape[0]
     tail = wi[WI_TAIL]
@@ -211,29 +240,49 @@ def ring_send_py(w, k, t, sender, task, ttype, kind):
     pq[row, 3], pq[row, 4], pq[row, 5] = task, ttype, kind
     w[W_PQ_DUE][row] = k + w[W_FIXED_STEPS]
     wi[WI_TAIL] = tail + 1
-    if sender >= w[W_PHASE].shape[0]:
+    n = w[W_PHASE].shape[0]
+    ann = sender >= n
+    if ann:
         wi[WI_ANN_SENT] += 1
     else:
         wi[WI_MSG_SENT] += 1
+    rx, pose = w[W_PQ_RX], w[W_POSE]
+    range2, loss = w[W_RANGE2], w[W_LOSS_PROB]
+    limited = range2 < math.inf
+    for r in range(n):
+        ok = True
+        if r != sender:
+            if limited:
+                dx, dy = sx - pose[r, 0], sy - pose[r, 1]
+                if not (dx ** 2 + dy ** 2 <= range2):
+                    ok = False
+                    wi[WI_ANN_RANGE if ann else WI_MSG_RANGE] += 1
+            if ok and loss != 0.0 and w[W_RNG].random() < loss:
+                ok = False
+                wi[WI_ANN_LOST if ann else WI_MSG_LOST] += 1
+        rx[row, r] = ok
 
 
 def broadcast_py(w, k, t):
     """``OrchardWorld._broadcast``: robots with a target send ACTIVATED at their period."""
     lim = t + _EPS
     tkind, next_tx, period = w[W_TARGET_KIND], w[W_NEXT_TX], w[W_PERIOD]
+    radio, pose = w[W_CAN_RADIO], w[W_POSE]
     for r in range(tkind.shape[0]):
-        if tkind[r] != TARGET_NONE and next_tx[r] <= lim:
+        if tkind[r] != TARGET_NONE and next_tx[r] <= lim and radio[r]:
             next_tx[r] = t + period[r]
             typ = rd.RETURN if tkind[r] == TARGET_BASE else rd.COLLECTION
-            ring_send_py(w, k, t, r, w[W_TARGET_ID][r], typ, rd.ACTIVATED)
+            ring_send_py(w, k, t, r, w[W_TARGET_ID][r], typ, rd.ACTIVATED, pose[r, 0],
+                         pose[r, 1])
 
 
 def deliver_py(w, k, t):
     """``Radio.collect`` at step ``k`` then ``OrchardWorld._deliver`` /
     ``_deliver_news``; returns the inbox deliveries ``(receivers (D,), msgs (D, 6))``
-    (the robot messages, every robot receiving each, message-major)."""
-    pq, pq_due, wi = w[W_PQ], w[W_PQ_DUE], w[W_WI]
-    known, heard_done = w[W_KNOWN], w[W_HEARD_DONE]
+    (the robot messages, message-major, each to the robots its row reaches). A robot
+    whose radio does not work now receives nothing (``*_receiver_down``)."""
+    pq, pq_due, pq_rx, wi = w[W_PQ], w[W_PQ_DUE], w[W_PQ_RX], w[W_WI]
+    known, heard_done, radio = w[W_KNOWN], w[W_HEARD_DONE], w[W_CAN_RADIO]
     n = known.shape[0]
     cap = pq.shape[0]
     head, tail = wi[WI_HEAD], wi[WI_TAIL]
@@ -241,14 +290,30 @@ def deliver_py(w, k, t):
     while h1 < tail and pq_due[h1 % cap] == k:
         h1 += 1
     wi[WI_HEAD] = h1
-    n_ann = 0
+    n_ann = n_msg = 0
+    for h in range(head, h1):
+        row = h % cap
+        is_ann = pq[row, 5] == rd.ANNOUNCE
+        for r in range(n):
+            if not pq_rx[row, r]:
+                continue
+            if not radio[r]:
+                pq_rx[row, r] = False
+                wi[WI_ANN_DOWN if pq[row, 2] >= n else WI_MSG_DOWN] += 1
+            elif is_ann:
+                n_ann += 1
+            else:
+                n_msg += 1
+    wi[WI_ANN_DELIVERED] += n_ann
+    wi[WI_MSG_DELIVERED] += n_msg
     for h in range(head, h1):  # announcements: heard before this step's FINISHED
         row = h % cap
         if pq[row, 5] != rd.ANNOUNCE:
             continue
-        n_ann += 1
         j = int(pq[row, 3])
         for r in range(n):
+            if not pq_rx[row, r]:
+                continue
             if j == END_OF_WORK:
                 w[W_WORK_OVER][r] = True
             elif not heard_done[r, j]:
@@ -256,27 +321,33 @@ def deliver_py(w, k, t):
                 w[W_LAST_HEARD][r, j] = t
                 if math.isnan(w[W_FIRST_HEARD][r, j]):
                     w[W_FIRST_HEARD][r, j] = t
-    n_msg = h1 - head - n_ann
-    wi[WI_ANN_DELIVERED] += n_ann * n
-    wi[WI_MSG_DELIVERED] += n_msg * n
-    rcv = np.empty(n_msg * n, dtype=np.int64)
-    msgs = np.empty((n_msg * n, rd.N_FIELDS))
+    rcv = np.empty(n_msg, dtype=np.int64)
+    msgs = np.empty((n_msg, rd.N_FIELDS))
     d = 0
     for h in range(head, h1):
         row = h % cap
         kind = pq[row, 5]
         if kind == rd.ANNOUNCE:
             continue
-        if kind == rd.FINISHED and pq[row, 4] == rd.COLLECTION:
-            j = int(pq[row, 3])
-            for r in range(n):
+        fin = kind == rd.FINISHED and pq[row, 4] == rd.COLLECTION
+        j = int(pq[row, 3])
+        for r in range(n):
+            if not pq_rx[row, r]:
+                continue
+            if fin:
                 known[r, j] = False
                 heard_done[r, j] = True
-        for r in range(n):
             rcv[d] = r
             for f in range(rd.N_FIELDS):
                 msgs[d, f] = pq[row, f]
             d += 1
+    exp = w[W_EXPIRY]
+    if n_ann + n_msg > 0 and exp < math.inf:  # _deliver: stale tasks are forgotten
+        last = w[W_LAST_HEARD]
+        for r in range(n):
+            for q in range(known.shape[1]):
+                if known[r, q] and t - last[r, q] > exp:
+                    known[r, q] = False
     return rcv, msgs
 
 
@@ -287,6 +358,14 @@ def observe_world_py(w, b, t, rcv, msgs, out):
     n = w[W_PHASE].shape[0]
     pose, sensed = w[W_POSE], w[W_SENSED]
     sensed[:, :] = pose
+    gps, compass = w[W_GPS_NOISE], w[W_COMPASS_NOISE]
+    if gps > 0:  # OrchardWorld.sensed_pose: the (R, 2) draws, then the R headings
+        for r in range(n):
+            for c in range(2):
+                sensed[r, c] += w[W_RNG].normal(0.0, gps)
+    if compass > 0:
+        for r in range(n):
+            sensed[r, 2] += w[W_RNG].normal(0.0, compass)
     prox = _proximity(pose, *w[W_RAY], w[W_PICKER_XY], *w[W_RAY_MID], w[W_PRESENT],
                       *w[W_RAY_END])
     w[W_PROX][:, :] = prox
@@ -348,7 +427,7 @@ def step_world_py(w, b, acts, times, out, rewards, invalid):
     parse_actions_py(acts[b], w[W_MASK], w[W_SLOTS], w[W_N_SLOTS], kind, tid, valid, invalid[b])
     robot_hits = np.zeros(n)
     new, n_invalid, hits, n_starts, n_done = _world_drive(
-        kind, tid, valid, w[W_NO_TWIST], False, w[W_ACTIVE], w[W_PRESENT], w[W_PRESENT],
+        kind, tid, valid, w[W_NO_TWIST], False, w[W_ACTIVE], w[W_PRESENT], w[W_DEP],
         w[W_SENSED], w[W_PROX], w[W_POSE], w[W_PICKER_XY], robot_hits, t, *w[W_DRIVE])
     w[W_POSE][:, :] = new
     w[W_WI][WI_INVALID] += n_invalid
@@ -392,7 +471,8 @@ def batch_step(parallel: bool = False):
     import numba
 
     global _world_drive, _observe_into, _proximity, _prange
-    global parse_actions_py, python_due_py, ring_send_py, announce_py, broadcast_py, deliver_py
+    global parse_actions_py, python_due_py, ring_send_py, eow_send_py, announce_py
+    global broadcast_py, deliver_py
     global observe_world_py, rewards_py, step_world_py
     if not _built:
         _world_drive = kernels.kernel("world_drive")
@@ -404,6 +484,7 @@ def batch_step(parallel: bool = False):
         parse_actions_py = jit(parse_actions_py)
         python_due_py = jit(python_due_py)
         ring_send_py = jit(ring_send_py)
+        eow_send_py = jit(eow_send_py)
         announce_py = jit(announce_py)
         broadcast_py = jit(broadcast_py)
         deliver_py = jit(deliver_py)
@@ -440,10 +521,8 @@ def out_of_scope(env) -> str | None:
         (cfg.physics == "kinematic", "physics is not kinematic"),
         (cfg.action_mode == "task", "action_mode is not 'task'"),
         (kernels.use_compiled(cfg), "kernels is 'python'"),
-        (ideal_radio(cfg.radio), "radio not ideal"),
-        (math.isinf(cfg.radio.task_expiry), "finite task_expiry"),
-        (not cfg.faults.events and math.isinf(cfg.faults.mttf), "faults"),
-        (cfg.gps_noise == 0 and cfg.compass_noise == 0, "GPS / compass noise"),
+        (cfg.radio.loss_model != "gilbert_elliott", "Gilbert-Elliott radio loss"),
+        (cfg.radio.jitter == 0.0, "radio jitter"),
         (not cfg.schedule, "scripted schedule"),
         (cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
         (bool(np.all(wd.load_time - cfg.dt > _EPS) and np.all(wd.unload_time - cfg.dt > _EPS)),
@@ -477,31 +556,36 @@ def batch_out_of_scope(envs, one=out_of_scope) -> str | None:
 
 
 # ---------------------------------------------------------------- ring radio
+_COUNTS = (("messages_sent", WI_MSG_SENT), ("messages_delivered", WI_MSG_DELIVERED),
+           ("messages_lost", WI_MSG_LOST), ("messages_out_of_range", WI_MSG_RANGE),
+           ("messages_receiver_down", WI_MSG_DOWN), ("announcements_sent", WI_ANN_SENT),
+           ("announcements_delivered", WI_ANN_DELIVERED), ("announcements_lost", WI_ANN_LOST),
+           ("announcements_out_of_range", WI_ANN_RANGE),
+           ("announcements_receiver_down", WI_ANN_DOWN))
+
+
 class RingRadio:
-    """``Radio`` for the Python steps of a fast-path world: an ideal radio whose
-    messages in flight are the rows of the world's ring buffer (shared with the
-    compiled steps). Same sequence numbers, counters and delivery order."""
+    """``Radio`` for the Python steps of a fast-path world: its messages in flight are
+    the rows of the world's ring buffer (shared with the compiled steps), each with the
+    robots it reaches. Same sequence numbers, range and loss draws (``Radio._links`` of
+    the world's own radio), counters and delivery order. No jitter, no Gilbert-Elliott
+    loss (:func:`out_of_scope`)."""
 
     def __init__(self, radio: rd.Radio, w: WorldArrays) -> None:
-        assert radio.ideal
+        assert radio.cfg.jitter == 0 and not radio._ge
         self.cfg, self.n_robots, self.n_nodes, self.dt = (radio.cfg, radio.n_robots,
                                                           radio.n_nodes, radio.dt)
         self.w = w
         self.seq = w.seq
         self.fixed_steps = radio.fixed_steps
-        self.ideal, self.needs_positions = True, False
+        self.ideal, self.needs_positions = radio.ideal, radio.needs_positions
+        self._links = None if radio.ideal else radio
         self._rx = np.arange(radio.n_robots)
 
     @property
     def counts(self) -> dict[str, int]:
         wi = self.w.wi
-        return {"messages_sent": int(wi[WI_MSG_SENT]),
-                "messages_delivered": int(wi[WI_MSG_DELIVERED]), "messages_lost": 0,
-                "messages_out_of_range": 0, "messages_receiver_down": 0,
-                "announcements_sent": int(wi[WI_ANN_SENT]),
-                "announcements_delivered": int(wi[WI_ANN_DELIVERED]),
-                "announcements_lost": 0, "announcements_out_of_range": 0,
-                "announcements_receiver_down": 0}
+        return {name: int(wi[i]) for name, i in _COUNTS}
 
     def send(self, step: int, t: float, sender, sender_xy, task_id, task_type, kind,
              rx_xy) -> None:
@@ -510,8 +594,20 @@ class RingRadio:
             return
         snd, tid = rd.as_list(sender, m), rd.as_list(task_id, m)
         typ, knd = rd.as_list(task_type, m), rd.as_list(kind, m)
-        w, wi = self.w, self.w.wi
+        w, wi, r = self.w, self.w.wi, self.n_robots
         cap = w.pq.shape[0]
+        if self._links is None:
+            reach = np.ones((m, r), dtype=bool)
+        else:  # the channel's own range and loss draws (and counters), then read out
+            radio = self._links
+            mi, ri = radio._links(step, np.asarray(snd, dtype=np.int64), sender_xy, rx_xy,
+                                  np.asarray(snd) >= r)
+            reach = np.zeros((m, r), dtype=bool)
+            reach[mi, ri] = True
+            for name, i in _COUNTS:
+                if radio.counts[name]:
+                    wi[i] += radio.counts[name]
+                    radio.counts[name] = 0
         for i, s in enumerate(snd):
             tail = int(wi[WI_TAIL])
             if tail - wi[WI_HEAD] >= cap:
@@ -521,11 +617,11 @@ class RingRadio:
             self.seq[s] = q + 1
             w.pq[row] = (q, t, s, tid[i], typ[i], knd[i])
             w.pq_due[row] = step + self.fixed_steps
+            w.pq_rx[row] = reach[i]
             wi[WI_TAIL] = tail + 1
-            wi[WI_ANN_SENT if s >= self.n_robots else WI_MSG_SENT] += 1
+            wi[WI_ANN_SENT if s >= r else WI_MSG_SENT] += 1
 
     def collect(self, step: int, rx_ok) -> tuple[np.ndarray, np.ndarray]:
-        assert rx_ok is None
         w, wi = self.w, self.w.wi
         cap = w.pq.shape[0]
         head, tail = int(wi[WI_HEAD]), int(wi[WI_TAIL])
@@ -535,12 +631,21 @@ class RingRadio:
         if h1 == head:
             return rd._EMPTY_R, rd._EMPTY_M
         wi[WI_HEAD] = h1
-        rows = w.pq[np.arange(head, h1) % cap]
-        r = self.n_robots
-        n_ann = int(np.count_nonzero(rows[:, rd.F_SENDER] >= r))
-        wi[WI_ANN_DELIVERED] += n_ann * r
-        wi[WI_MSG_DELIVERED] += (len(rows) - n_ann) * r
-        return np.tile(self._rx, len(rows)), np.repeat(rows, r, axis=0)
+        at = np.arange(head, h1) % cap
+        mi, ri = np.nonzero(w.pq_rx[at])  # message-major, robots in order
+        rows = w.pq[at]
+        ann = rows[mi, rd.F_SENDER] >= self.n_robots
+        if rx_ok is not None:
+            alive = rx_ok[ri]
+            dead = ~alive
+            n_down = int(np.count_nonzero(ann[dead]))
+            wi[WI_ANN_DOWN] += n_down
+            wi[WI_MSG_DOWN] += int(np.count_nonzero(dead)) - n_down
+            mi, ri, ann = mi[alive], ri[alive], ann[alive]
+        n_ann = int(np.count_nonzero(ann))
+        wi[WI_ANN_DELIVERED] += n_ann
+        wi[WI_MSG_DELIVERED] += len(mi) - n_ann
+        return ri, rows[mi]
 
 
 # ---------------------------------------------------------------- the fast path
@@ -572,8 +677,7 @@ class FastPathBase:
         return out
 
 
-_RING_FIELDS = [WI_MSG_SENT, WI_MSG_DELIVERED, WI_ANN_SENT, WI_ANN_DELIVERED, WI_HEAD,
-                WI_TAIL, WI_NSTARTS, WI_PYTHON, WI_ERROR]
+_RING_FIELDS = [i for _, i in _COUNTS] + [WI_HEAD, WI_TAIL, WI_NSTARTS, WI_PYTHON, WI_ERROR]
 
 
 def scalar_property(name: str, row: str, i: int, kind: type) -> property:
@@ -630,6 +734,8 @@ class FastPath(FastPathBase):
         self.wf = np.zeros((B, N_WF))
         self.pq = np.zeros((B, self.cap, rd.N_FIELDS))
         self.pq_due = np.zeros((B, self.cap), dtype=np.int64)
+        self.pq_rx = np.zeros((B, self.cap, r), dtype=bool)
+        self.robot_flags = np.ones((B, 4, r), dtype=bool)  # active, present, dep, can_radio
         self.seq = np.zeros((B, n_nodes), dtype=np.int64)
         self._entries: list[WorldArrays | None] = [None] * B
         self._list = None
@@ -659,7 +765,7 @@ class FastPath(FastPathBase):
     def attach(self, b: int) -> None:
         """World ``b`` was just reset: adopt its arrays and give it the ring radio."""
         env = self.envs[b]
-        wd, be = env.world, env.world.backend
+        wd, be, cfg = env.world, env.world.backend, env.config
         if not isinstance(wd, FastWorld):  # its scalars move into the batch rows
             FastWorld.adopt(wd, self.wi[b], self.wf[b])
         self.wi[b, _RING_FIELDS] = 0
@@ -667,7 +773,9 @@ class FastPath(FastPathBase):
         w = WorldArrays(
             drive=wd._drive_args, pose=be.pose, picker_xy=be.picker_xy, sensed=env._pose,
             prox=env._prox, mask=env._mask, slots=env._slots, no_twist=wd._no_twist,
-            active=wd.faults.active, present=wd.faults.present, status=wd.faults.status,
+            active=self.robot_flags[b, 0], present=self.robot_flags[b, 1],
+            dep=self.robot_flags[b, 2], can_radio=self.robot_flags[b, 3],
+            status=wd.faults.status,
             phase=wd.phase, target_kind=wd.target_kind, target_id=wd.target_id,
             load=wd.load, capacity=wd.capacity, threshold=wd.threshold,
             busy_left=wd.busy_left, v_ach=wd.v_ach, w_ach=wd.w_ach, odometry=wd.odometry,
@@ -683,13 +791,18 @@ class FastPath(FastPathBase):
             inbox_size=int(env.config.radio.inbox_size), fixed_steps=int(wd.radio.fixed_steps),
             beacon_period=float(env.config.radio.beacon_period),
             wi=self.wi[b], wf=self.wf[b], pq=self.pq[b], pq_due=self.pq_due[b],
-            seq=self.seq[b, :wd.radio.n_nodes])
+            pq_rx=self.pq_rx[b], seq=self.seq[b, :wd.radio.n_nodes], rng=wd.rng,
+            loss_prob=float(cfg.radio.loss_prob), range2=float(cfg.radio.comm_range) ** 2,
+            expiry=float(cfg.radio.task_expiry), gps_noise=float(cfg.gps_noise),
+            compass_noise=float(cfg.compass_noise))
+        # the compiled step draws from the world's generator, the one its radio uses
+        assert wd.radio.rng is wd.rng and wd.faults.rng is wd.rng
         # every in-flight-state array the compiled step writes must be the world's own
         assert w.drive[0] is wd.phase and w.drive[17] is wd.v_ach
         wd.radio = RingRadio(wd.radio, w)
         self.wf[b, WF_MAX_TIME] = env.config.max_time
-        self.from_python(b)
         self._entries[b] = w
+        self.from_python(b)
         if self._list is not None:
             self._list[b] = tuple(w)
 
@@ -711,6 +824,7 @@ class FastPath(FastPathBase):
         w = self._entries[b]
         if w is None:
             return
+        self.refresh_faults(b)
         be = wd.backend
         for name, owner, attr in (("pose", be, "pose"), ("picker_xy", be, "picker_xy"),
                                   ("sensed", env, "_pose"), ("prox", env, "_prox"),
@@ -719,6 +833,29 @@ class FastPath(FastPathBase):
             if now is not keep:
                 keep[...] = now
                 setattr(owner, attr, keep)
+
+    def refresh_faults(self, b: int) -> None:
+        """World ``b``'s robot flags (``Faults.active``, ``present``, deployed and not
+        failed, ``can_radio``) and its next fault: the earliest time at which
+        ``Faults.step`` has something to do (a scheduled event, a stall or radio fault
+        ending, a random failure) and the fewest completed tasks that trigger a
+        scheduled event. Only a Python step changes these."""
+        f, w = self.envs[b].world.faults, self._entries[b]
+        w.active[:], w.present[:], w.can_radio[:] = f.active, f.present, f.can_radio
+        w.dep[:] = (f.present & ~f.failed) if f.any_fault else f.present
+        nxt, after = math.inf, NO_FAULT_AFTER
+        if f.any_fault:
+            for ev in f.pending:
+                if ev.at is not None:
+                    nxt = min(nxt, ev.at)
+                if ev.after_tasks is not None:
+                    after = min(after, ev.after_tasks)
+            stalled = f.status == STATUS_STALLED
+            for until in (f.stall_until[stalled], f.radio_until[~f.radio_ok], f.next_random):
+                if len(until):
+                    nxt = min(nxt, float(until.min()))
+        self.wf[b, WF_NEXT_FAULT] = nxt
+        self.wi[b, WI_FAULT_AFTER] = after
 
     def step_one(self, acts: np.ndarray, out: tuple, rewards: np.ndarray,
                  trunc: np.ndarray, invalid: np.ndarray) -> bool:
