@@ -128,7 +128,10 @@ def time_alliance(env, steps: int, seed: int = 0, kernels: str = "auto",
 
 
 def alliance_table(robots: list[int], steps: int, seed: int, repeat: int = 3,
-                   kernels: str = "auto", policies: tuple[str, ...] = ("alliance",)) -> None:
+                   kernels: str = "auto", policies: tuple[str, ...] = ("alliance",),
+                   overrides: dict[str, Any] | None = None) -> None:
+    """ALLIANCE in the loop on the timed tasks (thesis-2) and the default orchard
+    (``overrides``: config overrides of the orchard rows)."""
     from alliance_marl.envs import orchard_v0, timed_tasks_v0
 
     print(f"ALLIANCE in the loop, {steps} steps, best of {repeat}, kernels: "
@@ -138,7 +141,7 @@ def alliance_table(robots: list[int], steps: int, seed: int, repeat: int = 3,
     cases = [("timed thesis-2 (100 tasks)", lambda n: timed_tasks_v0.parallel_env(
         "thesis-2", n_robots=n, schedule="start_gaps", kernels=kernels))]
     cases.append(("orchard default", lambda n: orchard_v0.parallel_env(
-        "default", n_robots=n, kernels=kernels)))
+        "default", **{"n_robots": n, "kernels": kernels, **(overrides or {})})))
     for name, make in cases:
         for n in robots:
             for pol in policies:
@@ -182,13 +185,14 @@ def time_vector(venv, env_steps: int, seed: int = 0, policy=None) -> float:
 def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int,
                  seed: int, repeat: int, alliance: bool, policies: tuple[str, ...],
                  fast_parallel: bool = False, env_name: str = "orchard",
-                 per_world: bool = False) -> None:
+                 per_world: bool = False, overrides: dict[str, Any] | None = None) -> None:
     """The vector env beside the single env, in the same run: random masked actions,
     or (``alliance``) the batched policies beside the single-env policies. The vector
     env runs its fast path (the compiled batch step) whenever the config is in its
     scope; the ``path`` column says which step ran (``fast``, ``fast-par`` with
     ``fast_parallel``, or ``per-world``). ``env_name``: ``"orchard"`` or ``"timed"``;
-    ``per_world``: also a row with the fast path off (``fast=False``) at each ``B``."""
+    ``per_world``: also a row with the fast path off (``fast=False``) at each ``B``;
+    ``overrides``: config overrides of every env (``--set``)."""
     from alliance_marl.envs import orchard_v0, timed_tasks_v0
     from alliance_marl.policies.batched import BatchedTeamPolicy
 
@@ -197,12 +201,14 @@ def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int
     print(f"{mod.__name__.rsplit('.', 1)[-1]} preset={preset} vector_env, {what}, "
           f"{steps} env-steps per row, "
           f"best of {repeat}; single = one parallel_env in the same run "
-          f"({'policy and env' if alliance else 'env.step alone'})")
+          f"({'policy and env' if alliance else 'env.step alone'})"
+          + (f"; overrides {overrides}" if overrides else ""))
     print(f"{'robots':>6} {'policy':>14} {'B':>6} {'path':>9} {'vector env-steps/s':>19} "
           f"{'single env-steps/s':>19} {'ratio':>6}")
     for n in robots:
         for name in (policies if alliance else ("random",)):
-            env = mod.parallel_env(preset, n_robots=n)
+            ov = {"n_robots": n, **(overrides or {})}
+            env = mod.parallel_env(preset, **ov)
             if alliance:  # real-time factor / dt = env-steps/s
                 single = max(time_alliance(env, steps, seed, policy=name)[0]
                              for _ in range(repeat)) / env.unwrapped.config.dt
@@ -211,8 +217,8 @@ def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int
             env.close()
             for b in num_envs:
                 for fast in ((None, False) if per_world else (None,)):
-                    venv = mod.vector_env(b, preset, n_robots=n, fast=fast,
-                                          fast_parallel=fast_parallel)
+                    venv = mod.vector_env(b, preset, fast=fast, fast_parallel=fast_parallel,
+                                          **ov)
                     path = ("per-world" if not venv.fast_path
                             else "fast-par" if fast_parallel else "fast")
                     pol = BatchedTeamPolicy.from_vector_env(name, venv) if alliance else None
@@ -365,7 +371,13 @@ def main(argv: list[str] | None = None) -> int:
                         "default is thesis-1)")
     p.add_argument("--per-world", action="store_true",
                    help="with --vector: also each B with the fast path off, same run")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override of the envs timed, repeatable (e.g. --set "
+                   "loss_prob=0.3); with --alliance alone, of its orchard rows")
     args = p.parse_args(argv)
+    from alliance_marl.cli_args import parse_set
+
+    overrides = parse_set(args.set)
     if args.repeat < 1:
         p.error(f"--repeat {args.repeat}: expected >= 1")
     if any(b < 1 for b in args.num_envs):
@@ -378,22 +390,23 @@ def main(argv: list[str] | None = None) -> int:
                   else args.preset)
         vector_table(args.robots, args.num_envs, preset, args.steps, args.seed,
                      args.repeat, args.alliance, tuple(args.policies), args.fast_parallel,
-                     args.env, args.per_world)
+                     args.env, args.per_world, overrides)
         if args.vmas:
             vmas_rows(args.num_envs, args.steps, args.seed, args.repeat, args.fast_parallel)
         return 0
     if args.alliance:
         alliance_table(args.robots, args.steps, args.seed, args.repeat, args.kernels,
-                       tuple(args.policies))
+                       tuple(args.policies), overrides)
         return 0
     print(f"orchard_v0 preset={args.preset}, random masked actions, {args.steps} steps, "
-          f"best of {args.repeat}, kernels: {_kernels_in_use(args.kernels)}")
+          f"best of {args.repeat}, kernels: {_kernels_in_use(args.kernels)}"
+          + (f", overrides {overrides}" if overrides else ""))
     print(f"{'robots':>6} {'mode':>8} {'env-steps/s':>12} {'agent-steps/s':>14} "
           f"{'real-time x':>12} {'env.step alone':>15} {'trivial env-steps/s':>20}")
     for n in args.robots:
         for mode in args.modes:
-            env = orchard_v0.parallel_env(args.preset, n_robots=n, action_mode=mode,
-                                          kernels=args.kernels)
+            env = orchard_v0.parallel_env(args.preset, **{
+                "n_robots": n, "action_mode": mode, "kernels": args.kernels, **overrides})
             keys = list(env.observation_space(env.possible_agents[0]).spaces)
             runs = [time_env(env, args.steps, args.seed) for _ in range(args.repeat)]
             sps, rtf, env_only = max(runs)
