@@ -12,19 +12,32 @@ order (inlined into :func:`step_world_py`):
 
 - :func:`python_due_py`: whether the step has a rare event; the world is then left
   untouched and :meth:`FastPath.python_step` runs the single env's own Python step for
-  it (a basket becomes full: publishing draws its amount; or a loading / unloading
-  timer runs out: the completion draws the picker's next fill time);
+  it (a fault or team change is due; a basket becomes full: publishing draws its
+  amount; or a loading / unloading timer runs out: the completion draws the picker's
+  next fill time);
 - :func:`parse_actions_py`: ``OrchardEnv._advance``'s action parse and mask check;
 - :func:`announce_py`: the rest of ``OrchardWorld._publish`` (beacons, the end-of-work
   announcement), which draws nothing;
 - :func:`broadcast_py`: ``OrchardWorld._broadcast`` (ACTIVATED at each robot's period);
-- :func:`ring_send_py` / :func:`deliver_py`: the ideal radio as a ring buffer of
-  broadcasts, one row per message, each delivered to every robot ``fixed_steps`` steps
-  later, message-major (``Radio.send`` / ``Radio.collect``), then
-  ``OrchardWorld._deliver`` / ``_deliver_news`` (announcements make tasks known,
-  FINISHED about a collection forgets them);
-- :func:`observe_world_py`: ``OrchardEnv._observe_arrays`` (rays and the observation
-  kernel) written straight into the batch arrays; :func:`rewards_py`: the reward sums.
+- :func:`ring_send_py` / :func:`deliver_py`: the radio as a ring buffer of broadcasts,
+  one row per message with the robots it reaches (``Radio._links``: its sender, and the
+  others within ``comm_range`` that the Bernoulli loss spares), delivered
+  ``fixed_steps`` steps later, message-major, to those of them whose radio works then
+  (``Radio.send`` / ``Radio.collect``), then ``OrchardWorld._deliver`` /
+  ``_deliver_news`` (announcements make tasks known, FINISHED about a collection
+  forgets them, ``task_expiry`` forgets stale ones);
+- :func:`observe_world_py`: ``OrchardEnv._observe_arrays`` (GPS / compass noise, rays
+  and the observation kernel) written straight into the batch arrays;
+  :func:`rewards_py`: the reward sums.
+
+The loss and noise draws come from the world's own ``numpy.random.Generator``, passed
+to the compiled code in a typed List of its own (numba's ``Generator`` support runs
+NumPy's algorithms on the same bit generator), one scalar draw at a time in the order
+the Python step draws arrays, so the stream and every value match. The draws are calls
+(:func:`uniform_py`, :func:`normal_py`), not inlined: inlined, the generator code made
+the step of every world slower, drawing or not. Out of scope (:func:`out_of_scope`): radio jitter and
+Gilbert-Elliott loss (their deliveries leave the ring's order), scripted task drops,
+velocity mode, pybullet, ``invalid_action`` other than ``"ignore"``.
 
 The Python step of a world talks to the same ring buffer through :class:`RingRadio`
 (the ``Radio`` interface), so messages keep their order whichever side sends them.
@@ -79,10 +92,9 @@ class WorldArrays(NamedTuple):
     mask: np.ndarray  # OrchardEnv._mask (R, n_targets) int8
     slots: np.ndarray  # OrchardEnv._slots (R, S) task ids
     no_twist: np.ndarray
-    active: np.ndarray  # Faults.active, present, and deployed and not failed, and
-    present: np.ndarray  # can_radio: the fast path's own copies, refreshed after every
-    dep: np.ndarray  # Python step (the only steps that change a robot's status)
-    can_radio: np.ndarray
+    flags: np.ndarray  # (4, R) bool rows F_ACTIVE, ...: Faults.active, present, deployed
+    # and not failed, can_radio; refreshed after every Python step (the only steps that
+    # change a robot's status)
     status: np.ndarray
     phase: np.ndarray
     target_kind: np.ndarray
@@ -126,7 +138,6 @@ class WorldArrays(NamedTuple):
     pq_due: np.ndarray  # (cap,) delivery step of each row
     pq_rx: np.ndarray  # (cap, R) bool: the robots each row reaches (range and loss)
     seq: np.ndarray  # per-node sequence numbers (Radio.seq)
-    rng: np.random.Generator  # the world's generator (loss draws, sensor noise)
     loss_prob: float  # Bernoulli loss per delivery to another robot
     range2: float  # comm_range ** 2 (inf: unlimited)
     expiry: float  # task_expiry (inf: never)
@@ -138,14 +149,15 @@ class WorldArrays(NamedTuple):
 # The compiled code gets each world as a plain tuple (a typed List of NamedTuples is
 # slow to index) and reads its fields by these constant positions: w[W_PHASE] is
 # WorldArrays.phase.
-(W_DRIVE, W_POSE, W_PICKER_XY, W_SENSED, W_PROX, W_MASK, W_SLOTS, W_NO_TWIST, W_ACTIVE,
- W_PRESENT, W_DEP, W_CAN_RADIO, W_STATUS, W_PHASE, W_TARGET_KIND, W_TARGET_ID, W_LOAD,
+(W_DRIVE, W_POSE, W_PICKER_XY, W_SENSED, W_PROX, W_MASK, W_SLOTS, W_NO_TWIST, W_FLAGS,
+ W_STATUS, W_PHASE, W_TARGET_KIND, W_TARGET_ID, W_LOAD,
  W_CAPACITY, W_THRESHOLD, W_BUSY_LEFT, W_V_ACH, W_W_ACH, W_ODOMETRY, W_V_MAX0,
  W_SPEED_FACTOR, W_WORK_OVER, W_KNOWN, W_HEARD_DONE, W_FIRST_HEARD, W_LAST_HEARD,
  W_NEXT_TX, W_PERIOD, W_AMOUNT, W_PICKUP, W_TASK_STATE, W_SOURCE, W_BASE_XY, W_TMPL, W_RAY,
  W_RAY_MID, W_RAY_END, W_WEIGHTS, W_SHARED, W_DT, W_N_SLOTS, W_N_TARGETS, W_INBOX_SIZE,
- W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_PQ_RX, W_SEQ, W_RNG,
- W_LOSS_PROB, W_RANGE2, W_EXPIRY, W_GPS_NOISE, W_COMPASS_NOISE) = range(61)
+ W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_PQ_RX, W_SEQ,
+ W_LOSS_PROB, W_RANGE2, W_EXPIRY, W_GPS_NOISE, W_COMPASS_NOISE) = range(57)
+F_ACTIVE, F_PRESENT, F_DEP, F_RADIO = range(4)  # rows of WorldArrays.flags
 assert WorldArrays._fields.index("compass_noise") == W_COMPASS_NOISE == len(WorldArrays._fields) - 1
 assert WorldArrays._fields.index("pq_rx") == W_PQ_RX
 _world_drive = kernels.world_drive_py
@@ -185,7 +197,7 @@ def python_due_py(w, t):
         return True
     if not (t + _EPS < wf[WF_NEXT_FULL]):
         return True
-    phase, active, busy_left, dt = w[W_PHASE], w[W_ACTIVE], w[W_BUSY_LEFT], w[W_DT]
+    phase, active, busy_left, dt = w[W_PHASE], w[W_FLAGS][F_ACTIVE], w[W_BUSY_LEFT], w[W_DT]
     for r in range(phase.shape[0]):
         ph = phase[r]
         if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and active[r] \
@@ -194,7 +206,7 @@ def python_due_py(w, t):
     return False
 
 
-def announce_py(w, k, t):
+def announce_py(w, rngs, b, k, t):
     """The rest of ``OrchardWorld._publish`` (no basket full this step): every
     ``beacon_period`` the waiting tasks are announced again (and the end of work once
     it is done); the end of work is announced as soon as it is done."""
@@ -205,23 +217,23 @@ def announce_py(w, k, t):
         state, source, pickup = w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]
         for j in range(wi[WI_NPUB]):
             if state[j] == TASK_WAITING:
-                ring_send_py(w, k, t, n + max(source[j], 0), j, rd.COLLECTION, rd.ANNOUNCE,
-                             pickup[j, 0], pickup[j, 1])
+                ring_send_py(w, rngs, b, k, t, n + max(source[j], 0), j, rd.COLLECTION,
+                             rd.ANNOUNCE, pickup[j, 0], pickup[j, 1])
         if wi[WI_WORK_DONE]:
-            eow_send_py(w, k, t)
+            eow_send_py(w, rngs, b, k, t)
     elif wi[WI_WORK_DONE] and not wi[WI_EOW_SENT]:
-        eow_send_py(w, k, t)
+        eow_send_py(w, rngs, b, k, t)
 
 
-def eow_send_py(w, k, t):
+def eow_send_py(w, rngs, b, k, t):
     """The end-of-work announcement (from the first base)."""
     base = w[W_BASE_XY]
-    ring_send_py(w, k, t, w[W_PHASE].shape[0], END_OF_WORK, rd.COLLECTION, rd.ANNOUNCE,
-                 base[0, 0], base[0, 1])
+    ring_send_py(w, rngs, b, k, t, w[W_PHASE].shape[0], END_OF_WORK, rd.COLLECTION,
+                 rd.ANNOUNCE, base[0, 0], base[0, 1])
     w[W_WI][WI_EOW_SENT] = 1
 
 
-def ring_send_py(w, k, t, sender, task, ttype, kind, sx, sy):
+def ring_send_py(w, rngs, b, k, t, sender, task, ttype, kind, sx, sy):
     """``Radio.send`` of one broadcast from ``(sx, sy)``: a ring row, delivered at step
     ``k + fixed_steps`` to the robots of its ``pq_rx`` row. ``Radio._links``: the
     sender hears its own copy; another robot beyond ``comm_range`` (at the robots' poses
@@ -257,23 +269,34 @@ def ring_send_py(w, k, t, sender, task, ttype, kind, sx, sy):
                 if not (dx ** 2 + dy ** 2 <= range2):
                     ok = False
                     wi[WI_ANN_RANGE if ann else WI_MSG_RANGE] += 1
-            if ok and loss != 0.0 and w[W_RNG].random() < loss:
+            if ok and loss != 0.0 and uniform_py(rngs, b) < loss:
                 ok = False
                 wi[WI_ANN_LOST if ann else WI_MSG_LOST] += 1
         rx[row, r] = ok
 
 
-def broadcast_py(w, k, t):
+def uniform_py(rngs, b):
+    """One ``Generator.random()`` draw of world ``b`` (a call, not inlined: the hot
+    step stays small)."""
+    return rngs[b].random()
+
+
+def normal_py(rngs, b, scale):
+    """One ``Generator.normal(0.0, scale)`` draw of world ``b`` (a call, not inlined)."""
+    return rngs[b].normal(0.0, scale)
+
+
+def broadcast_py(w, rngs, b, k, t):
     """``OrchardWorld._broadcast``: robots with a target send ACTIVATED at their period."""
     lim = t + _EPS
     tkind, next_tx, period = w[W_TARGET_KIND], w[W_NEXT_TX], w[W_PERIOD]
-    radio, pose = w[W_CAN_RADIO], w[W_POSE]
+    radio, pose = w[W_FLAGS][F_RADIO], w[W_POSE]
     for r in range(tkind.shape[0]):
         if tkind[r] != TARGET_NONE and next_tx[r] <= lim and radio[r]:
             next_tx[r] = t + period[r]
             typ = rd.RETURN if tkind[r] == TARGET_BASE else rd.COLLECTION
-            ring_send_py(w, k, t, r, w[W_TARGET_ID][r], typ, rd.ACTIVATED, pose[r, 0],
-                         pose[r, 1])
+            ring_send_py(w, rngs, b, k, t, r, w[W_TARGET_ID][r], typ, rd.ACTIVATED,
+                         pose[r, 0], pose[r, 1])
 
 
 def deliver_py(w, k, t):
@@ -282,7 +305,7 @@ def deliver_py(w, k, t):
     (the robot messages, message-major, each to the robots its row reaches). A robot
     whose radio does not work now receives nothing (``*_receiver_down``)."""
     pq, pq_due, pq_rx, wi = w[W_PQ], w[W_PQ_DUE], w[W_PQ_RX], w[W_WI]
-    known, heard_done, radio = w[W_KNOWN], w[W_HEARD_DONE], w[W_CAN_RADIO]
+    known, heard_done, radio = w[W_KNOWN], w[W_HEARD_DONE], w[W_FLAGS][F_RADIO]
     n = known.shape[0]
     cap = pq.shape[0]
     head, tail = wi[WI_HEAD], wi[WI_TAIL]
@@ -290,22 +313,7 @@ def deliver_py(w, k, t):
     while h1 < tail and pq_due[h1 % cap] == k:
         h1 += 1
     wi[WI_HEAD] = h1
-    n_ann = n_msg = 0
-    for h in range(head, h1):
-        row = h % cap
-        is_ann = pq[row, 5] == rd.ANNOUNCE
-        for r in range(n):
-            if not pq_rx[row, r]:
-                continue
-            if not radio[r]:
-                pq_rx[row, r] = False
-                wi[WI_ANN_DOWN if pq[row, 2] >= n else WI_MSG_DOWN] += 1
-            elif is_ann:
-                n_ann += 1
-            else:
-                n_msg += 1
-    wi[WI_ANN_DELIVERED] += n_ann
-    wi[WI_MSG_DELIVERED] += n_msg
+    n_ann = 0
     for h in range(head, h1):  # announcements: heard before this step's FINISHED
         row = h % cap
         if pq[row, 5] != rd.ANNOUNCE:
@@ -314,6 +322,10 @@ def deliver_py(w, k, t):
         for r in range(n):
             if not pq_rx[row, r]:
                 continue
+            if not radio[r]:
+                wi[WI_ANN_DOWN] += 1
+                continue
+            n_ann += 1
             if j == END_OF_WORK:
                 w[W_WORK_OVER][r] = True
             elif not heard_done[r, j]:
@@ -321,8 +333,9 @@ def deliver_py(w, k, t):
                 w[W_LAST_HEARD][r, j] = t
                 if math.isnan(w[W_FIRST_HEARD][r, j]):
                     w[W_FIRST_HEARD][r, j] = t
-    rcv = np.empty(n_msg, dtype=np.int64)
-    msgs = np.empty((n_msg, rd.N_FIELDS))
+    size = (h1 - head) * n
+    rcv = np.empty(size, dtype=np.int64)
+    msgs = np.empty((size, rd.N_FIELDS))
     d = 0
     for h in range(head, h1):
         row = h % cap
@@ -334,6 +347,9 @@ def deliver_py(w, k, t):
         for r in range(n):
             if not pq_rx[row, r]:
                 continue
+            if not radio[r]:
+                wi[WI_MSG_DOWN] += 1
+                continue
             if fin:
                 known[r, j] = False
                 heard_done[r, j] = True
@@ -341,17 +357,19 @@ def deliver_py(w, k, t):
             for f in range(rd.N_FIELDS):
                 msgs[d, f] = pq[row, f]
             d += 1
+    wi[WI_ANN_DELIVERED] += n_ann
+    wi[WI_MSG_DELIVERED] += d
     exp = w[W_EXPIRY]
-    if n_ann + n_msg > 0 and exp < math.inf:  # _deliver: stale tasks are forgotten
+    if n_ann + d > 0 and exp < math.inf:  # _deliver: stale tasks are forgotten
         last = w[W_LAST_HEARD]
         for r in range(n):
             for q in range(known.shape[1]):
                 if known[r, q] and t - last[r, q] > exp:
                     known[r, q] = False
-    return rcv, msgs
+    return rcv[:d], msgs[:d]
 
 
-def observe_world_py(w, b, t, rcv, msgs, out):
+def observe_world_py(w, rngs, b, t, rcv, msgs, out):
     """``OrchardEnv._observe_arrays`` (compiled): rays, the observation kernel, written
     into env ``b``'s rows of the batch arrays ``out`` (ARRAY_KEYS order) and the arrays
     the next step reads (sensed pose, rays, mask, slots). Returns the inbox overflow."""
@@ -362,11 +380,11 @@ def observe_world_py(w, b, t, rcv, msgs, out):
     if gps > 0:  # OrchardWorld.sensed_pose: the (R, 2) draws, then the R headings
         for r in range(n):
             for c in range(2):
-                sensed[r, c] += w[W_RNG].normal(0.0, gps)
+                sensed[r, c] += normal_py(rngs, b, gps)
     if compass > 0:
         for r in range(n):
-            sensed[r, 2] += w[W_RNG].normal(0.0, compass)
-    prox = _proximity(pose, *w[W_RAY], w[W_PICKER_XY], *w[W_RAY_MID], w[W_PRESENT],
+            sensed[r, 2] += normal_py(rngs, b, compass)
+    prox = _proximity(pose, *w[W_RAY], w[W_PICKER_XY], *w[W_RAY_MID], w[W_FLAGS][F_PRESENT],
                       *w[W_RAY_END])
     w[W_PROX][:, :] = prox
     v_limit = np.empty(n)
@@ -405,7 +423,7 @@ def rewards_py(w, picker_wait, collisions, robot_hits, out):
             out[r] = 0.0 * w0 + 0.0 * w1 + robot_hits[r] * w3 + shared_part
 
 
-def step_world_py(w, b, acts, times, out, rewards, invalid):
+def step_world_py(w, rngs, b, acts, times, out, rewards, invalid):
     """One world's step; returns its truncation flag, or without touching the world
     when the step has an event for Python (``wi[WI_PYTHON]`` = 1)."""
     k = w[W_WI][WI_K] + 1
@@ -419,7 +437,7 @@ def step_world_py(w, b, acts, times, out, rewards, invalid):
     w[W_WI][WI_PYTHON] = 0
     w[W_WI][WI_K] = k
     w[W_WF][WF_T] = t
-    announce_py(w, k, t)
+    announce_py(w, rngs, b, k, t)
     n = w[W_PHASE].shape[0]
     kind = np.empty(n, dtype=np.int64)
     tid = np.empty(n, dtype=np.int64)
@@ -427,7 +445,8 @@ def step_world_py(w, b, acts, times, out, rewards, invalid):
     parse_actions_py(acts[b], w[W_MASK], w[W_SLOTS], w[W_N_SLOTS], kind, tid, valid, invalid[b])
     robot_hits = np.zeros(n)
     new, n_invalid, hits, n_starts, n_done = _world_drive(
-        kind, tid, valid, w[W_NO_TWIST], False, w[W_ACTIVE], w[W_PRESENT], w[W_DEP],
+        kind, tid, valid, w[W_NO_TWIST], False, w[W_FLAGS][F_ACTIVE],
+        w[W_FLAGS][F_PRESENT], w[W_FLAGS][F_DEP],
         w[W_SENSED], w[W_PROX], w[W_POSE], w[W_PICKER_XY], robot_hits, t, *w[W_DRIVE])
     w[W_POSE][:, :] = new
     w[W_WI][WI_INVALID] += n_invalid
@@ -436,14 +455,14 @@ def step_world_py(w, b, acts, times, out, rewards, invalid):
     if n_done:
         w[W_WI][WI_ERROR] |= ERR_COMPLETION
     picker_wait = (w[W_WI][WI_NPUB] - w[W_WI][WI_NCOMP]) * w[W_DT]
-    broadcast_py(w, k, t)
+    broadcast_py(w, rngs, b, k, t)
     rcv, msgs = deliver_py(w, k, t)
-    w[W_WI][WI_DROPPED] += observe_world_py(w, b, t, rcv, msgs, out)
+    w[W_WI][WI_DROPPED] += observe_world_py(w, rngs, b, t, rcv, msgs, out)
     rewards_py(w, picker_wait, float(hits), robot_hits, rewards[b])
     return t >= w[W_WF][WF_MAX_TIME] - _EPS
 
 
-def batch_step_py(worlds, go, acts, times, o_self, o_prox, o_tasks, o_bases, o_inbox,
+def batch_step_py(worlds, rngs, go, acts, times, o_self, o_prox, o_tasks, o_bases, o_inbox,
                   o_mask, o_time, rewards, trunc, invalid):
     """Step every world ``b`` with ``go[b]`` (see :func:`step_world_py`); the ``o_*``
     are the batch observation arrays in ARRAY_KEYS order. The loop body itself writes
@@ -453,7 +472,7 @@ def batch_step_py(worlds, go, acts, times, o_self, o_prox, o_tasks, o_bases, o_i
         if go[b]:
             w = worlds[b]
             out = (o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time)
-            tr = step_world_py(w, b, acts, times, out, rewards, invalid)
+            tr = step_world_py(w, rngs, b, acts, times, out, rewards, invalid)
             trunc[b] = tr
             o_time[b, 0] = w[W_WF][WF_T]
 
@@ -472,7 +491,7 @@ def batch_step(parallel: bool = False):
 
     global _world_drive, _observe_into, _proximity, _prange
     global parse_actions_py, python_due_py, ring_send_py, eow_send_py, announce_py
-    global broadcast_py, deliver_py
+    global broadcast_py, deliver_py, uniform_py, normal_py
     global observe_world_py, rewards_py, step_world_py
     if not _built:
         _world_drive = kernels.kernel("world_drive")
@@ -483,6 +502,9 @@ def batch_step(parallel: bool = False):
         jit = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
         parse_actions_py = jit(parse_actions_py)
         python_due_py = jit(python_due_py)
+        call = numba.njit(cache=True, fastmath=False, nogil=True)
+        uniform_py = call(uniform_py)
+        normal_py = call(normal_py)
         ring_send_py = jit(ring_send_py)
         eow_send_py = jit(eow_send_py)
         announce_py = jit(announce_py)
@@ -666,6 +688,8 @@ class FastPathBase:
     def __getstate__(self) -> dict:
         d = self.__dict__.copy()
         d["_list"] = None  # numba's typed List does not pickle; rebuilt on the next step
+        if "_rngs" in d:
+            d["_rngs"] = None
         return d
 
     def python_step(self, b: int, row: list[int]):
@@ -738,7 +762,7 @@ class FastPath(FastPathBase):
         self.robot_flags = np.ones((B, 4, r), dtype=bool)  # active, present, dep, can_radio
         self.seq = np.zeros((B, n_nodes), dtype=np.int64)
         self._entries: list[WorldArrays | None] = [None] * B
-        self._list = None
+        self._list = self._rngs = None
         self._go = np.ones(B, dtype=bool)
         self.python_steps = 0
         """Steps run by the single env's Python code (events), since construction."""
@@ -773,8 +797,7 @@ class FastPath(FastPathBase):
         w = WorldArrays(
             drive=wd._drive_args, pose=be.pose, picker_xy=be.picker_xy, sensed=env._pose,
             prox=env._prox, mask=env._mask, slots=env._slots, no_twist=wd._no_twist,
-            active=self.robot_flags[b, 0], present=self.robot_flags[b, 1],
-            dep=self.robot_flags[b, 2], can_radio=self.robot_flags[b, 3],
+            flags=self.robot_flags[b],
             status=wd.faults.status,
             phase=wd.phase, target_kind=wd.target_kind, target_id=wd.target_id,
             load=wd.load, capacity=wd.capacity, threshold=wd.threshold,
@@ -791,7 +814,7 @@ class FastPath(FastPathBase):
             inbox_size=int(env.config.radio.inbox_size), fixed_steps=int(wd.radio.fixed_steps),
             beacon_period=float(env.config.radio.beacon_period),
             wi=self.wi[b], wf=self.wf[b], pq=self.pq[b], pq_due=self.pq_due[b],
-            pq_rx=self.pq_rx[b], seq=self.seq[b, :wd.radio.n_nodes], rng=wd.rng,
+            pq_rx=self.pq_rx[b], seq=self.seq[b, :wd.radio.n_nodes],
             loss_prob=float(cfg.radio.loss_prob), range2=float(cfg.radio.comm_range) ** 2,
             expiry=float(cfg.radio.task_expiry), gps_noise=float(cfg.gps_noise),
             compass_noise=float(cfg.compass_noise))
@@ -805,6 +828,7 @@ class FastPath(FastPathBase):
         self.from_python(b)
         if self._list is not None:
             self._list[b] = tuple(w)
+            self._rngs[b] = wd.rng
 
     def to_python(self, b: int) -> None:
         """Bring world ``b``'s Python objects up to date (its own scalars live in the
@@ -841,8 +865,9 @@ class FastPath(FastPathBase):
         ending, a random failure) and the fewest completed tasks that trigger a
         scheduled event. Only a Python step changes these."""
         f, w = self.envs[b].world.faults, self._entries[b]
-        w.active[:], w.present[:], w.can_radio[:] = f.active, f.present, f.can_radio
-        w.dep[:] = (f.present & ~f.failed) if f.any_fault else f.present
+        fl = w.flags
+        fl[F_ACTIVE], fl[F_PRESENT], fl[F_RADIO] = f.active, f.present, f.can_radio
+        fl[F_DEP] = (f.present & ~f.failed) if f.any_fault else f.present
         nxt, after = math.inf, NO_FAULT_AFTER
         if f.any_fault:
             for ev in f.pending:
@@ -857,16 +882,23 @@ class FastPath(FastPathBase):
         self.wf[b, WF_NEXT_FAULT] = nxt
         self.wi[b, WI_FAULT_AFTER] = after
 
+    def build_lists(self) -> None:
+        """The compiled step's typed Lists: each world's arrays as a tuple, and each
+        world's generator (read only by the worlds that draw: a Generator in the tuple
+        would be unboxed with it on every step of every world)."""
+        from numba import typed
+
+        self._list = typed.List([tuple(w) for w in self._entries])
+        self._rngs = typed.List([e.world.rng for e in self.envs])
+
     def step_one(self, acts: np.ndarray, out: tuple, rewards: np.ndarray,
                  trunc: np.ndarray, invalid: np.ndarray) -> bool:
         """:meth:`step` of a batch of one (the single env's fast path) with less
         bookkeeping; returns whether the step was left to :meth:`python_step`."""
         if self._list is None:
-            from numba import typed
-
-            self._list = typed.List([tuple(w) for w in self._entries])
-        batch_step(self.parallel)(self._list, self._go, acts, self.times, *out, rewards,
-                                  trunc, invalid)
+            self.build_lists()
+        batch_step(self.parallel)(self._list, self._rngs, self._go, acts, self.times, *out,
+                                  rewards, trunc, invalid)
         wi = self.wi[0]
         if wi.item(WI_ERROR):
             raise RuntimeError(f"fast path: broke an invariant (error bits {wi.item(WI_ERROR)})")
@@ -891,11 +923,9 @@ class FastPath(FastPathBase):
         :meth:`python_step` (untouched). ``term`` stays as it is: an orchard episode
         ends with a completion, which a Python step runs."""
         if self._list is None:
-            from numba import typed
-
-            self._list = typed.List([tuple(w) for w in self._entries])
-        batch_step(self.parallel)(self._list, go, acts, self.times, *out, rewards, trunc,
-                                  invalid)
+            self.build_lists()
+        batch_step(self.parallel)(self._list, self._rngs, go, acts, self.times, *out, rewards,
+                                  trunc, invalid)
         wi = self.wi
         if wi[:, WI_ERROR].any():
             b = int(np.flatnonzero(wi[:, WI_ERROR])[0])
