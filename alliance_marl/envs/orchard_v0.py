@@ -71,11 +71,12 @@ Speed
     observation arrays are numba kernels (:mod:`alliance_marl.envs.core.kernels`);
     ``kernels="python"`` runs the same functions uncompiled, for debugging, with
     bit-identical trajectories. An episode in the batched core's scope (kinematic
-    physics, task mode, an ideal radio, no faults, no sensor noise, no scripted
-    schedule) runs the vector env's compiled step with a batch of one
-    (:attr:`OrchardEnv.fast_path`, :mod:`alliance_marl.envs.core.batched`), with the
-    same trajectories; its steps with a rare event (a basket becomes full, a load or
-    unload ends) run the Python step. In its compiled steps the world's
+    physics, task mode, no radio jitter or Gilbert-Elliott loss, no scripted schedule;
+    faults, loss, range and sensor noise included) runs the vector env's compiled step
+    with a batch of one (:attr:`OrchardEnv.fast_path`,
+    :mod:`alliance_marl.envs.core.batched`), with the same trajectories; its steps with
+    a rare event (a fault or team change, a basket becomes full, a load or unload ends)
+    run the Python step. In its compiled steps the world's
     ``per_robot_events`` are not updated (the rewards and ``step_events`` are).
 
 Version history
@@ -269,6 +270,8 @@ class OrchardEnv(ParallelEnv):
                  "picker_wait": (wd.tasks.n - wd.tasks.n_completed) * self.config.dt,
                  "collision": float(fp.wi.item(0, WI_HITS))}
         wd.step_events = terms
+        if wd.fault_records:  # faults fire in Python steps only
+            wd.fault_records = []
         # a compiled step completes nothing (completions are Python steps), so it
         # cannot end the episode: it was not over after the previous step
         flags = invalid[0].tolist()

@@ -72,32 +72,35 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
     For orchard batches in its scope, ``step`` advances all worlds in one compiled
     call (``fast_path`` is True; ``fast_path_reason`` says why not otherwise). Scope,
     per env: kinematic physics, ``action_mode="task"``, the compiled kernels available
-    (numba), an ideal radio (the Bernoulli model with ``loss_prob=0``, infinite
-    ``comm_range``, ``jitter=0``), infinite ``task_expiry``, no faults (no events, infinite
-    ``mttf``), no GPS / compass noise, no scripted ``schedule``,
-    ``invalid_action="ignore"``, load and unload times longer than one step, and one
-    ``dt`` for the batch. ``orchard_v0.vector_env(..., fast=None)`` (the default)
+    (numba), a radio without ``jitter`` and with the Bernoulli loss model (any
+    ``loss_prob``, ``comm_range``, ``latency`` and ``task_expiry``), no scripted
+    ``schedule``, ``invalid_action="ignore"``, load and unload times longer than one
+    step, and one ``dt`` for the batch. Faults (scheduled or MTTF/MTTR) and GPS /
+    compass noise are in scope, and the envs of a batch may differ in all of these. ``orchard_v0.vector_env(..., fast=None)`` (the default)
     uses it when in scope, ``fast=True`` requires it (a ``ValueError`` with the reason
     otherwise), ``fast=False`` turns it off; ``fast_parallel=True`` runs the worlds
     over numba's threads (``prange``).
 
     The compiled step does, per world, what ``OrchardEnv._advance`` does: the action
     parse and mask check, ``OrchardWorld.step`` (the drive kernel ``world_drive``,
-    beacons and the end-of-work announcement, the ACTIVATED broadcasts, the delivery
-    and the known-task updates) and the observation (the ``proximity`` and
-    ``observe`` kernels), the rewards and the truncation. The radio's messages in
-    flight are a ring buffer per world (one row per broadcast, delivered to every
-    robot ``fixed_steps`` later, message-major, as ``Radio.send`` / ``collect``
-    order them). A world whose step has an event that needs the numpy random
-    generator or the task table's bookkeeping (a basket becomes full, or a loading /
-    unloading timer runs out) is left untouched by the compiled call and stepped by
-    the single env's own Python code (``OrchardEnv._advance``), whose radio is a
-    ``RingRadio`` over the same ring buffer, so messages keep their order. The clock
+    beacons and the end-of-work announcement, the ACTIVATED broadcasts of robots whose
+    radio works, the delivery and the known-task updates) and the observation (sensor
+    noise, the ``proximity`` and ``observe`` kernels), the rewards and the truncation.
+    The radio's messages in flight are a ring buffer per world (one row per broadcast
+    with the robots that range and loss let it reach, delivered ``fixed_steps`` later,
+    message-major, to those whose radio works then, as ``Radio.send`` / ``collect``
+    order them). Loss and noise are drawn from the world's own generator inside the
+    compiled call, in the Python step's order. A world whose step has an event that
+    needs the Python step (a fault or team change is due, a basket becomes full, or a
+    loading / unloading timer runs out) is left untouched by the compiled call and
+    stepped by the single env's own Python code (``OrchardEnv._advance``), whose radio
+    is a ``RingRadio`` over the same ring buffer, so messages keep their order. The clock
     ``t = round(t + dt, 9)`` is precomputed with Python's ``round``. The scalars the
     compiled steps advance (time, step, counters) live in the batch, and each world
     object reads them there (``core.batched.FastWorld``), so ``venv.envs[b]`` and its
-    ``metrics()`` are current after every step; the per-step reward terms of a world
-    (``step_events``, ``per_robot_events``) are only current after its Python steps.
+    ``metrics()`` are current after every step; the per-step records of a world
+    (``step_events``, ``per_robot_events``, ``fault_records``) are only current after its
+    Python steps.
 
     Parity: every float operation in the compiled step is the Python code's, in the
     same order (no ``fastmath``, sums written out; :mod:`alliance_marl.envs.core.kernels`),
