@@ -23,8 +23,8 @@ CMA-ES is rank-based, so the conditions' different scales do not need weighting.
 The episodes run through :func:`alliance_marl.util.jobs.run_jobs`: a local process
 pool (``workers``) or Ray (``backend="ray"``, ``address``), unchanged. With ``batch``
 (the default; ``--no-batch`` turns it off) the episodes of one condition that the
-vector env's compiled batch step can run (no faults, an ideal radio: ``no-faults``) go
-to a worker together and run as one vector env
+vector env's compiled batch step can run (each of the four: faults and Bernoulli loss
+are in its scope) go to a worker together and run as one vector env
 (:func:`alliance_marl.policies.rollout.run_job_group`); the scores and the artefact are
 the same either way, but for the wall times.
 
