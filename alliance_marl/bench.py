@@ -373,11 +373,22 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --vector: also each B with the fast path off, same run")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="config override of the envs timed, repeatable (e.g. --set "
-                   "loss_prob=0.3); with --alliance alone, of its orchard rows")
+                   "loss_prob=0.3); with --alliance alone, of its orchard rows; not "
+                   "used by --vmas and --mappo")
     args = p.parse_args(argv)
     from alliance_marl.cli_args import parse_set
 
     overrides = parse_set(args.set)
+    if overrides:  # a bad key or value is a usage error naming the field
+        from alliance_marl.envs import orchard_v0, timed_tasks_v0
+        from alliance_marl.envs.config import ConfigError
+
+        timed = args.vector and args.env == "timed"
+        mod = timed_tasks_v0 if timed else orchard_v0
+        try:
+            mod.make_config("thesis-1" if timed else args.preset, **overrides)
+        except ConfigError as exc:
+            p.error(f"--set: {exc}")
     if args.repeat < 1:
         p.error(f"--repeat {args.repeat}: expected >= 1")
     if any(b < 1 for b in args.num_envs):

@@ -196,6 +196,18 @@ def test_bench_prints_its_tables(capsys):
     assert paths == ["fast", "per-world", "fast", "per-world"]
     with pytest.raises(SystemExit):
         bench.main(["--repeat", "0"])
+    # --set: overrides of the envs timed; the faults and loss run the fast path
+    assert bench.main(["--vector", "--robots", "2", "--num-envs", "2", "--steps", "40",
+                       "--repeat", "1", "--preset", "small", "--per-world", "--set",
+                       "loss_prob=0.3", "--set", "faults=[{kind: fail, robot: 0, at: 1.0}]"]
+                      ) == 0
+    out = capsys.readouterr().out
+    assert "overrides {'loss_prob': 0.3, 'faults'" in out
+    paths = [line.split()[3] for line in out.splitlines() if line.split()[:1] == ["2"]]
+    assert paths == ["fast", "per-world"]
+    with pytest.raises(SystemExit):
+        bench.main(["--set", "loss_prob=2"])
+    assert "radio.loss_prob = 2" in capsys.readouterr().err
 
 
 def test_cli_bad_input_is_a_clear_error():
