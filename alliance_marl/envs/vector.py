@@ -76,10 +76,11 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
     ``loss_prob``, ``comm_range``, ``latency`` and ``task_expiry``), no scripted
     ``schedule``, ``invalid_action="ignore"``, load and unload times longer than one
     step, and one ``dt`` for the batch. Faults (scheduled or MTTF/MTTR) and GPS /
-    compass noise are in scope, and the envs of a batch may differ in all of these. ``orchard_v0.vector_env(..., fast=None)`` (the default)
-    uses it when in scope, ``fast=True`` requires it (a ``ValueError`` with the reason
-    otherwise), ``fast=False`` turns it off; ``fast_parallel=True`` runs the worlds
-    over numba's threads (``prange``).
+    compass noise are in scope, and the envs of a batch may differ in all of these.
+    ``orchard_v0.vector_env(..., fast=None)`` (the default) uses it when in scope,
+    ``fast=True`` requires it (a ``ValueError`` with the reason otherwise),
+    ``fast=False`` turns it off; ``fast_parallel=True`` runs the worlds over numba's
+    threads (``prange``).
 
     The compiled step does, per world, what ``OrchardEnv._advance`` does: the action
     parse and mask check, ``OrchardWorld.step`` (the drive kernel ``world_drive``,

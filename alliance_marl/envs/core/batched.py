@@ -35,9 +35,10 @@ to the compiled code in a typed List of its own (numba's ``Generator`` support r
 NumPy's algorithms on the same bit generator), one scalar draw at a time in the order
 the Python step draws arrays, so the stream and every value match. The draws are calls
 (:func:`uniform_py`, :func:`normal_py`), not inlined: inlined, the generator code made
-the step of every world slower, drawing or not. Out of scope (:func:`out_of_scope`): radio jitter and
-Gilbert-Elliott loss (their deliveries leave the ring's order), scripted task drops,
-velocity mode, pybullet, ``invalid_action`` other than ``"ignore"``.
+the step of every world slower, drawing or not. Out of scope (:func:`out_of_scope`):
+radio jitter (its deliveries leave the ring's order), Gilbert-Elliott loss (its
+chains are not compiled), scripted task drops, velocity mode, pybullet,
+``invalid_action`` other than ``"ignore"``.
 
 The Python step of a world talks to the same ring buffer through :class:`RingRadio`
 (the ``Radio`` interface), so messages keep their order whichever side sends them.
@@ -158,7 +159,8 @@ class WorldArrays(NamedTuple):
  W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_PQ_RX, W_SEQ,
  W_LOSS_PROB, W_RANGE2, W_EXPIRY, W_GPS_NOISE, W_COMPASS_NOISE) = range(57)
 F_ACTIVE, F_PRESENT, F_DEP, F_RADIO = range(4)  # rows of WorldArrays.flags
-assert WorldArrays._fields.index("compass_noise") == W_COMPASS_NOISE == len(WorldArrays._fields) - 1
+assert WorldArrays._fields.index("compass_noise") == W_COMPASS_NOISE
+assert len(WorldArrays._fields) == W_COMPASS_NOISE + 1
 assert WorldArrays._fields.index("pq_rx") == W_PQ_RX
 _world_drive = kernels.world_drive_py
 _observe_into = kernels.observe_into_py
