@@ -185,3 +185,20 @@ def test_a_group_whose_worker_died_is_retried_whole(tmp_path):
     assert sorted(exc.value.failures) == [1, 3, 5, 7]
     assert all("2 attempts" in why for why in exc.value.failures.values())
     assert [r is None for r in exc.value.rows] == [s % 2 == 1 for s in range(8)]
+
+
+
+def ray_group_check(run) -> None:
+    """On Ray (``run``: ``run_jobs`` with its backend) a group is one task: its rows are
+    the episodes' rows run alone, and share the batch's wall time per episode (rows run
+    alone each have their own). Called by ``tests/eval/test_eval.py``'s Ray test, which
+    starts Ray once for both."""
+    jobs = (_jobs("orchard_v0", "small", {"max_time": 30.0, "loss_prob": 0.2},
+                  ("alliance", "greedy"), (0, 1))
+            + _jobs("timed_tasks_v0", "thesis-1", {"n_robots": 2}, ("alliance",), (0, 1, 2)))
+    alone = run_jobs(jobs, run_job, workers=1)
+    rows = run(jobs, run_job, group=group_key, group_fn=run_job_group, group_min=3)
+    assert repr([_strip(r) for r in rows]) == repr([_strip(r) for r in alone])
+    assert len({r["wall_time"] for r in rows[:4]}) == 1  # the orchard group
+    assert len({r["wall_time"] for r in rows[4:]}) == 1  # the timed group
+    assert len({r["wall_time"] for r in alone}) == len(alone)

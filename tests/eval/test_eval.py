@@ -100,6 +100,11 @@ def test_ray_backend_matches_local():
     a = run_jobs(jobs, workers=1)
     try:
         b = run_jobs(jobs, backend="ray")
+        # groups of episodes (the runner's batches) on the same Ray session
+        from alliance_marl.util.jobs import run_jobs as run_units
+        from tests.eval.test_batch_runner import ray_group_check
+
+        ray_group_check(lambda *args, **kw: run_units(*args, backend="ray", **kw))
     finally:
         ray.shutdown()
     strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_time"} for r in rs]  # noqa
