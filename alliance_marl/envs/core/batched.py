@@ -301,6 +301,17 @@ def broadcast_py(w, rngs, b, k, t):
                          pose[r, 0], pose[r, 1])
 
 
+def received_py(pq_rx, radio, wi, row, r, down):
+    """Whether robot ``r`` receives ring row ``row``: the row reaches it and its radio
+    works now; a reached robot whose radio is down counts in ``wi[down]``."""
+    if not pq_rx[row, r]:
+        return False
+    if not radio[r]:
+        wi[down] += 1
+        return False
+    return True
+
+
 def deliver_py(w, k, t):
     """``Radio.collect`` at step ``k`` then ``OrchardWorld._deliver`` /
     ``_deliver_news``; returns the inbox deliveries ``(receivers (D,), msgs (D, 6))``
@@ -322,10 +333,7 @@ def deliver_py(w, k, t):
             continue
         j = int(pq[row, 3])
         for r in range(n):
-            if not pq_rx[row, r]:
-                continue
-            if not radio[r]:
-                wi[WI_ANN_DOWN] += 1
+            if not received_py(pq_rx, radio, wi, row, r, WI_ANN_DOWN):
                 continue
             n_ann += 1
             if j == END_OF_WORK:
@@ -347,10 +355,7 @@ def deliver_py(w, k, t):
         fin = kind == rd.FINISHED and pq[row, 4] == rd.COLLECTION
         j = int(pq[row, 3])
         for r in range(n):
-            if not pq_rx[row, r]:
-                continue
-            if not radio[r]:
-                wi[WI_MSG_DOWN] += 1
+            if not received_py(pq_rx, radio, wi, row, r, WI_MSG_DOWN):
                 continue
             if fin:
                 known[r, j] = False
@@ -493,7 +498,7 @@ def batch_step(parallel: bool = False):
 
     global _world_drive, _observe_into, _proximity, _prange
     global parse_actions_py, python_due_py, ring_send_py, eow_send_py, announce_py
-    global broadcast_py, deliver_py, uniform_py, normal_py
+    global broadcast_py, received_py, deliver_py, uniform_py, normal_py
     global observe_world_py, rewards_py, step_world_py
     if not _built:
         _world_drive = kernels.kernel("world_drive")
@@ -511,6 +516,7 @@ def batch_step(parallel: bool = False):
         eow_send_py = jit(eow_send_py)
         announce_py = jit(announce_py)
         broadcast_py = jit(broadcast_py)
+        received_py = jit(received_py)
         deliver_py = jit(deliver_py)
         observe_world_py = jit(observe_world_py)
         rewards_py = jit(rewards_py)
@@ -603,7 +609,7 @@ class RingRadio:
         self.seq = w.seq
         self.fixed_steps = radio.fixed_steps
         self.ideal, self.needs_positions = radio.ideal, radio.needs_positions
-        self._links = None if radio.ideal else radio
+        self._channel = None if radio.ideal else radio  # its range and loss draws
         self._rx = np.arange(radio.n_robots)
 
     @property
@@ -620,10 +626,10 @@ class RingRadio:
         typ, knd = rd.as_list(task_type, m), rd.as_list(kind, m)
         w, wi, r = self.w, self.w.wi, self.n_robots
         cap = w.pq.shape[0]
-        if self._links is None:
+        if self._channel is None:
             reach = np.ones((m, r), dtype=bool)
         else:  # the channel's own range and loss draws (and counters), then read out
-            radio = self._links
+            radio = self._channel
             mi, ri = radio._links(step, np.asarray(snd, dtype=np.int64), sender_xy, rx_xy,
                                   np.asarray(snd) >= r)
             reach = np.zeros((m, r), dtype=bool)
