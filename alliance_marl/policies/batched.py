@@ -29,6 +29,12 @@ steps every compiled controller of every env in one kernel call
 its Python code (a callable parameter, a trace, an attempt-log listener, an input the
 kernel hands back) steps on its own, so the decisions and attempt logs are those of
 the per-env policies (tested with mixed teams and a parameter changed mid-episode).
+Whether a controller's kernel can run is checked robot by robot only after something
+that decides it changed (:mod:`alliance_marl.policies.alliance.changes`: parameters,
+options, ``hold_on_idle_mask``, attempt-log listeners, a reset or a hand-over to the
+Python code), and the kernel keeps each robot's last target itself, so a step in
+which nothing changed costs the kernel call and a few array operations, not a Python
+call per robot (tested: each kind of change, made mid-episode, reaches the next step).
 """
 
 from __future__ import annotations
@@ -61,6 +67,8 @@ class BatchedTeamPolicy:
         self._ctrls: list | None = None  # the ALLIANCE controllers, robot-major (_alliance)
         self._states = None  # their kernel states (a numba typed List), and who holds each
         self._held: list | None = None
+        self._ready: np.ndarray | None = None  # the controllers ready for the kernel ...
+        self._ready_at: tuple | None = None  # ... at this (change count, inbox rows, skip)
 
     @classmethod
     def from_vector_env(cls, name: str, venv: Any, **kw: Any) -> BatchedTeamPolicy:
@@ -150,13 +158,50 @@ class BatchedTeamPolicy:
         (``kernel.batch_step_py``); each still reads only its own row. The others
         (Python controllers, inputs the kernel hands back) step on their own, in the
         same robot order, so attempt logs get the same operations in the same order."""
-        from numba import typed
-
         from alliance_marl.policies.alliance import kernel as K
 
         B, R = target.shape
         ctrls = self._ctrls
-        n_rows = obs["inbox"].shape[2]
+        which = self._which_ready(skipped, obs["inbox"].shape[2])
+        flat = {k: obs[k].reshape(B * R, *obs[k].shape[2:]) for k in keys}
+        codes = np.full(len(ctrls), _NOT_STEPPED, dtype=np.int64)
+        codes[np.repeat(skipped, R)] = _DONE  # its env ignores this action
+        if len(which):
+            got = np.zeros(len(which), dtype=np.int64)
+            n_ev = np.zeros(len(which), dtype=np.int64)
+            K.compiled_batch()(self._states, which, np.repeat(obs["time"], R, axis=0),
+                               flat["tasks"], flat["inbox"], flat["action_mask"],
+                               flat["self"], got, n_ev)
+            codes[which] = got
+            plain = (got >= 0) & (n_ev == 0)  # a target and nothing to replay
+            done = which[plain]
+            target.reshape(-1)[done] = got[plain]  # the kernel keeps it too (SC_TARGET)
+            codes[done] = _DONE
+        for q in np.flatnonzero(codes != _DONE).tolist():
+            b, i = divmod(q, R)
+            c, code = ctrls[q], int(codes[q])
+            if code >= K.PICK:  # a tie-break to draw, or operations to replay
+                target[b, i] = c.took(c.compiled_state.after_step(code))
+            else:  # not compiled, or the kernel changed nothing (grow, hand over)
+                row = {**{k: flat[k][q] for k in keys}, "time": obs["time"][b]}
+                target[b, i] = int(c.act(row))
+
+    def _which_ready(self, skipped: np.ndarray, n_rows: int) -> np.ndarray:
+        """The controllers of the envs not ``skipped`` whose next step can run in the
+        kernel (:meth:`CompiledMotivation.ready`), their states in ``self._states``.
+        Checked robot by robot only when something that decides it may have changed
+        (:data:`~alliance_marl.policies.alliance.changes.CHANGES` moved, or the inbox
+        rows or the skipped envs differ from the last check)."""
+        from alliance_marl.policies.alliance.changes import CHANGES
+
+        at = (CHANGES.value, n_rows, skipped.tobytes())
+        if at == self._ready_at:
+            return self._ready
+        from numba import typed
+
+        from alliance_marl.policies.alliance import kernel as K
+
+        ctrls, R = self._ctrls, len(self.possible_agents)
         if self._states is None:
             blank = (*K.new_state(1, 1, 1, 1), np.zeros(K.N_PAR))
             self._states = typed.List([blank] * len(ctrls))
@@ -173,31 +218,9 @@ class BatchedTeamPolicy:
                 states[q] = f.state()
                 held[q] = (f, f.state_version)
             ready.append(q)
-        which = np.array(ready, dtype=np.int64)
-        flat = {k: obs[k].reshape(B * R, *obs[k].shape[2:]) for k in keys}
-        codes = np.full(len(ctrls), _NOT_STEPPED, dtype=np.int64)
-        if len(which):
-            got = np.zeros(len(which), dtype=np.int64)
-            n_ev = np.zeros(len(which), dtype=np.int64)
-            K.compiled_batch()(states, which, np.repeat(obs["time"], R, axis=0), flat["tasks"],
-                               flat["inbox"], flat["action_mask"], flat["self"], got, n_ev)
-            codes[which] = got
-            plain = (got >= 0) & (n_ev == 0)  # a target and nothing to replay
-            done = which[plain]
-            target.reshape(-1)[done] = got[plain]
-            for q, code in zip(done.tolist(), got[plain].tolist(), strict=True):
-                ctrls[q].took(code)
-            codes[done] = _DONE
-        for q in np.flatnonzero(codes != _DONE).tolist():
-            b, i = divmod(q, R)
-            if skipped[b]:
-                continue
-            c, code = ctrls[q], int(codes[q])
-            if code >= K.PICK:  # a tie-break to draw, or operations to replay
-                target[b, i] = c.took(c.compiled_state.after_step(code))
-            else:  # not compiled, or the kernel changed nothing (grow, hand over)
-                row = {**{k: flat[k][q] for k in keys}, "time": obs["time"][b]}
-                target[b, i] = int(c.act(row))
+        self._ready = np.array(ready, dtype=np.int64)
+        self._ready_at = (CHANGES.value, n_rows, skipped.tobytes())  # after any resize
+        return self._ready
 
     def record(self) -> dict[str, Any]:
         return {"policy": "BatchedTeamPolicy", "num_envs": self.num_envs,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from alliance_marl.envs import orchard_v0, timed_tasks_v0
+from alliance_marl.policies.alliance import AllianceParams
 from alliance_marl.policies.batched import BatchedTeamPolicy
 from alliance_marl.policies.registry import make_policy
 
@@ -127,3 +128,86 @@ def test_compiled_alliance_steps_in_one_call_and_equals_per_env():
     compiled = [[c.compiled for c in p.controllers.values()] for p in pol.policies]
     assert compiled[0] == [True, True] and compiled[1] == [False, False]
     assert compiled[2] == [True, False]
+
+
+def _calls(log: list):
+    return lambda attempt: log.append((attempt.robot, attempt.key, attempt.outcome))
+
+
+def _change(b, pol, log, params):
+    """Change b of the mid-episode changes of the next test, applied to ``pol``
+    (``params``: a parameter object made beforehand)."""
+    from alliance_marl.policies.alliance import AllianceOptions
+
+    c = pol.controllers["robot_0"]
+    if b == 0:
+        pol.set_params(psi=4.0)  # a new constant (the parameters' version)
+    elif b == 1:
+        c.motivation.params = params  # another parameter object
+    elif b == 2:
+        c.motivation.options = AllianceOptions(clamp_at_theta=True, tie_break="lowest_id")
+    elif b == 3:
+        c.hold_on_idle_mask = True
+    elif b == 4:  # an attempt-log listener: that robot's steps go to the Python code
+        c.params.attempts.subscribe(_calls(log))
+
+
+def _seen(b, c) -> bool:
+    """Whether the step after change b ran with it."""
+    from alliance_marl.policies.alliance import kernel as K
+
+    if b == 4:
+        return not c.compiled  # a listener: the Python code
+    par = c.compiled_state.par
+    return {0: par[K.P_PSI] == 4.0, 1: par[K.P_LAM] == 1.0, 2: par[K.P_CLAMP] == 1.0,
+            3: par[K.P_HOLD] == 1.0}[b]
+
+
+def test_batched_alliance_sees_every_change_between_steps():
+    """The batch checks its controllers again after any change that decides whether
+    the kernel can run them (``alliance.changes.CHANGES``): each kind of change, made
+    in one env at a step of its own, gives the per-env decisions, attempt logs and listener
+    calls."""
+    ov = {"max_time": 90.0, "fill_time_mean": 15.0, "fill_time_std": 4.0}
+    B, steps, seed = 5, 1100, 8
+    at = [250 + 37 * b for b in range(B)]  # one change per step: each is seen alone
+    venv = orchard_v0.vector_env(B, "small", **ov)
+    pol = BatchedTeamPolicy.from_vector_env("alliance", venv)
+    pol.reset(seed=seed)
+    obs, _ = venv.reset(seed=seed)
+    logs = [[] for _ in range(B)]
+    got = [[] for _ in range(B)]
+    new = AllianceParams(psi=0.5, lam=1.0)
+    for t in range(steps):
+        for b in range(B):
+            if t == at[b]:
+                _change(b, pol.policies[b], logs[b], new)
+        waiting = venv.awaiting_reset
+        a = pol.act(obs, venv.episode_start, waiting)
+        for b in range(B):
+            got[b].append(None if waiting[b] else a[b].tolist())
+            if t == at[b]:  # the kernel's copy of what changed, as the step used it
+                assert _seen(b, pol.policies[b].controllers["robot_0"]), b
+        obs, *_ = venv.step(a)
+    assert pol._alliance()
+    assert logs[4]  # the listener was called
+    for b in range(B):
+        env = orchard_v0.parallel_env("small", **ov)
+        ref = make_policy("alliance", env)
+        ref.reset(seed=seed + b)
+        o, _ = env.reset(seed=seed + b)
+        ref_log, restart = [], False
+        for t in range(steps):
+            if t == at[b]:
+                _change(b, ref, ref_log, AllianceParams(psi=0.5, lam=1.0))
+            if restart:
+                ref.reset()
+                o, _ = env.reset()
+                restart = False
+                continue
+            acts = ref.act(o)
+            assert got[b][t] == [int(acts[x]) for x in env.possible_agents], (b, t)
+            o, _, term, trunc, _ = env.step(acts)
+            restart = any(term.values()) or any(trunc.values())
+        assert _attempts(pol.policies[b]) == _attempts(ref), b
+        assert logs[b] == ref_log, b

@@ -4,7 +4,9 @@ Modules: :mod:`.params` (parameter provider), :mod:`.options` (ambiguity options
 :mod:`.attempts` (monitored task attempts), :mod:`.motivation` (motivational
 behaviours of one robot), :mod:`.behaviours` (Arbiter and Bug0 for velocity mode),
 :mod:`.controller` (one robot), :mod:`.policy` (the team), :mod:`.task_params`
-(per-(robot, task) parameters computed from the robot's own observation).
+(per-(robot, task) parameters computed from the robot's own observation); the
+compiled step of a task-mode controller in :mod:`.kernel` and :mod:`.compiled`, and
+:mod:`.changes` (the count of changes that a batch of compiled controllers checks).
 """
 
 from alliance_marl.policies.alliance.attempts import AttemptLog, TaskAttempt, TaskKey

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from alliance_marl.policies.alliance.changes import CHANGES
+
 __all__ = ["TaskKey", "TaskAttempt", "AttemptLog", "OUTCOMES"]
 
 TaskKey = tuple[int, int]
@@ -61,9 +63,11 @@ class AttemptLog:
     def subscribe(self, listener: Callable[[TaskAttempt], None]) -> None:
         """Call ``listener(attempt)`` whenever an attempt closes."""
         self._listeners.append(listener)
+        CHANGES.bump()
 
     def unsubscribe(self, listener: Callable[[TaskAttempt], None]) -> None:
         self._listeners.remove(listener)
+        CHANGES.bump()
 
     @property
     def has_listeners(self) -> bool:

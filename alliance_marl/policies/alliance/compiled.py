@@ -15,6 +15,7 @@ import numpy as np
 from alliance_marl.envs.obs_layout import I_SENDER, I_TASK, I_VALID, T_ID, T_VALID, TYPE_RETURN
 from alliance_marl.policies.alliance import kernel as K
 from alliance_marl.policies.alliance.attempts import OUTCOMES
+from alliance_marl.policies.alliance.changes import CHANGES
 from alliance_marl.policies.alliance.motivation import Motivation
 from alliance_marl.policies.alliance.params import TaskKey
 
@@ -50,6 +51,7 @@ class CompiledMotivation:
         self._rows = n_rows
         self.state_version = getattr(self, "state_version", -1) + 1
         """Counts the reallocations of the state arrays (:meth:`state`)."""
+        CHANGES.bump()
 
     def state(self) -> tuple:
         """The state arrays as the kernel takes them, ``(sc, kr, ks, ss, ev, cand,
@@ -155,6 +157,7 @@ class CompiledMotivation:
         self.ev = np.zeros((self._n_events(n_tasks, n_robots, n_rows), 5))
         self._rows = n_rows
         self.state_version += 1
+        CHANGES.bump()
 
     # ------------------------------------------------------------------ access
     def active_key(self) -> TaskKey | None:

@@ -84,6 +84,7 @@ from alliance_marl.policies.alliance.behaviours import (
     RobotGeometry,
     build_behaviours,
 )
+from alliance_marl.policies.alliance.changes import CHANGES
 from alliance_marl.policies.alliance.compiled import CompiledMotivation
 from alliance_marl.policies.alliance.motivation import Motivation
 from alliance_marl.policies.alliance.options import AllianceOptions
@@ -165,7 +166,7 @@ class AllianceController:
         self._steps_per_s = f if f >= 1 and abs(f * self.dt - 1.0) < 1e-12 else 0
         self.action_mode = action_mode
         self.options = options if options is not None else AllianceOptions()
-        self.hold_on_idle_mask = self.options.hold_on_idle_mask
+        self._hold = self.options.hold_on_idle_mask
         self.slot_type = (slot_type if slot_type is not None
                           else TYPE_COLLECTION if self.n_bases > 0 else TYPE_TIMED)
         self.geometry = geometry if geometry is not None else RobotGeometry()
@@ -185,13 +186,22 @@ class AllianceController:
 
     # ------------------------------------------------------------------ access
     @property
+    def hold_on_idle_mask(self) -> bool:
+        """The ``hold_on_idle_mask`` option of this robot (from ``options``; settable)."""
+        return self._hold
+
+    @hold_on_idle_mask.setter
+    def hold_on_idle_mask(self, value: bool) -> None:
+        self._hold = value
+        CHANGES.bump()
+
+    @property
     def motivation(self) -> Motivation:
         """The robot's motivational behaviours. While the compiled step runs
-        (:attr:`compiled`), this is brought up to date from the kernel's state when read;
-        drive a :class:`Motivation` by hand only with ``kernels="python"``."""
-        if self._fast is not None and self._dirty:
+        (:attr:`compiled`), this is brought up to date from the kernel's state on every
+        read; drive a :class:`Motivation` by hand only with ``kernels="python"``."""
+        if self._fast is not None:
             self._fast.export(self._mot)
-            self._dirty = False
         return self._mot
 
     @property
@@ -225,7 +235,7 @@ class AllianceController:
             self.task_params.reset()
         self._tp_active: TaskKey | None = None
         self._fast: CompiledMotivation | None = None
-        self._dirty = False
+        CHANGES.bump()
         if self.kernels != "python" and self._kernel_eligible():
             self._fast = CompiledMotivation(self._mot, self.n_task_slots, self.dt,
                                             self._steps_per_s, self.slot_type, self,
@@ -318,9 +328,9 @@ class AllianceController:
         return self._fast
 
     def took(self, target: int) -> int:
-        """Record the compiled step's ``target`` (a batch that stepped this controller's
-        kernel with others, ``BatchedTeamPolicy``, reports it here); returns it."""
-        self._dirty = True
+        """Record the compiled step's ``target``; returns it. (The kernel keeps its own
+        copy, which a batch that steps many controllers at once, ``BatchedTeamPolicy``,
+        leaves there; :meth:`_to_python` reads it.)"""
         self._target = target
         return target
 
@@ -365,8 +375,9 @@ class AllianceController:
         fast = self._fast
         assert fast is not None
         fast.export(self._mot)
+        self._target = int(fast.sc[K.SC_TARGET])
         self._fast = None
-        self._dirty = False
+        CHANGES.bump()
         self._sig = None
         self._mask_sig = None
 

@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from alliance_marl.envs.obs_layout import ACTIVATED, TYPE_RETURN
+from alliance_marl.policies.alliance.changes import CHANGES
 from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import AllianceParams, TaskKey
 
@@ -83,6 +84,26 @@ class Motivation:
         self._trace_on = trace
         self.reset(rng if rng is not None else np.random.default_rng())
 
+    @property
+    def params(self) -> AllianceParams:
+        """The parameter provider (and, in it, the attempt log)."""
+        return self._params
+
+    @params.setter
+    def params(self, params: AllianceParams) -> None:
+        self._params = params
+        CHANGES.bump()
+
+    @property
+    def options(self) -> AllianceOptions:
+        """The ambiguity options (:class:`AllianceOptions`)."""
+        return self._options
+
+    @options.setter
+    def options(self, options: AllianceOptions) -> None:
+        self._options = options
+        CHANGES.bump()
+
     # ------------------------------------------------------------------ state
     def reset(self, rng: np.random.Generator | None = None) -> None:
         """Start a new mission: motivations 0, no message history (the parameter
@@ -108,7 +129,7 @@ class Motivation:
         self._pending_t0 = math.inf  # a lower bound of the pending attempts' end times
         self._tm: dict[tuple[int, TaskKey], tuple[float, float]] = {}
         self._tm_next = 0.0
-        j = self.options.rate_jitter
+        j = self._options.rate_jitter
         self.jitter = 1.0 + float(self.rng.uniform(-j, j)) if j > 0 else 1.0
         """This robot's ``delta_fast`` factor (1 unless ``rate_jitter`` > 0)."""
         self.counts = {"activations": 0, "resets": 0, "finished": 0, "acquiesced": 0,
@@ -157,7 +178,7 @@ class Motivation:
         tm_key = (sender, key)
         if kind == ACTIVATED:
             if tm_key not in self._tm:
-                self.params.attempts.open(sender, key, t_sent)
+                self._params.attempts.open(sender, key, t_sent)
             self._tm[tm_key] = (t, t_sent)
             if key[0] == TYPE_RETURN:
                 return
@@ -173,7 +194,7 @@ class Motivation:
                 rec[sender] = t
         else:
             if self._tm.pop(tm_key, None) is not None:
-                self.params.attempts.close(sender, key, t_sent, "finished")
+                self._params.attempts.close(sender, key, t_sent, "finished")
             rec = self._recent.get(key)
             if rec is not None:
                 rec.pop(sender, None)
@@ -198,7 +219,7 @@ class Motivation:
         :attr:`keys`. ``busy``: the robot is loading/unloading its active task, so the
         active set is held (grows, is not reset, does not acquiesce). Returns the
         position of the active set in :attr:`keys`, or -1 (none, or not listed)."""
-        p = self.params
+        p = self._params
         recent = self._recent
         if recent and t >= self._sweep_at:
             self._sweep(t)
@@ -233,11 +254,11 @@ class Motivation:
                     outcome = "acquiesced"
                 elif dur > (p.lam(key, t) if (lam := p.const_lam) is None else lam) + EPS_T:
                     outcome = "gave_up"
-                elif resets and self.options.reset_while_active and key in resets:
+                elif resets and self._options.reset_while_active and key in resets:
                     outcome = "reset"
             if outcome is None:
                 self._ma += rate * self.dt
-                if self.options.clamp_at_theta and self._ma > p.theta:
+                if self._options.clamp_at_theta and self._ma > p.theta:
                     self._ma = p.theta
                 if self.trace is not None:
                     self._record(t, {key: rate}, resets, event)
@@ -256,7 +277,7 @@ class Motivation:
 
     def _step_idle(self, t: float, sf: list[int], slow: dict, resets: list, skip: int,
                    event: str | None) -> int:
-        p = self.params
+        p = self._params
         m = self._m
         n = len(m)
         if n == 0:
@@ -295,12 +316,12 @@ class Motivation:
         if mx >= theta * (1.0 - _REL_TOL):
             lo = mx - theta * _REL_TOL
             cands = [i for i, v in enumerate(new) if v >= lo]
-            if len(cands) == 1 or self.options.tie_break == "lowest_id":
+            if len(cands) == 1 or self._options.tie_break == "lowest_id":
                 i = cands[0]
             else:
                 i = cands[int(self.rng.integers(len(cands)))]
             v = new[i]
-            if self.options.clamp_at_theta and v > theta:
+            if self._options.clamp_at_theta and v > theta:
                 v = theta
             self._activate(i, v, t)
             event = "activated"
@@ -316,7 +337,7 @@ class Motivation:
     def _claim(self, key: TaskKey, t: float) -> tuple[float | None, bool]:
         """Teammate claims on ``key``: ``(min delta_slow over teammates with C1 and C2
         or None, whether any teammate was heard within tau (C1))``."""
-        p = self.params
+        p = self._params
         rec = self._recent[key]
         tau = p.tau - EPS_T
         phi_c, slow_c = p.const_phi, p.const_delta_slow
@@ -344,8 +365,8 @@ class Motivation:
 
     def _sweep(self, t: float) -> None:
         """Drop claims older than tau on tasks not looked at (every tau / 2)."""
-        tau = self.params.tau - EPS_T
-        self._sweep_at = t + 0.5 * self.params.tau
+        tau = self._params.tau - EPS_T
+        self._sweep_at = t + 0.5 * self._params.tau
         for key in list(self._recent):
             rec = self._recent[key]
             for k in [k for k, tl in rec.items() if t - tl >= tau]:
@@ -355,7 +376,7 @@ class Motivation:
 
     def _activate(self, i: int, v: float, t: float) -> None:
         key = self.keys[i]
-        log = self.params.attempts
+        log = self._params.attempts
         if key in self._pending:
             te, oc = self._pending.pop(key)
             log.close(self.index, key, te, oc)
@@ -370,7 +391,7 @@ class Motivation:
             self._pending[key] = (t, outcome)
             self._pending_t0 = min(self._pending_t0, t)
         else:
-            self.params.attempts.close(self.index, key, t if t_end is None else t_end, outcome)
+            self._params.attempts.close(self.index, key, t if t_end is None else t_end, outcome)
             self.counts[outcome] += 1
         self._akey, self._apos, self._ma = None, -1, 0.0
         self._m = [0.0] * len(self.keys)
@@ -378,7 +399,7 @@ class Motivation:
     def _own_finished(self, t: float) -> int:
         """Own FINISHED messages: finish the active set or a pending attempt."""
         skip = -1
-        log = self.params.attempts
+        log = self._params.attempts
         for key, ts in self._own_fin:
             if key == self._akey:
                 skip = self._apos
@@ -391,21 +412,21 @@ class Motivation:
         return skip
 
     def _resolve_pending(self, t: float) -> None:
-        grace = max(self.params.tau, 2 * self.dt)
+        grace = max(self._params.tau, 2 * self.dt)
         done = [k for k, (te, _) in self._pending.items() if t - te >= grace - EPS_T]
         for key in done:
             te, oc = self._pending.pop(key)
-            self.params.attempts.close(self.index, key, te, oc)
+            self._params.attempts.close(self.index, key, te, oc)
             self.counts[oc] += 1
         self._pending_t0 = min((te for te, _ in self._pending.values()), default=math.inf)
 
     def _prune_teammates(self, t: float) -> None:
-        tau = self.params.tau
+        tau = self._params.tau
         self._tm_next = t + 0.5 * tau
         gone = [tk for tk, (ta, _) in self._tm.items() if t - ta >= tau - EPS_T]
         for tk in gone:
             _, ts = self._tm.pop(tk)
-            self.params.attempts.close(tk[0], tk[1], ts, "silent")
+            self._params.attempts.close(tk[0], tk[1], ts, "silent")
 
     def _record(self, t: float, rates: dict, resets: list, event: str | None) -> None:
         assert self.trace is not None

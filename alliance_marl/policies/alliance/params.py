@@ -36,6 +36,7 @@ import math
 from typing import Any
 
 from alliance_marl.policies.alliance.attempts import AttemptLog, TaskKey
+from alliance_marl.policies.alliance.changes import CHANGES
 
 __all__ = ["AllianceParams", "DEFAULTS", "TIME_PARAMS", "TaskKey"]
 
@@ -102,8 +103,7 @@ class AllianceParams:
 
     def __init__(self, attempts: AttemptLog | None = None, **values: Any) -> None:
         self._task: dict[TaskKey, dict[str, Any]] = {}
-        self.attempts = attempts if attempts is not None else AttemptLog()
-        """Task attempts monitored by this robot (its own and its teammates')."""
+        self._attempts = attempts if attempts is not None else AttemptLog()
         init = dict(DEFAULTS)
         init.update(values)
         self.set(**init)
@@ -137,6 +137,7 @@ class AllianceParams:
         self._uniform_fast = self.const_delta_fast is not None
         self.version = getattr(self, "version", -1) + 1
         """Incremented whenever a value changes (``set``, ``set_task``, ``clear_task``)."""
+        CHANGES.bump()
 
     def constant(self, name: str) -> float | None:
         """The value of a time parameter if it is the same number for every teammate,
@@ -177,6 +178,16 @@ class AllianceParams:
         for key, over in self._task.items():
             new.set_task(key, **over)
         return new
+
+    @property
+    def attempts(self) -> AttemptLog:
+        """Task attempts monitored by this robot (its own and its teammates')."""
+        return self._attempts
+
+    @attempts.setter
+    def attempts(self, log: AttemptLog) -> None:
+        self._attempts = log
+        CHANGES.bump()
 
     # ------------------------------------------------------------------ scalars
     @property
