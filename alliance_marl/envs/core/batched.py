@@ -26,9 +26,16 @@ order (inlined into :func:`step_world_py`):
   (``Radio.send`` / ``Radio.collect``), then ``OrchardWorld._deliver`` /
   ``_deliver_news`` (announcements make tasks known, FINISHED about a collection
   forgets them, ``task_expiry`` forgets stale ones);
-- :func:`observe_world_py`: ``OrchardEnv._observe_arrays`` (GPS / compass noise, rays
-  and the observation kernel) written straight into the batch arrays;
-  :func:`rewards_py`: the reward sums.
+- the end of :func:`step_world_py`: ``OrchardEnv._observe_arrays`` (GPS / compass
+  noise, :func:`sense_py`; rays and the observation kernel) written straight into the
+  batch arrays; :func:`rewards_py`: the reward sums.
+
+Each piece takes the arrays it uses, not the world's tuple: numba counts a reference
+(an atomic increment and decrement) for every array a function receives, inlined or
+not, and a world's tuple holds about a hundred. :func:`step_world_py` reads the tuple
+once per step. Passing the whole tuple to each piece cost about 800 of these pairs per
+world and step; reading it once, about 400 (most of them now the kernels' own
+arguments), and the step at B = 256 ran about 1.5x faster.
 
 The loss and noise draws come from the world's own ``numpy.random.Generator``, passed
 to the compiled code in a typed List of its own (numba's ``Generator`` support runs
@@ -186,7 +193,7 @@ def parse_actions_py(acts, mask, slots, n_slots, kind, tid, valid, bad):
         bad[i] = not ok
 
 
-def python_due_py(w, t):
+def python_due_py(wi, wf, phase, active, busy_left, dt, t):
     """Whether the step at time ``t`` has an event for the Python step: a fault or team
     change due (``Faults.step``: a scheduled event's time or task count, a stall or
     radio fault ending, a random failure; :meth:`FastPath.refresh_faults` keeps the
@@ -194,12 +201,10 @@ def python_due_py(w, t):
     loading / unloading timer running out (``_busy_timers``; the completion draws the
     picker's next fill time). A timer started this step cannot run out
     (:func:`out_of_scope` checks the load times)."""
-    wi, wf = w[W_WI], w[W_WF]
     if wf[WF_NEXT_FAULT] <= t + _EPS or wi[WI_NCOMP] >= wi[WI_FAULT_AFTER]:
         return True
     if not (t + _EPS < wf[WF_NEXT_FULL]):
         return True
-    phase, active, busy_left, dt = w[W_PHASE], w[W_FLAGS][F_ACTIVE], w[W_BUSY_LEFT], w[W_DT]
     for r in range(phase.shape[0]):
         ph = phase[r]
         if (ph == PHASE_LOADING or ph == PHASE_UNLOADING) and active[r] \
@@ -208,40 +213,42 @@ def python_due_py(w, t):
     return False
 
 
-def announce_py(w, rngs, b, k, t):
+def announce_py(ring, chan, wi, wf, pose, tasks, base_xy, beacon_period, rngs, b, k, t):
     """The rest of ``OrchardWorld._publish`` (no basket full this step): every
     ``beacon_period`` the waiting tasks are announced again (and the end of work once
-    it is done); the end of work is announced as soon as it is done."""
-    wi, wf = w[W_WI], w[W_WF]
-    n = w[W_PHASE].shape[0]
+    it is done); the end of work is announced as soon as it is done. ``tasks``: the
+    task table's ``(state, source, pickup)``."""
+    n = pose.shape[0]
     if t + _EPS >= wf[WF_NEXT_BEACON]:
-        wf[WF_NEXT_BEACON] += w[W_BEACON_PERIOD]
-        state, source, pickup = w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]
+        wf[WF_NEXT_BEACON] += beacon_period
+        state, source, pickup = tasks
         for j in range(wi[WI_NPUB]):
             if state[j] == TASK_WAITING:
-                ring_send_py(w, rngs, b, k, t, n + max(source[j], 0), j, rd.COLLECTION,
-                             rd.ANNOUNCE, pickup[j, 0], pickup[j, 1])
+                ring_send_py(ring, chan, wi, pose, rngs, b, k, t, n + max(source[j], 0), j,
+                             rd.COLLECTION, rd.ANNOUNCE, pickup[j, 0], pickup[j, 1])
         if wi[WI_WORK_DONE]:
-            eow_send_py(w, rngs, b, k, t)
+            eow_send_py(ring, chan, wi, pose, base_xy, rngs, b, k, t)
     elif wi[WI_WORK_DONE] and not wi[WI_EOW_SENT]:
-        eow_send_py(w, rngs, b, k, t)
+        eow_send_py(ring, chan, wi, pose, base_xy, rngs, b, k, t)
 
 
-def eow_send_py(w, rngs, b, k, t):
+def eow_send_py(ring, chan, wi, pose, base_xy, rngs, b, k, t):
     """The end-of-work announcement (from the first base)."""
-    base = w[W_BASE_XY]
-    ring_send_py(w, rngs, b, k, t, w[W_PHASE].shape[0], END_OF_WORK, rd.COLLECTION,
-                 rd.ANNOUNCE, base[0, 0], base[0, 1])
-    w[W_WI][WI_EOW_SENT] = 1
+    ring_send_py(ring, chan, wi, pose, rngs, b, k, t, pose.shape[0], END_OF_WORK,
+                 rd.COLLECTION, rd.ANNOUNCE, base_xy[0, 0], base_xy[0, 1])
+    wi[WI_EOW_SENT] = 1
 
 
-def ring_send_py(w, rngs, b, k, t, sender, task, ttype, kind, sx, sy):
+def ring_send_py(ring, chan, wi, pose, rngs, b, k, t, sender, task, ttype, kind, sx, sy):
     """``Radio.send`` of one broadcast from ``(sx, sy)``: a ring row, delivered at step
     ``k + fixed_steps`` to the robots of its ``pq_rx`` row. ``Radio._links``: the
     sender hears its own copy; another robot beyond ``comm_range`` (at the robots' poses
     now) does not; one in range loses it with ``loss_prob``, one draw from the world's
-    generator per such robot, in robot order (the draws of ``Radio._draw_loss``)."""
-    pq, wi, seq = w[W_PQ], w[W_WI], w[W_SEQ]
+    generator per such robot, in robot order (the draws of ``Radio._draw_loss``).
+    ``ring``: ``(pq, pq_due, pq_rx, seq)``; ``chan``: ``(fixed_steps, comm_range ** 2,
+    loss_prob)``."""
+    pq, pq_due, rx, seq = ring
+    fixed, range2, loss = chan
     cap = pq.shape[0]
     tail = wi[WI_TAIL]
     if tail - wi[WI_HEAD] >= cap:
@@ -252,16 +259,14 @@ def ring_send_py(w, rngs, b, k, t, sender, task, ttype, kind, sx, sy):
     seq[sender] = q + 1
     pq[row, 0], pq[row, 1], pq[row, 2] = q, t, sender
     pq[row, 3], pq[row, 4], pq[row, 5] = task, ttype, kind
-    w[W_PQ_DUE][row] = k + w[W_FIXED_STEPS]
+    pq_due[row] = k + fixed
     wi[WI_TAIL] = tail + 1
-    n = w[W_PHASE].shape[0]
+    n = rx.shape[1]
     ann = sender >= n
     if ann:
         wi[WI_ANN_SENT] += 1
     else:
         wi[WI_MSG_SENT] += 1
-    rx, pose = w[W_PQ_RX], w[W_POSE]
-    range2, loss = w[W_RANGE2], w[W_LOSS_PROB]
     limited = range2 < math.inf
     for r in range(n):
         ok = True
@@ -288,16 +293,17 @@ def normal_py(rngs, b, scale):
     return rngs[b].normal(0.0, scale)
 
 
-def broadcast_py(w, rngs, b, k, t):
-    """``OrchardWorld._broadcast``: robots with a target send ACTIVATED at their period."""
+def broadcast_py(ring, chan, wi, pose, robots, radio, rngs, b, k, t):
+    """``OrchardWorld._broadcast``: robots with a target send ACTIVATED at their period.
+    ``robots``: ``(target_kind, target_id, next_tx, period)``; ``radio``: whose radio
+    works."""
     lim = t + _EPS
-    tkind, next_tx, period = w[W_TARGET_KIND], w[W_NEXT_TX], w[W_PERIOD]
-    radio, pose = w[W_FLAGS][F_RADIO], w[W_POSE]
+    tkind, tid, next_tx, period = robots
     for r in range(tkind.shape[0]):
         if tkind[r] != TARGET_NONE and next_tx[r] <= lim and radio[r]:
             next_tx[r] = t + period[r]
             typ = rd.RETURN if tkind[r] == TARGET_BASE else rd.COLLECTION
-            ring_send_py(w, rngs, b, k, t, r, w[W_TARGET_ID][r], typ, rd.ACTIVATED,
+            ring_send_py(ring, chan, wi, pose, rngs, b, k, t, r, tid[r], typ, rd.ACTIVATED,
                          pose[r, 0], pose[r, 1])
 
 
@@ -312,13 +318,14 @@ def received_py(pq_rx, radio, wi, row, r, down):
     return True
 
 
-def deliver_py(w, k, t):
+def deliver_py(ring, wi, news, radio, expiry, k, t):
     """``Radio.collect`` at step ``k`` then ``OrchardWorld._deliver`` /
     ``_deliver_news``; returns the inbox deliveries ``(receivers (D,), msgs (D, 6))``
     (the robot messages, message-major, each to the robots its row reaches). A robot
-    whose radio does not work now receives nothing (``*_receiver_down``)."""
-    pq, pq_due, pq_rx, wi = w[W_PQ], w[W_PQ_DUE], w[W_PQ_RX], w[W_WI]
-    known, heard_done, radio = w[W_KNOWN], w[W_HEARD_DONE], w[W_FLAGS][F_RADIO]
+    whose radio does not work now receives nothing (``*_receiver_down``). ``news``:
+    ``(known, heard_done, work_over, first_heard, last_heard)``."""
+    pq, pq_due, pq_rx, _seq = ring
+    known, heard_done, work_over, first_heard, last_heard = news
     n = known.shape[0]
     cap = pq.shape[0]
     head, tail = wi[WI_HEAD], wi[WI_TAIL]
@@ -337,12 +344,12 @@ def deliver_py(w, k, t):
                 continue
             n_ann += 1
             if j == END_OF_WORK:
-                w[W_WORK_OVER][r] = True
+                work_over[r] = True
             elif not heard_done[r, j]:
                 known[r, j] = True
-                w[W_LAST_HEARD][r, j] = t
-                if math.isnan(w[W_FIRST_HEARD][r, j]):
-                    w[W_FIRST_HEARD][r, j] = t
+                last_heard[r, j] = t
+                if math.isnan(first_heard[r, j]):
+                    first_heard[r, j] = t
     size = (h1 - head) * n
     rcv = np.empty(size, dtype=np.int64)
     msgs = np.empty((size, rd.N_FIELDS))
@@ -366,61 +373,34 @@ def deliver_py(w, k, t):
             d += 1
     wi[WI_ANN_DELIVERED] += n_ann
     wi[WI_MSG_DELIVERED] += d
-    exp = w[W_EXPIRY]
-    if n_ann + d > 0 and exp < math.inf:  # _deliver: stale tasks are forgotten
-        last = w[W_LAST_HEARD]
+    if n_ann + d > 0 and expiry < math.inf:  # _deliver: stale tasks are forgotten
         for r in range(n):
             for q in range(known.shape[1]):
-                if known[r, q] and t - last[r, q] > exp:
+                if known[r, q] and t - last_heard[r, q] > expiry:
                     known[r, q] = False
     return rcv[:d], msgs[:d]
 
 
-def observe_world_py(w, rngs, b, t, rcv, msgs, out):
-    """``OrchardEnv._observe_arrays`` (compiled): rays, the observation kernel, written
-    into env ``b``'s rows of the batch arrays ``out`` (ARRAY_KEYS order) and the arrays
-    the next step reads (sensed pose, rays, mask, slots). Returns the inbox overflow."""
-    n = w[W_PHASE].shape[0]
-    pose, sensed = w[W_POSE], w[W_SENSED]
+def sense_py(pose, sensed, gps, compass, rngs, b):
+    """``OrchardWorld.sensed_pose``: the pose plus GPS noise (the (R, 2) draws) and
+    compass noise (then the R headings)."""
+    n = pose.shape[0]
     sensed[:, :] = pose
-    gps, compass = w[W_GPS_NOISE], w[W_COMPASS_NOISE]
-    if gps > 0:  # OrchardWorld.sensed_pose: the (R, 2) draws, then the R headings
+    if gps > 0:
         for r in range(n):
             for c in range(2):
                 sensed[r, c] += normal_py(rngs, b, gps)
     if compass > 0:
         for r in range(n):
             sensed[r, 2] += normal_py(rngs, b, compass)
-    prox = _proximity(pose, *w[W_RAY], w[W_PICKER_XY], *w[W_RAY_MID], w[W_FLAGS][F_PRESENT],
-                      *w[W_RAY_END])
-    w[W_PROX][:, :] = prox
-    v_limit = np.empty(n)
-    v_max0, speed_factor = w[W_V_MAX0], w[W_SPEED_FACTOR]
-    for r in range(n):
-        v_limit[r] = v_max0[r] * speed_factor[r]
-    o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time = out
-    mask = w[W_MASK]
-    dropped = _observe_into(
-        o_self[b], o_tasks[b], o_bases[b], o_inbox[b], mask, w[W_SLOTS], sensed, w[W_TMPL],
-        w[W_V_ACH], w[W_W_ACH], w[W_LOAD], w[W_PHASE], w[W_STATUS], w[W_BUSY_LEFT],
-        w[W_TARGET_KIND], w[W_TARGET_ID], w[W_ODOMETRY], v_limit, w[W_WORK_OVER],
-        w[W_CAPACITY], w[W_THRESHOLD], w[W_KNOWN], w[W_WI][WI_NPUB], w[W_AMOUNT],
-        w[W_PICKUP], w[W_FIRST_HEARD], t, w[W_BASE_XY], rcv, msgs)
-    om, op = o_mask[b], o_prox[b]
-    for r in range(n):
-        for q in range(mask.shape[1]):
-            om[r, q] = mask[r, q]
-        for q in range(prox.shape[1]):
-            op[r, q] = prox[r, q]
-    return dropped
 
 
-def rewards_py(w, picker_wait, collisions, robot_hits, out):
+def rewards_py(weights, shared, picker_wait, collisions, robot_hits, out):
     """``OrchardEnv._advance``'s rewards for a step without completions (the terms
     ``task_completed`` and ``apples_delivered`` are 0.0), sums in the same order."""
-    w0, w1, w2, w3 = w[W_WEIGHTS][0], w[W_WEIGHTS][1], w[W_WEIGHTS][2], w[W_WEIGHTS][3]
+    w0, w1, w2, w3 = weights[0], weights[1], weights[2], weights[3]
     n = out.shape[0]
-    if w[W_SHARED]:
+    if shared:
         team = 0.0 * w0 + 0.0 * w1 + picker_wait * w2 + collisions * w3
         for r in range(n):
             out[r] = team
@@ -430,43 +410,82 @@ def rewards_py(w, picker_wait, collisions, robot_hits, out):
             out[r] = 0.0 * w0 + 0.0 * w1 + robot_hits[r] * w3 + shared_part
 
 
-def step_world_py(w, rngs, b, acts, times, out, rewards, invalid):
-    """One world's step; returns its truncation flag, or without touching the world
-    when the step has an event for Python (``wi[WI_PYTHON]`` = 1)."""
-    k = w[W_WI][WI_K] + 1
+def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
+    """World ``b``'s step; returns its truncation flag and its time, or leaves the
+    world untouched when the step has an event for Python (``wi[WI_PYTHON]`` = 1).
+
+    The world's arrays are read from its tuple here, once, and each piece gets the
+    arrays it uses: numba counts references to every array of a tuple passed to a
+    function, inlined or not, and a world has about a hundred."""
+    w = worlds[b]
+    wi, wf, pose, flags = w[W_WI], w[W_WF], w[W_POSE], w[W_FLAGS]
+    k = wi[WI_K] + 1
     if k >= times.shape[0]:
-        w[W_WI][WI_PYTHON] = 1
-        return False
+        wi[WI_PYTHON] = 1
+        return False, wf[WF_T]
     t = times[k]
-    if python_due_py(w, t):
-        w[W_WI][WI_PYTHON] = 1
-        return False
-    w[W_WI][WI_PYTHON] = 0
-    w[W_WI][WI_K] = k
-    w[W_WF][WF_T] = t
-    announce_py(w, rngs, b, k, t)
-    n = w[W_PHASE].shape[0]
+    phase, dt = w[W_PHASE], w[W_DT]
+    if python_due_py(wi, wf, phase, flags[F_ACTIVE], w[W_BUSY_LEFT], dt, t):
+        wi[WI_PYTHON] = 1
+        return False, wf[WF_T]
+    wi[WI_PYTHON] = 0
+    wi[WI_K] = k
+    wf[WF_T] = t
+    ring = (w[W_PQ], w[W_PQ_DUE], w[W_PQ_RX], w[W_SEQ])
+    chan = (w[W_FIXED_STEPS], w[W_RANGE2], w[W_LOSS_PROB])
+    announce_py(ring, chan, wi, wf, pose, (w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]),
+                w[W_BASE_XY], w[W_BEACON_PERIOD], rngs, b, k, t)
+    n = phase.shape[0]
     kind = np.empty(n, dtype=np.int64)
     tid = np.empty(n, dtype=np.int64)
     valid = np.empty(n, dtype=np.bool_)
-    parse_actions_py(acts[b], w[W_MASK], w[W_SLOTS], w[W_N_SLOTS], kind, tid, valid, invalid[b])
+    mask, slots = w[W_MASK], w[W_SLOTS]
+    parse_actions_py(acts[b], mask, slots, w[W_N_SLOTS], kind, tid, valid, invalid[b])
     robot_hits = np.zeros(n)
     new, n_invalid, hits, n_starts, n_done = _world_drive(
-        kind, tid, valid, w[W_NO_TWIST], False, w[W_FLAGS][F_ACTIVE],
-        w[W_FLAGS][F_PRESENT], w[W_FLAGS][F_DEP],
-        w[W_SENSED], w[W_PROX], w[W_POSE], w[W_PICKER_XY], robot_hits, t, *w[W_DRIVE])
-    w[W_POSE][:, :] = new
-    w[W_WI][WI_INVALID] += n_invalid
-    w[W_WI][WI_NSTARTS] = n_starts
-    w[W_WI][WI_HITS] = hits
+        kind, tid, valid, w[W_NO_TWIST], False, flags[F_ACTIVE], flags[F_PRESENT],
+        flags[F_DEP], w[W_SENSED], w[W_PROX], pose, w[W_PICKER_XY], robot_hits, t,
+        *w[W_DRIVE])
+    pose[:, :] = new
+    wi[WI_INVALID] += n_invalid
+    wi[WI_NSTARTS] = n_starts
+    wi[WI_HITS] = hits
     if n_done:
-        w[W_WI][WI_ERROR] |= ERR_COMPLETION
-    picker_wait = (w[W_WI][WI_NPUB] - w[W_WI][WI_NCOMP]) * w[W_DT]
-    broadcast_py(w, rngs, b, k, t)
-    rcv, msgs = deliver_py(w, k, t)
-    w[W_WI][WI_DROPPED] += observe_world_py(w, rngs, b, t, rcv, msgs, out)
-    rewards_py(w, picker_wait, float(hits), robot_hits, rewards[b])
-    return t >= w[W_WF][WF_MAX_TIME] - _EPS
+        wi[WI_ERROR] |= ERR_COMPLETION
+    picker_wait = (wi[WI_NPUB] - wi[WI_NCOMP]) * dt
+    target_kind, target_id = w[W_TARGET_KIND], w[W_TARGET_ID]
+    broadcast_py(ring, chan, wi, pose, (target_kind, target_id, w[W_NEXT_TX], w[W_PERIOD]),
+                 flags[F_RADIO], rngs, b, k, t)
+    known, work_over, first_heard, pickup = w[W_KNOWN], w[W_WORK_OVER], w[W_FIRST_HEARD], \
+        w[W_PICKUP]
+    rcv, msgs = deliver_py(ring, wi, (known, w[W_HEARD_DONE], work_over, first_heard,
+                                      w[W_LAST_HEARD]), flags[F_RADIO], w[W_EXPIRY], k, t)
+    # ---- OrchardEnv._observe_arrays: sensed pose, rays, the observation kernel, written
+    # into env b's rows of the batch arrays and the arrays the next step reads
+    sensed, prox_keep = w[W_SENSED], w[W_PROX]
+    sense_py(pose, sensed, w[W_GPS_NOISE], w[W_COMPASS_NOISE], rngs, b)
+    prox = _proximity(pose, *w[W_RAY], w[W_PICKER_XY], *w[W_RAY_MID], flags[F_PRESENT],
+                      *w[W_RAY_END])
+    prox_keep[:, :] = prox
+    v_limit = np.empty(n)
+    v_max0, speed_factor = w[W_V_MAX0], w[W_SPEED_FACTOR]
+    for r in range(n):
+        v_limit[r] = v_max0[r] * speed_factor[r]
+    o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, _o_time = out
+    wi[WI_DROPPED] += _observe_into(
+        o_self[b], o_tasks[b], o_bases[b], o_inbox[b], mask, slots, sensed, w[W_TMPL],
+        w[W_V_ACH], w[W_W_ACH], w[W_LOAD], phase, w[W_STATUS], w[W_BUSY_LEFT],
+        target_kind, target_id, w[W_ODOMETRY], v_limit, work_over, w[W_CAPACITY],
+        w[W_THRESHOLD], known, wi[WI_NPUB], w[W_AMOUNT], pickup, first_heard, t,
+        w[W_BASE_XY], rcv, msgs)
+    om, op = o_mask[b], o_prox[b]
+    for r in range(n):
+        for q in range(mask.shape[1]):
+            om[r, q] = mask[r, q]
+        for q in range(prox.shape[1]):
+            op[r, q] = prox[r, q]
+    rewards_py(w[W_WEIGHTS], w[W_SHARED], picker_wait, float(hits), robot_hits, rewards[b])
+    return t >= wf[WF_MAX_TIME] - _EPS, t
 
 
 def batch_step_py(worlds, rngs, go, acts, times, o_self, o_prox, o_tasks, o_bases, o_inbox,
@@ -477,11 +496,10 @@ def batch_step_py(worlds, rngs, go, acts, times, o_self, o_prox, o_tasks, o_base
     (numba 0.68) lost the time; tests/envs/test_vector.py runs both loops."""
     for b in _prange(len(worlds)):
         if go[b]:
-            w = worlds[b]
             out = (o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time)
-            tr = step_world_py(w, rngs, b, acts, times, out, rewards, invalid)
+            tr, t = step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid)
             trunc[b] = tr
-            o_time[b, 0] = w[W_WF][WF_T]
+            o_time[b, 0] = t
 
 
 _prange = range
@@ -499,13 +517,13 @@ def batch_step(parallel: bool = False):
     global _world_drive, _observe_into, _proximity, _prange
     global parse_actions_py, python_due_py, ring_send_py, eow_send_py, announce_py
     global broadcast_py, received_py, deliver_py, uniform_py, normal_py
-    global observe_world_py, rewards_py, step_world_py
+    global sense_py, rewards_py, step_world_py
     if not _built:
         _world_drive = kernels.kernel("world_drive")
         kernels.kernel("observe")  # compiles the kernels observe_into calls
         _observe_into = kernels.kernel("observe_into")
         _proximity = kernels.kernel("proximity")
-        # inlined into the batch step: a call would copy the world's WorldArrays
+        # inlined into the batch step (each piece's arguments still count references)
         jit = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
         parse_actions_py = jit(parse_actions_py)
         python_due_py = jit(python_due_py)
@@ -518,7 +536,7 @@ def batch_step(parallel: bool = False):
         broadcast_py = jit(broadcast_py)
         received_py = jit(received_py)
         deliver_py = jit(deliver_py)
-        observe_world_py = jit(observe_world_py)
+        sense_py = jit(sense_py)
         rewards_py = jit(rewards_py)
         step_world_py = jit(step_world_py)
     _prange = numba.prange  # a plain range where parallel is off
