@@ -115,16 +115,20 @@ def rewards_py(wi, wf, completers, weights, shared, out):
         out[c] = out[c] + weights[0]
 
 
-def world_step_py(w, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewards, invalid):
-    """One world's step; returns ``(terminated, truncated)``, or leaves the world
-    untouched (``wi[WI_PYTHON]`` = 1) when the Python step has to run it."""
+def world_step_py(worlds, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewards,
+                  invalid):
+    """World ``b``'s step; returns ``(terminated, truncated, time)``, or leaves the world
+    untouched (``wi[WI_PYTHON]`` = 1) when the Python step has to run it. The world's
+    tuple is read here, once: numba counts a reference for every array a function
+    receives, and passing the tuple would count all of them once more."""
+    w = worlds[b]
     wi, wf, args, tail = w[E_WI], w[E_WF], w[E_ARGS], w[E_TAIL]
     target = args[A_TARGET]
     n = target.shape[0]
     k = wi[WI_K] + 1
     if k >= times.shape[0] or wi[WI_NSEG] + 2 * n > w[E_SEG].shape[0]:
         wi[WI_PYTHON] = 1
-        return False, False
+        return False, False, wf[WF_T]
     wi[WI_PYTHON] = 0
     mask, ids = w[E_MASK], w[E_IDS]
     tid = np.empty(n, dtype=np.int64)
@@ -145,7 +149,7 @@ def world_step_py(w, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewards, 
             om[r, q] = mask[r, q]
     rewards_py(wi, wf, w[E_COMPLETERS], w[E_WEIGHTS], w[E_SHARED], rewards[b])
     done = wi[WI_NCOMP] >= w[E_N_TASKS]
-    return done, (not done) and t >= w[E_MAX_TIME] - _EPS
+    return done, (not done) and t >= w[E_MAX_TIME] - _EPS, t
 
 
 def batch_step_py(worlds, go, acts, times, o_self, o_tasks, o_inbox, o_mask, o_time, rewards,
@@ -154,12 +158,11 @@ def batch_step_py(worlds, go, acts, times, o_self, o_tasks, o_inbox, o_mask, o_t
     the batch observation arrays."""
     for b in _prange(len(worlds)):
         if go[b]:
-            w = worlds[b]
-            done, tr = world_step_py(w, b, acts, times, o_self, o_tasks, o_inbox, o_mask,
-                                     rewards, invalid)
+            done, tr, t = world_step_py(worlds, b, acts, times, o_self, o_tasks, o_inbox,
+                                        o_mask, rewards, invalid)
             term[b] = done
             trunc[b] = tr
-            o_time[b, 0] = w[E_WF][WF_T]
+            o_time[b, 0] = t
 
 
 _prange = range
