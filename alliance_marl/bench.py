@@ -379,6 +379,8 @@ def main(argv: list[str] | None = None) -> int:
     from alliance_marl.cli_args import parse_set
 
     overrides = parse_set(args.set)
+    if "n_robots" in overrides:  # it would override every row's --robots
+        p.error("--set n_robots: give the robot counts with --robots")
     if overrides:  # a bad key or value is a usage error naming the field
         from alliance_marl.envs import orchard_v0, timed_tasks_v0
         from alliance_marl.envs.config import ConfigError

@@ -213,6 +213,9 @@ def test_bench_prints_its_tables(capsys):
     with pytest.raises(SystemExit):
         bench.main(["--set", "loss_prob=2"])
     assert "radio.loss_prob = 2" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # the rows' robot counts are --robots
+        bench.main(["--set", "n_robots=5"])
+    assert "give the robot counts with --robots" in capsys.readouterr().err
 
 
 def test_cli_bad_input_is_a_clear_error():

@@ -20,7 +20,7 @@ order (inlined into :func:`step_world_py`):
   announcement), which draws nothing;
 - :func:`broadcast_py`: ``OrchardWorld._broadcast`` (ACTIVATED at each robot's period);
 - :func:`ring_send_py` / :func:`deliver_py`: the radio as a ring buffer of broadcasts,
-  one row per message with the robots it reaches (``Radio._links``: its sender, and the
+  one row per message with the robots it reaches (``Radio.links``: its sender, and the
   others within ``comm_range`` that the Bernoulli loss spares), delivered
   ``fixed_steps`` steps later, message-major, to those of them whose radio works then
   (``Radio.send`` / ``Radio.collect``), then ``OrchardWorld._deliver`` /
@@ -241,7 +241,7 @@ def eow_send_py(ring, chan, wi, pose, base_xy, rngs, b, k, t):
 
 def ring_send_py(ring, chan, wi, pose, rngs, b, k, t, sender, task, ttype, kind, sx, sy):
     """``Radio.send`` of one broadcast from ``(sx, sy)``: a ring row, delivered at step
-    ``k + fixed_steps`` to the robots of its ``pq_rx`` row. ``Radio._links``: the
+    ``k + fixed_steps`` to the robots of its ``pq_rx`` row. ``Radio.links``: the
     sender hears its own copy; another robot beyond ``comm_range`` (at the robots' poses
     now) does not; one in range loses it with ``loss_prob``, one draw from the world's
     generator per such robot, in robot order (the draws of ``Radio._draw_loss``).
@@ -615,7 +615,7 @@ _COUNTS = (("messages_sent", WI_MSG_SENT), ("messages_delivered", WI_MSG_DELIVER
 class RingRadio:
     """``Radio`` for the Python steps of a fast-path world: its messages in flight are
     the rows of the world's ring buffer (shared with the compiled steps), each with the
-    robots it reaches. Same sequence numbers, range and loss draws (``Radio._links`` of
+    robots it reaches. Same sequence numbers, range and loss draws (``Radio.links`` of
     the world's own radio), counters and delivery order. No jitter, no Gilbert-Elliott
     loss (:func:`out_of_scope`)."""
 
@@ -648,8 +648,8 @@ class RingRadio:
             reach = np.ones((m, r), dtype=bool)
         else:  # the channel's own range and loss draws (and counters), then read out
             radio = self._channel
-            mi, ri = radio._links(step, np.asarray(snd, dtype=np.int64), sender_xy, rx_xy,
-                                  np.asarray(snd) >= r)
+            mi, ri = radio.links(step, np.asarray(snd, dtype=np.int64), sender_xy, rx_xy,
+                                 np.asarray(snd) >= r)
             reach = np.zeros((m, r), dtype=bool)
             reach[mi, ri] = True
             for name, i in _COUNTS:

@@ -124,7 +124,7 @@ class Radio:
         else:
             sender = np.asarray(snd, dtype=np.int64)
             ann = sender >= r
-            mi, ri = self._links(step, sender, sender_xy, rx_xy, ann)
+            mi, ri = self.links(step, sender, sender_xy, rx_xy, ann)
         if len(mi) == 0:
             return
         if self.cfg.jitter > 0:
@@ -166,10 +166,15 @@ class Radio:
             out = self._pairs_cache[m] = (mi, ri)
         return out
 
-    def _links(self, step: int, sender: np.ndarray, sender_xy: np.ndarray,
-               rx_xy: np.ndarray, is_ann: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(message, receiver) pairs that get through range and loss, row-major;
-        updates the out-of-range and lost counters."""
+    def links(self, step: int, sender: np.ndarray, sender_xy: np.ndarray | None,
+              rx_xy: np.ndarray | None, is_ann: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (message, receiver) pairs of a broadcast that get through range and loss,
+        row-major, as :meth:`send` computes them: ``sender (M,)`` node ids, their
+        positions ``sender_xy (M, 2)`` and the robots' ``rx_xy (R, 2)`` (read with a
+        finite ``comm_range`` only), ``is_ann (M,)`` which are announcements. Draws the
+        loss from the radio's generator and updates the out-of-range and lost
+        counters; schedules nothing (the fast path's ring buffer keeps the messages in
+        flight itself)."""
         m = len(sender)
         own = sender[:, None] == self._rx[None, :]  # (M, R)
         ok = own.copy()
