@@ -80,6 +80,27 @@ def _attempts(pol):
             for a, c in pol.controllers.items()}
 
 
+def _check_alone(b, got, env, ref, seed, before):
+    """Env ``b`` and its policy ``ref`` run alone from ``seed`` (reset unseeded when an
+    episode ends, as the vector env does) take the batch's actions ``got`` (None: the
+    vector env's reset step); ``before(t)`` runs before step ``t``."""
+    ref.reset(seed=seed)
+    o, _ = env.reset(seed=seed)
+    restart = False
+    for t in range(len(got)):
+        before(t)
+        if restart:
+            ref.reset()
+            o, _ = env.reset()
+            restart = False
+            assert got[t] is None
+            continue
+        acts = ref.act(o)
+        assert got[t] == [int(acts[x]) for x in env.possible_agents], (b, t)
+        o, _, term, trunc, _ = env.step(acts)
+        restart = any(term.values()) or any(trunc.values())
+
+
 def test_compiled_alliance_steps_in_one_call_and_equals_per_env():
     """ALLIANCE over a batch steps every compiled controller in one kernel call; a team
     of Python controllers and a parameter changed mid-episode take the other path; all
@@ -106,24 +127,14 @@ def test_compiled_alliance_steps_in_one_call_and_equals_per_env():
     for b in range(B):
         env = orchard_v0.parallel_env("small", **ov)
         ref = make_policy("alliance", env, kernels=kernels[b])
-        ref.reset(seed=seed + b)
-        o, _ = env.reset(seed=seed + b)
-        restart = False
-        for t in range(steps):
+
+        def change(t, b=b, ref=ref):
             if t == 300 and b == 0:
                 ref.set_params(psi=7.0)
             if t == 300 and b == 2:
                 ref.params("robot_1").set(phi=lambda k, key, t: 3.0)
-            if restart:
-                ref.reset()
-                o, _ = env.reset()
-                restart = False
-                assert got[b][t] is None
-                continue
-            acts = ref.act(o)
-            assert got[b][t] == [int(acts[x]) for x in env.possible_agents], (b, t)
-            o, _, term, trunc, _ = env.step(acts)
-            restart = any(term.values()) or any(trunc.values())
+
+        _check_alone(b, got[b], env, ref, seed + b, change)
         assert _attempts(pol.policies[b]) == _attempts(ref), b
     compiled = [[c.compiled for c in p.controllers.values()] for p in pol.policies]
     assert compiled[0] == [True, True] and compiled[1] == [False, False]
@@ -193,21 +204,12 @@ def test_batched_alliance_sees_every_change_between_steps():
     assert logs[4]  # the listener was called
     for b in range(B):
         env = orchard_v0.parallel_env("small", **ov)
-        ref = make_policy("alliance", env)
-        ref.reset(seed=seed + b)
-        o, _ = env.reset(seed=seed + b)
-        ref_log, restart = [], False
-        for t in range(steps):
+        ref, ref_log = make_policy("alliance", env), []
+
+        def change(t, b=b, ref=ref, ref_log=ref_log):
             if t == at[b]:
                 _change(b, ref, ref_log, AllianceParams(psi=0.5, lam=1.0))
-            if restart:
-                ref.reset()
-                o, _ = env.reset()
-                restart = False
-                continue
-            acts = ref.act(o)
-            assert got[b][t] == [int(acts[x]) for x in env.possible_agents], (b, t)
-            o, _, term, trunc, _ = env.step(acts)
-            restart = any(term.values()) or any(trunc.values())
+
+        _check_alone(b, got[b], env, ref, seed + b, change)
         assert _attempts(pol.policies[b]) == _attempts(ref), b
         assert logs[b] == ref_log, b

@@ -14,7 +14,7 @@ makes every batch check again; that costs time, never a decision.
 
 from __future__ import annotations
 
-__all__ = ["CHANGES", "ChangeCount"]
+__all__ = ["CHANGES", "ChangeCount", "counted"]
 
 
 class ChangeCount:
@@ -31,3 +31,16 @@ class ChangeCount:
 
 CHANGES = ChangeCount()
 """The count for every ALLIANCE controller of the process."""
+
+
+def counted(attr: str, doc: str) -> property:
+    """A property over the attribute ``attr`` whose setter counts a change."""
+
+    def get(self):
+        return getattr(self, attr)
+
+    def put(self, value) -> None:
+        setattr(self, attr, value)
+        CHANGES.bump()
+
+    return property(get, put, doc=doc)

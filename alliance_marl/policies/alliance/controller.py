@@ -84,7 +84,7 @@ from alliance_marl.policies.alliance.behaviours import (
     RobotGeometry,
     build_behaviours,
 )
-from alliance_marl.policies.alliance.changes import CHANGES
+from alliance_marl.policies.alliance.changes import CHANGES, counted
 from alliance_marl.policies.alliance.compiled import CompiledMotivation
 from alliance_marl.policies.alliance.motivation import Motivation
 from alliance_marl.policies.alliance.options import AllianceOptions
@@ -185,15 +185,8 @@ class AllianceController:
         self.reset()
 
     # ------------------------------------------------------------------ access
-    @property
-    def hold_on_idle_mask(self) -> bool:
-        """The ``hold_on_idle_mask`` option of this robot (from ``options``; settable)."""
-        return self._hold
-
-    @hold_on_idle_mask.setter
-    def hold_on_idle_mask(self, value: bool) -> None:
-        self._hold = value
-        CHANGES.bump()
+    hold_on_idle_mask = counted("_hold", "The ``hold_on_idle_mask`` option of this robot "
+                                "(from ``options``; settable).")
 
     @property
     def motivation(self) -> Motivation:

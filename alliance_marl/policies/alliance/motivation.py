@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from alliance_marl.envs.obs_layout import ACTIVATED, TYPE_RETURN
-from alliance_marl.policies.alliance.changes import CHANGES
+from alliance_marl.policies.alliance.changes import counted
 from alliance_marl.policies.alliance.options import AllianceOptions
 from alliance_marl.policies.alliance.params import AllianceParams, TaskKey
 
@@ -84,25 +84,10 @@ class Motivation:
         self._trace_on = trace
         self.reset(rng if rng is not None else np.random.default_rng())
 
-    @property
-    def params(self) -> AllianceParams:
-        """The parameter provider (and, in it, the attempt log)."""
-        return self._params
-
-    @params.setter
-    def params(self, params: AllianceParams) -> None:
-        self._params = params
-        CHANGES.bump()
-
-    @property
-    def options(self) -> AllianceOptions:
-        """The ambiguity options (:class:`AllianceOptions`)."""
-        return self._options
-
-    @options.setter
-    def options(self, options: AllianceOptions) -> None:
-        self._options = options
-        CHANGES.bump()
+    params = counted("_params", "The parameter provider (:class:`AllianceParams`, with "
+                     "the attempt log); settable.")
+    options = counted("_options", "The ambiguity options (:class:`AllianceOptions`); "
+                      "settable.")
 
     # ------------------------------------------------------------------ state
     def reset(self, rng: np.random.Generator | None = None) -> None:

@@ -36,7 +36,7 @@ import math
 from typing import Any
 
 from alliance_marl.policies.alliance.attempts import AttemptLog, TaskKey
-from alliance_marl.policies.alliance.changes import CHANGES
+from alliance_marl.policies.alliance.changes import CHANGES, counted
 
 __all__ = ["AllianceParams", "DEFAULTS", "TIME_PARAMS", "TaskKey"]
 
@@ -179,15 +179,8 @@ class AllianceParams:
             new.set_task(key, **over)
         return new
 
-    @property
-    def attempts(self) -> AttemptLog:
-        """Task attempts monitored by this robot (its own and its teammates')."""
-        return self._attempts
-
-    @attempts.setter
-    def attempts(self, log: AttemptLog) -> None:
-        self._attempts = log
-        CHANGES.bump()
+    attempts = counted("_attempts", "Task attempts monitored by this robot (its own and "
+                       "its teammates'; an :class:`AttemptLog`, settable).")
 
     # ------------------------------------------------------------------ scalars
     @property
