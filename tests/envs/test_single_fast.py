@@ -87,10 +87,13 @@ _FAULTS = [{"kind": "stall", "robot": 2, "at": 15.0, "duration": 10.0},
     {"n_robots": 4, "loss_prob": 0.3, "comm_range": 16.0, "inbox_size": 1, "faults": _FAULTS},
     {"gps_noise": 0.05, "compass_noise": 0.02, "task_expiry": 3.0, "mttf": 30.0,
      "mttr": 5.0, "loss_prob": 0.1},
-], ids=["faults-loss-range", "noise-expiry-random-faults"])
+    {"n_robots": 4, "latency": 0.05, "jitter": 0.45, "loss_prob": 0.2, "comm_range": 16.0,
+     "inbox_size": 2, "faults": _FAULTS},
+], ids=["faults-loss-range", "noise-expiry-random-faults", "jitter-loss-range-faults"])
 def test_fast_path_with_faults_loss_and_noise_equals_the_python_step(kw):
-    """Faults and team changes are Python steps; range, loss (the world generator's
-    draws), receivers whose radio is down, sensor noise and task expiry run compiled."""
+    """Faults and team changes are Python steps; range, loss and jitter (the world
+    generator's draws), receivers whose radio is down, sensor noise and task expiry run
+    compiled."""
     fast, slow = _make(True, "small", **kw), _make(False, "small", **kw)
     a, b = _run(fast, 3, 1500, bad_every=7), _run(slow, 3, 1500, bad_every=7)
     assert fast.fast_path and not slow.fast_path
@@ -103,16 +106,21 @@ def test_fast_path_with_faults_loss_and_noise_equals_the_python_step(kw):
     assert repr(sorted(m.items())) == repr(sorted(b[2].items()))
     assert m["faults"] > 0 and m["messages_lost"] > 0  # what is tested did happen
     if "comm_range" in kw:
-        assert m["messages_out_of_range"] > 0 and m["messages_receiver_down"] > 0
+        assert m["messages_out_of_range"] > 0
+    if "comm_range" in kw and "jitter" not in kw:  # (the jitter run's episode has none)
+        assert m["messages_receiver_down"] > 0
+    if "jitter" in kw:  # one broadcast reached robots at different steps
+        due, reach = fp.pq_due_rx[0], fp.pq_rx[0]
+        assert max(len(set(due[i][reach[i]].tolist())) for i in range(len(due))) > 1
 
 
 def test_fast_path_runs_only_in_scope():
-    for kw in ({"jitter": 0.2}, {"loss_model": "gilbert_elliott"}, {"action_mode": "velocity"},
+    for kw in ({"loss_model": "gilbert_elliott"}, {"action_mode": "velocity"},
                {"kernels": "python"}, {"schedule": [[5.0, 3.0, 3.0, 10]]}):
         env = orchard_v0.parallel_env("small", **kw)
         env.reset(seed=0)
         assert not env.fast_path, kw
-    for kw in ({}, {"loss_prob": 0.2, "comm_range": 5.0}, {"gps_noise": 0.05},
+    for kw in ({}, {"loss_prob": 0.2, "comm_range": 5.0}, {"gps_noise": 0.05}, {"jitter": 0.2},
                {"task_expiry": 3.0}, {"mttf": 50.0},
                {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
         env = orchard_v0.parallel_env("small", **kw)

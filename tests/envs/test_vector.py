@@ -67,7 +67,7 @@ CASES = {  # name: (module, preset, overrides, B, vector-env options)
         "fill_time_std": 5.0, "max_time": 60.0}, 3, {}),
     "orchard_v0-faults-loss-noise": ("orchard_v0", "small", {  # faults are Python steps
         "max_time": 40.0, "n_robots": 4, "loss_prob": 0.3, "comm_range": 16.0,
-        "gps_noise": 0.05, "task_expiry": 5.0, "mttf": 40.0, "mttr": 5.0,
+        "jitter": 0.25, "gps_noise": 0.05, "task_expiry": 5.0, "mttf": 40.0, "mttr": 5.0,
         "faults": [{"kind": "fail", "robot": 1, "at": 12.0},
                    {"kind": "join", "robot": 3, "at": 20.0},
                    {"kind": "radio", "robot": 0, "at": 5.0, "duration": 10.0}]}, 3,
@@ -139,8 +139,7 @@ def test_fast_path_runs_in_scope_only():
     assert fp.compiled_steps > 0 and fp.python_steps > 0  # full baskets go to Python
     assert fp.compiled_steps > 10 * fp.python_steps
     assert all(type(e.world.radio).__name__ == "RingRadio" for e in venv.envs)
-    for ov, why in (({"jitter": 0.2}, "jitter"), ({"loss_model": "gilbert_elliott"},
-                                                  "Gilbert-Elliott"),
+    for ov, why in (({"loss_model": "gilbert_elliott"}, "Gilbert-Elliott"),
                     ({"action_mode": "velocity"}, "action_mode"), ({"kernels": "python"},
                                                                    "python"),
                     ({"schedule": [[5.0, 3.0, 3.0, 10]]}, "schedule"),
@@ -149,11 +148,11 @@ def test_fast_path_runs_in_scope_only():
         assert not v.fast_path and why in v.fast_path_reason, (ov, v.fast_path_reason)
         with pytest.raises(ValueError, match="fast=True"):
             orchard_v0.vector_env(2, "small", fast=True, **ov)
-    mixed = orchard_v0.vector_env(2, "small", per_env=[{}, {"jitter": 0.1}])
+    mixed = orchard_v0.vector_env(2, "small", per_env=[{}, {"loss_model": "gilbert_elliott"}])
     assert not mixed.fast_path and mixed.fast_path_reason.startswith("env 1")
-    # per-env loss, range, noise and faults share the compiled step
+    # per-env loss, range, jitter, noise and faults share the compiled step
     mixed = orchard_v0.vector_env(3, "small", per_env=[
-        {}, {"loss_prob": 0.1, "comm_range": 9.0}, {"gps_noise": 0.1, "faults": (
+        {"jitter": 0.3}, {"loss_prob": 0.1, "comm_range": 9.0}, {"gps_noise": 0.1, "faults": (
             {"kind": "fail", "robot": 1, "at": 5.0},)}], fast=True)
     assert mixed.fast_path
     assert not orchard_v0.vector_env(2, "small", fast=False).fast_path
@@ -300,7 +299,7 @@ def test_disabled_autoreset_needs_a_masked_reset():
 
 
 @pytest.mark.parametrize("mod,preset,kw", [
-    (orchard_v0, "small", {}), (orchard_v0, "small", {"jitter": 0.2}),
+    (orchard_v0, "small", {}), (orchard_v0, "small", {"loss_model": "gilbert_elliott"}),
     (timed_tasks_v0, "thesis-1", {})], ids=["orchard", "orchard-per-world", "timed"])
 def test_hold_ended_leaves_ended_envs_unstepped(mod, preset, kw):
     with pytest.raises(ValueError, match="disabled"):

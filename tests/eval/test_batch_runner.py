@@ -34,8 +34,12 @@ def _strip(row):
     ("orchard_v0", "small", {"max_time": 90.0}, ("alliance", "greedy", "random"), True),
     ("orchard_v0", "small", {"max_time": 90.0, "loss_prob": 0.3, "faults": (
         {"kind": "fail", "robot": 0, "at": 30.0},)}, ("alliance", "greedy"), True),
-    ("orchard_v0", "small", {"max_time": 90.0, "jitter": 0.3}, ("alliance",), False),
-], ids=["timed", "orchard", "orchard-lossy-faults", "orchard-jitter"])
+    ("orchard_v0", "small", {"max_time": 90.0, "loss_prob": 0.2, "jitter": 0.3},
+     ("alliance",), True),
+    ("orchard_v0", "small", {"max_time": 90.0, "loss_model": "gilbert_elliott"},
+     ("alliance",), False),
+], ids=["timed", "orchard", "orchard-lossy-faults", "orchard-jitter",
+        "orchard-gilbert-elliott"])
 def test_a_group_gives_the_rows_of_its_episodes_alone(env_id, preset, overrides, policies,
                                                       fast, monkeypatch):
     jobs = _jobs(env_id, preset, overrides, policies, (3, 4, 5), times=True)

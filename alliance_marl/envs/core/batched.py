@@ -23,7 +23,10 @@ order (inlined into :func:`step_world_py`):
   one row per message with the robots it reaches (``Radio.links``: its sender, and the
   others within ``comm_range`` that the Bernoulli loss spares), delivered
   ``fixed_steps`` steps later, message-major, to those of them whose radio works then
-  (``Radio.send`` / ``Radio.collect``), then ``OrchardWorld._deliver`` /
+  (``Radio.send`` / ``Radio.collect``); with radio jitter, :func:`jitter_py` gives each
+  (row, robot) its own delivery step, drawn after the send call's loss draws as
+  ``Radio.send`` draws them, and :func:`deliver_py` reads every row in flight for the
+  pairs due; then ``OrchardWorld._deliver`` /
   ``_deliver_news`` (announcements make tasks known, FINISHED about a collection
   forgets them, ``task_expiry`` forgets stale ones);
 - the end of :func:`step_world_py`: ``OrchardEnv._observe_arrays`` (GPS / compass
@@ -43,9 +46,8 @@ NumPy's algorithms on the same bit generator), one scalar draw at a time in the 
 the Python step draws arrays, so the stream and every value match. The draws are calls
 (:func:`uniform_py`, :func:`normal_py`), not inlined: inlined, the generator code made
 the step of every world slower, drawing or not. Out of scope (:func:`out_of_scope`):
-radio jitter (its deliveries leave the ring's order), Gilbert-Elliott loss (its
-chains are not compiled), scripted task drops, velocity mode, pybullet,
-``invalid_action`` other than ``"ignore"``.
+Gilbert-Elliott loss (its chains are not compiled), scripted task drops, velocity
+mode, pybullet, ``invalid_action`` other than ``"ignore"``.
 
 The Python step of a world talks to the same ring buffer through :class:`RingRadio`
 (the ``Radio`` interface), so messages keep their order whichever side sends them.
@@ -151,6 +153,9 @@ class WorldArrays(NamedTuple):
     expiry: float  # task_expiry (inf: never)
     gps_noise: float
     compass_noise: float
+    pq_due_rx: np.ndarray  # (cap, R) with jitter: the delivery step of each (row, robot)
+    latency: float
+    jitter: float  # 0: every row is delivered fixed_steps after it was sent
 
 
 # ---------------------------------------------------------------- compiled pieces
@@ -164,10 +169,11 @@ class WorldArrays(NamedTuple):
  W_NEXT_TX, W_PERIOD, W_AMOUNT, W_PICKUP, W_TASK_STATE, W_SOURCE, W_BASE_XY, W_TMPL, W_RAY,
  W_RAY_MID, W_RAY_END, W_WEIGHTS, W_SHARED, W_DT, W_N_SLOTS, W_N_TARGETS, W_INBOX_SIZE,
  W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_PQ_RX, W_SEQ,
- W_LOSS_PROB, W_RANGE2, W_EXPIRY, W_GPS_NOISE, W_COMPASS_NOISE) = range(57)
+ W_LOSS_PROB, W_RANGE2, W_EXPIRY, W_GPS_NOISE, W_COMPASS_NOISE, W_PQ_DUE_RX, W_LATENCY,
+ W_JITTER) = range(60)
 F_ACTIVE, F_PRESENT, F_DEP, F_RADIO = range(4)  # rows of WorldArrays.flags
 assert WorldArrays._fields.index("compass_noise") == W_COMPASS_NOISE
-assert len(WorldArrays._fields) == W_COMPASS_NOISE + 1
+assert len(WorldArrays._fields) == W_JITTER + 1
 assert WorldArrays._fields.index("pq_rx") == W_PQ_RX
 _world_drive = kernels.world_drive_py
 _observe_into = kernels.observe_into_py
@@ -222,10 +228,12 @@ def announce_py(ring, chan, wi, wf, pose, tasks, base_xy, beacon_period, rngs, b
     if t + _EPS >= wf[WF_NEXT_BEACON]:
         wf[WF_NEXT_BEACON] += beacon_period
         state, source, pickup = tasks
+        first = wi[WI_TAIL]
         for j in range(wi[WI_NPUB]):
             if state[j] == TASK_WAITING:
                 ring_send_py(ring, chan, wi, pose, rngs, b, k, t, n + max(source[j], 0), j,
                              rd.COLLECTION, rd.ANNOUNCE, pickup[j, 0], pickup[j, 1])
+        jitter_py(ring, chan, wi, rngs, b, k, first)
         if wi[WI_WORK_DONE]:
             eow_send_py(ring, chan, wi, pose, base_xy, rngs, b, k, t)
     elif wi[WI_WORK_DONE] and not wi[WI_EOW_SENT]:
@@ -234,8 +242,10 @@ def announce_py(ring, chan, wi, wf, pose, tasks, base_xy, beacon_period, rngs, b
 
 def eow_send_py(ring, chan, wi, pose, base_xy, rngs, b, k, t):
     """The end-of-work announcement (from the first base)."""
+    first = wi[WI_TAIL]
     ring_send_py(ring, chan, wi, pose, rngs, b, k, t, pose.shape[0], END_OF_WORK,
                  rd.COLLECTION, rd.ANNOUNCE, base_xy[0, 0], base_xy[0, 1])
+    jitter_py(ring, chan, wi, rngs, b, k, first)
     wi[WI_EOW_SENT] = 1
 
 
@@ -245,10 +255,11 @@ def ring_send_py(ring, chan, wi, pose, rngs, b, k, t, sender, task, ttype, kind,
     sender hears its own copy; another robot beyond ``comm_range`` (at the robots' poses
     now) does not; one in range loses it with ``loss_prob``, one draw from the world's
     generator per such robot, in robot order (the draws of ``Radio._draw_loss``).
-    ``ring``: ``(pq, pq_due, pq_rx, seq)``; ``chan``: ``(fixed_steps, comm_range ** 2,
-    loss_prob)``."""
-    pq, pq_due, rx, seq = ring
-    fixed, range2, loss = chan
+    ``ring``: ``(pq, pq_due, pq_rx, seq, pq_due_rx)``; ``chan``: ``(fixed_steps,
+    comm_range ** 2, loss_prob, latency, jitter, dt)``. With jitter, :func:`jitter_py`
+    then sets the delivery steps of the call's rows."""
+    pq, pq_due, rx, seq, _due_rx = ring
+    fixed, range2, loss = chan[0], chan[1], chan[2]
     cap = pq.shape[0]
     tail = wi[WI_TAIL]
     if tail - wi[WI_HEAD] >= cap:
@@ -282,6 +293,29 @@ def ring_send_py(ring, chan, wi, pose, rngs, b, k, t, sender, task, ttype, kind,
         rx[row, r] = ok
 
 
+def jitter_py(ring, chan, wi, rngs, b, k, first):
+    """``Radio.send``'s delays with jitter, for the rows ``first`` .. tail of one send
+    call (after its loss draws): each (row, robot) it reaches is delivered
+    ``max(1, ceil((latency + U(0, jitter)) / dt))`` steps after ``k``, one draw per
+    pair in row-major order (``Generator.uniform``: ``0 + jitter * random()``). The
+    row's ``pq_due`` becomes its last delivery step, so the ring frees it after that."""
+    _fixed, _range2, _loss, latency, jitter, dt = chan
+    if jitter == 0.0:
+        return
+    _pq, pq_due, rx, _seq, due_rx = ring
+    cap = rx.shape[0]
+    for h in range(first, wi[WI_TAIL]):
+        row = h % cap
+        last = k + 1
+        for r in range(rx.shape[1]):
+            if rx[row, r]:
+                delay = latency + (0.0 + jitter * uniform_py(rngs, b))
+                steps = max(1, math.ceil(delay / dt - 1e-9))
+                due_rx[row, r] = k + steps
+                last = max(last, k + steps)
+        pq_due[row] = last
+
+
 def uniform_py(rngs, b):
     """One ``Generator.random()`` draw of world ``b`` (a call, not inlined: the hot
     step stays small)."""
@@ -299,12 +333,14 @@ def broadcast_py(ring, chan, wi, pose, robots, radio, rngs, b, k, t):
     works."""
     lim = t + _EPS
     tkind, tid, next_tx, period = robots
+    first = wi[WI_TAIL]
     for r in range(tkind.shape[0]):
         if tkind[r] != TARGET_NONE and next_tx[r] <= lim and radio[r]:
             next_tx[r] = t + period[r]
             typ = rd.RETURN if tkind[r] == TARGET_BASE else rd.COLLECTION
             ring_send_py(ring, chan, wi, pose, rngs, b, k, t, r, tid[r], typ, rd.ACTIVATED,
                          pose[r, 0], pose[r, 1])
+    jitter_py(ring, chan, wi, rngs, b, k, first)
 
 
 def received_py(pq_rx, radio, wi, row, r, down):
@@ -318,28 +354,40 @@ def received_py(pq_rx, radio, wi, row, r, down):
     return True
 
 
-def deliver_py(ring, wi, news, radio, expiry, k, t):
+def deliver_py(ring, wi, news, radio, expiry, jittered, k, t):
     """``Radio.collect`` at step ``k`` then ``OrchardWorld._deliver`` /
     ``_deliver_news``; returns the inbox deliveries ``(receivers (D,), msgs (D, 6))``
     (the robot messages, message-major, each to the robots its row reaches). A robot
     whose radio does not work now receives nothing (``*_receiver_down``). ``news``:
-    ``(known, heard_done, work_over, first_heard, last_heard)``."""
-    pq, pq_due, pq_rx, _seq = ring
+    ``(known, heard_done, work_over, first_heard, last_heard)``. Without jitter the rows
+    due are the first ones of the ring; with jitter (``jittered``) every row in flight
+    is read for its (row, robot) pairs due now, in ring order (``Radio.collect``: the
+    send calls in order, each message-major), and the ring frees the rows at its head
+    whose last delivery is done."""
+    pq, pq_due, pq_rx, _seq, due_rx = ring
     known, heard_done, work_over, first_heard, last_heard = news
     n = known.shape[0]
     cap = pq.shape[0]
     head, tail = wi[WI_HEAD], wi[WI_TAIL]
     h1 = head
-    while h1 < tail and pq_due[h1 % cap] == k:
-        h1 += 1
+    if jittered:
+        while h1 < tail and pq_due[h1 % cap] <= k:
+            h1 += 1
+        hi = tail
+    else:
+        while h1 < tail and pq_due[h1 % cap] == k:
+            h1 += 1
+        hi = h1
     wi[WI_HEAD] = h1
     n_ann = 0
-    for h in range(head, h1):  # announcements: heard before this step's FINISHED
+    for h in range(head, hi):  # announcements: heard before this step's FINISHED
         row = h % cap
         if pq[row, 5] != rd.ANNOUNCE:
             continue
         j = int(pq[row, 3])
         for r in range(n):
+            if jittered and due_rx[row, r] != k:
+                continue
             if not received_py(pq_rx, radio, wi, row, r, WI_ANN_DOWN):
                 continue
             n_ann += 1
@@ -350,11 +398,11 @@ def deliver_py(ring, wi, news, radio, expiry, k, t):
                 last_heard[r, j] = t
                 if math.isnan(first_heard[r, j]):
                     first_heard[r, j] = t
-    size = (h1 - head) * n
+    size = (hi - head) * n
     rcv = np.empty(size, dtype=np.int64)
     msgs = np.empty((size, rd.N_FIELDS))
     d = 0
-    for h in range(head, h1):
+    for h in range(head, hi):
         row = h % cap
         kind = pq[row, 5]
         if kind == rd.ANNOUNCE:
@@ -362,6 +410,8 @@ def deliver_py(ring, wi, news, radio, expiry, k, t):
         fin = kind == rd.FINISHED and pq[row, 4] == rd.COLLECTION
         j = int(pq[row, 3])
         for r in range(n):
+            if jittered and due_rx[row, r] != k:
+                continue
             if not received_py(pq_rx, radio, wi, row, r, WI_MSG_DOWN):
                 continue
             if fin:
@@ -431,8 +481,8 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
     wi[WI_PYTHON] = 0
     wi[WI_K] = k
     wf[WF_T] = t
-    ring = (w[W_PQ], w[W_PQ_DUE], w[W_PQ_RX], w[W_SEQ])
-    chan = (w[W_FIXED_STEPS], w[W_RANGE2], w[W_LOSS_PROB])
+    ring = (w[W_PQ], w[W_PQ_DUE], w[W_PQ_RX], w[W_SEQ], w[W_PQ_DUE_RX])
+    chan = (w[W_FIXED_STEPS], w[W_RANGE2], w[W_LOSS_PROB], w[W_LATENCY], w[W_JITTER], dt)
     announce_py(ring, chan, wi, wf, pose, (w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]),
                 w[W_BASE_XY], w[W_BEACON_PERIOD], rngs, b, k, t)
     n = phase.shape[0]
@@ -459,7 +509,8 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
     known, work_over, first_heard, pickup = w[W_KNOWN], w[W_WORK_OVER], w[W_FIRST_HEARD], \
         w[W_PICKUP]
     rcv, msgs = deliver_py(ring, wi, (known, w[W_HEARD_DONE], work_over, first_heard,
-                                      w[W_LAST_HEARD]), flags[F_RADIO], w[W_EXPIRY], k, t)
+                                      w[W_LAST_HEARD]), flags[F_RADIO], w[W_EXPIRY],
+                            w[W_JITTER] > 0.0, k, t)
     # ---- OrchardEnv._observe_arrays: sensed pose, rays, the observation kernel, written
     # into env b's rows of the batch arrays and the arrays the next step reads
     sensed, prox_keep = w[W_SENSED], w[W_PROX]
@@ -515,7 +566,7 @@ def batch_step(parallel: bool = False):
     import numba
 
     global _world_drive, _observe_into, _proximity, _prange
-    global parse_actions_py, python_due_py, ring_send_py, eow_send_py, announce_py
+    global parse_actions_py, python_due_py, ring_send_py, jitter_py, eow_send_py, announce_py
     global broadcast_py, received_py, deliver_py, uniform_py, normal_py
     global sense_py, rewards_py, step_world_py
     if not _built:
@@ -531,6 +582,7 @@ def batch_step(parallel: bool = False):
         uniform_py = call(uniform_py)
         normal_py = call(normal_py)
         ring_send_py = jit(ring_send_py)
+        jitter_py = jit(jitter_py)
         eow_send_py = jit(eow_send_py)
         announce_py = jit(announce_py)
         broadcast_py = jit(broadcast_py)
@@ -570,7 +622,6 @@ def out_of_scope(env) -> str | None:
         (cfg.action_mode == "task", "action_mode is not 'task'"),
         (kernels.use_compiled(cfg), "kernels is 'python'"),
         (cfg.radio.loss_model != "gilbert_elliott", "Gilbert-Elliott radio loss"),
-        (cfg.radio.jitter == 0.0, "radio jitter"),
         (not cfg.schedule, "scripted schedule"),
         (cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
         (bool(np.all(wd.load_time - cfg.dt > _EPS) and np.all(wd.unload_time - cfg.dt > _EPS)),
@@ -616,11 +667,11 @@ class RingRadio:
     """``Radio`` for the Python steps of a fast-path world: its messages in flight are
     the rows of the world's ring buffer (shared with the compiled steps), each with the
     robots it reaches. Same sequence numbers, range and loss draws (``Radio.links`` of
-    the world's own radio), counters and delivery order. No jitter, no Gilbert-Elliott
-    loss (:func:`out_of_scope`)."""
+    the world's own radio), jitter draws, counters and delivery order. No
+    Gilbert-Elliott loss (:func:`out_of_scope`)."""
 
     def __init__(self, radio: rd.Radio, w: WorldArrays) -> None:
-        assert radio.cfg.jitter == 0 and not radio._ge
+        assert not radio._ge
         self.cfg, self.n_robots, self.n_nodes, self.dt = (radio.cfg, radio.n_robots,
                                                           radio.n_nodes, radio.dt)
         self.w = w
@@ -656,6 +707,14 @@ class RingRadio:
                 if radio.counts[name]:
                     wi[i] += radio.counts[name]
                     radio.counts[name] = 0
+        jitter = self.cfg.jitter
+        if jitter > 0:  # Radio.send's delays: one draw per pair reached, row-major
+            due = np.zeros((m, r), dtype=np.int64)
+            mi, ri = np.nonzero(reach)
+            if len(mi):
+                delay = self.cfg.latency + self._channel.rng.uniform(0.0, jitter, len(mi))
+                due[mi, ri] = step + np.maximum(1, np.ceil(delay / self.dt - 1e-9)).astype(
+                    np.int64)
         for i, s in enumerate(snd):
             tail = int(wi[WI_TAIL])
             if tail - wi[WI_HEAD] >= cap:
@@ -664,8 +723,12 @@ class RingRadio:
             q = int(self.seq[s])
             self.seq[s] = q + 1
             w.pq[row] = (q, t, s, tid[i], typ[i], knd[i])
-            w.pq_due[row] = step + self.fixed_steps
             w.pq_rx[row] = reach[i]
+            if jitter > 0:
+                w.pq_due_rx[row] = due[i]
+                w.pq_due[row] = max(step + 1, int(due[i].max()))
+            else:
+                w.pq_due[row] = step + self.fixed_steps
             wi[WI_TAIL] = tail + 1
             wi[WI_ANN_SENT if s >= r else WI_MSG_SENT] += 1
 
@@ -674,13 +737,20 @@ class RingRadio:
         cap = w.pq.shape[0]
         head, tail = int(wi[WI_HEAD]), int(wi[WI_TAIL])
         h1 = head
-        while h1 < tail and w.pq_due[h1 % cap] == step:
-            h1 += 1
-        if h1 == head:
-            return rd._EMPTY_R, rd._EMPTY_M
+        if self.cfg.jitter > 0:  # every row in flight, its pairs due now
+            while h1 < tail and w.pq_due[h1 % cap] <= step:
+                h1 += 1
+            at = np.arange(head, tail) % cap
+            due = w.pq_rx[at] & (w.pq_due_rx[at] == step)
+        else:
+            while h1 < tail and w.pq_due[h1 % cap] == step:
+                h1 += 1
+            at = np.arange(head, h1) % cap
+            due = w.pq_rx[at]
         wi[WI_HEAD] = h1
-        at = np.arange(head, h1) % cap
-        mi, ri = np.nonzero(w.pq_rx[at])  # message-major, robots in order
+        mi, ri = np.nonzero(due)  # message-major, robots in order
+        if len(mi) == 0:
+            return rd._EMPTY_R, rd._EMPTY_M
         rows = w.pq[at]
         ann = rows[mi, rd.F_SENDER] >= self.n_robots
         if rx_ok is not None:
@@ -777,14 +847,16 @@ class FastPath(FastPathBase):
         self.times = step_times(self.dt, max(e.config.max_time for e in envs))
         r = cfg0.n_robots
         n_pk = max(e.config.n_pickers for e in envs)
-        fixed = max(max(1, math.ceil(e.config.radio.latency / self.dt - 1e-9)) for e in envs)
-        self.cap = (fixed + 2) * (2 * n_pk + 2 * r + 4)
+        span = max(max(1, math.ceil((e.config.radio.latency + e.config.radio.jitter) / self.dt
+                                    - 1e-9)) for e in envs)  # the longest delivery delay
+        self.cap = (span + 2) * (2 * n_pk + 2 * r + 4)
         n_nodes = r + max(1, n_pk)
         self.wi = np.zeros((B, N_WI), dtype=np.int64)
         self.wf = np.zeros((B, N_WF))
         self.pq = np.zeros((B, self.cap, rd.N_FIELDS))
         self.pq_due = np.zeros((B, self.cap), dtype=np.int64)
         self.pq_rx = np.zeros((B, self.cap, r), dtype=bool)
+        self.pq_due_rx = np.zeros((B, self.cap, r), dtype=np.int64)
         self.robot_flags = np.ones((B, 4, r), dtype=bool)  # active, present, dep, can_radio
         self.seq = np.zeros((B, n_nodes), dtype=np.int64)
         self._entries: list[WorldArrays | None] = [None] * B
@@ -843,7 +915,8 @@ class FastPath(FastPathBase):
             pq_rx=self.pq_rx[b], seq=self.seq[b, :wd.radio.n_nodes],
             loss_prob=float(cfg.radio.loss_prob), range2=float(cfg.radio.comm_range) ** 2,
             expiry=float(cfg.radio.task_expiry), gps_noise=float(cfg.gps_noise),
-            compass_noise=float(cfg.compass_noise))
+            compass_noise=float(cfg.compass_noise), pq_due_rx=self.pq_due_rx[b],
+            latency=float(cfg.radio.latency), jitter=float(cfg.radio.jitter))
         # the compiled step draws from the world's generator, the one its radio uses
         assert wd.radio.rng is wd.rng and wd.faults.rng is wd.rng
         # every in-flight-state array the compiled step writes must be the world's own
