@@ -71,8 +71,8 @@ Speed
     observation arrays are numba kernels (:mod:`alliance_marl.envs.core.kernels`);
     ``kernels="python"`` runs the same functions uncompiled, for debugging, with
     bit-identical trajectories. An episode in the batched core's scope (kinematic
-    physics, task mode, no Gilbert-Elliott loss, no scripted schedule; faults, loss,
-    range, jitter and sensor noise included) runs the vector env's compiled step
+    physics, task mode, no scripted schedule; faults, Bernoulli and Gilbert-Elliott
+    loss, range, jitter and sensor noise included) runs the vector env's compiled step
     with a batch of one (:attr:`OrchardEnv.fast_path`,
     :mod:`alliance_marl.envs.core.batched`), with the same trajectories; its steps with
     a rare event (a fault or team change, a basket becomes full, a load or unload ends)

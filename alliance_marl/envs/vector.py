@@ -72,8 +72,8 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
     For orchard batches in its scope, ``step`` advances all worlds in one compiled
     call (``fast_path`` is True; ``fast_path_reason`` says why not otherwise). Scope,
     per env: kinematic physics, ``action_mode="task"``, the compiled kernels available
-    (numba), a radio with the Bernoulli loss model (any ``loss_prob``,
-    ``comm_range``, ``latency``, ``jitter`` and ``task_expiry``), no scripted
+    (numba), any radio (Bernoulli or Gilbert-Elliott loss, ``comm_range``,
+    ``latency``, ``jitter`` and ``task_expiry``), no scripted
     ``schedule``, ``invalid_action="ignore"``, load and unload times longer than one
     step, and one ``dt`` for the batch. Faults (scheduled or MTTF/MTTR) and GPS /
     compass noise are in scope, and the envs of a batch may differ in all of these.

@@ -89,11 +89,17 @@ _FAULTS = [{"kind": "stall", "robot": 2, "at": 15.0, "duration": 10.0},
      "mttr": 5.0, "loss_prob": 0.1},
     {"n_robots": 4, "latency": 0.05, "jitter": 0.45, "loss_prob": 0.2, "comm_range": 16.0,
      "inbox_size": 2, "faults": _FAULTS},
-], ids=["faults-loss-range", "noise-expiry-random-faults", "jitter-loss-range-faults"])
+    {"n_robots": 4, "loss_model": "gilbert_elliott", "ge_p_good_to_bad": 0.05,
+     "ge_p_bad_to_good": 0.1, "ge_loss_bad": 0.9, "ge_loss_good": 0.05, "comm_range": 16.0,
+     "jitter": 0.2, "faults": _FAULTS},
+    {"loss_model": "gilbert_elliott", "ge_per_link": False, "ge_p_good_to_bad": 0.02,
+     "ge_p_bad_to_good": 0.05, "ge_loss_bad": 1.0, "mttf": 30.0, "mttr": 5.0},
+], ids=["faults-loss-range", "noise-expiry-random-faults", "jitter-loss-range-faults",
+        "gilbert-elliott-per-link", "gilbert-elliott-global"])
 def test_fast_path_with_faults_loss_and_noise_equals_the_python_step(kw):
-    """Faults and team changes are Python steps; range, loss and jitter (the world
-    generator's draws), receivers whose radio is down, sensor noise and task expiry run
-    compiled."""
+    """Faults and team changes are Python steps; range, loss (Bernoulli and
+    Gilbert-Elliott) and jitter (the world generator's draws), receivers whose radio is
+    down, sensor noise and task expiry run compiled."""
     fast, slow = _make(True, "small", **kw), _make(False, "small", **kw)
     a, b = _run(fast, 3, 1500, bad_every=7), _run(slow, 3, 1500, bad_every=7)
     assert fast.fast_path and not slow.fast_path
@@ -109,18 +115,22 @@ def test_fast_path_with_faults_loss_and_noise_equals_the_python_step(kw):
         assert m["messages_out_of_range"] > 0
     if "comm_range" in kw and "jitter" not in kw:  # (the jitter run's episode has none)
         assert m["messages_receiver_down"] > 0
+    if "loss_model" in kw:  # the compiled steps used and advanced the chains
+        chains = fast.unwrapped.world.radio._channel
+        assert chains._ge_step.max() > 0
     if "jitter" in kw:  # one broadcast reached robots at different steps
         due, reach = fp.pq_due_rx[0], fp.pq_rx[0]
         assert max(len(set(due[i][reach[i]].tolist())) for i in range(len(due))) > 1
 
 
 def test_fast_path_runs_only_in_scope():
-    for kw in ({"loss_model": "gilbert_elliott"}, {"action_mode": "velocity"},
-               {"kernels": "python"}, {"schedule": [[5.0, 3.0, 3.0, 10]]}):
+    for kw in ({"action_mode": "velocity"}, {"kernels": "python"},
+               {"schedule": [[5.0, 3.0, 3.0, 10]]}):
         env = orchard_v0.parallel_env("small", **kw)
         env.reset(seed=0)
         assert not env.fast_path, kw
     for kw in ({}, {"loss_prob": 0.2, "comm_range": 5.0}, {"gps_noise": 0.05}, {"jitter": 0.2},
+               {"loss_model": "gilbert_elliott"},
                {"task_expiry": 3.0}, {"mttf": 50.0},
                {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
         env = orchard_v0.parallel_env("small", **kw)

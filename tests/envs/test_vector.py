@@ -139,8 +139,7 @@ def test_fast_path_runs_in_scope_only():
     assert fp.compiled_steps > 0 and fp.python_steps > 0  # full baskets go to Python
     assert fp.compiled_steps > 10 * fp.python_steps
     assert all(type(e.world.radio).__name__ == "RingRadio" for e in venv.envs)
-    for ov, why in (({"loss_model": "gilbert_elliott"}, "Gilbert-Elliott"),
-                    ({"action_mode": "velocity"}, "action_mode"), ({"kernels": "python"},
+    for ov, why in (({"action_mode": "velocity"}, "action_mode"), ({"kernels": "python"},
                                                                    "python"),
                     ({"schedule": [[5.0, 3.0, 3.0, 10]]}, "schedule"),
                     ({"invalid_action": "warn"}, "invalid")):
@@ -148,7 +147,7 @@ def test_fast_path_runs_in_scope_only():
         assert not v.fast_path and why in v.fast_path_reason, (ov, v.fast_path_reason)
         with pytest.raises(ValueError, match="fast=True"):
             orchard_v0.vector_env(2, "small", fast=True, **ov)
-    mixed = orchard_v0.vector_env(2, "small", per_env=[{}, {"loss_model": "gilbert_elliott"}])
+    mixed = orchard_v0.vector_env(2, "small", per_env=[{}, {"schedule": [[5.0, 3.0, 3.0, 10]]}])
     assert not mixed.fast_path and mixed.fast_path_reason.startswith("env 1")
     # per-env loss, range, jitter, noise and faults share the compiled step
     mixed = orchard_v0.vector_env(3, "small", per_env=[
@@ -299,7 +298,7 @@ def test_disabled_autoreset_needs_a_masked_reset():
 
 
 @pytest.mark.parametrize("mod,preset,kw", [
-    (orchard_v0, "small", {}), (orchard_v0, "small", {"loss_model": "gilbert_elliott"}),
+    (orchard_v0, "small", {}), (orchard_v0, "small", {"schedule": [[5.0, 3.0, 3.0, 10]]}),
     (timed_tasks_v0, "thesis-1", {})], ids=["orchard", "orchard-per-world", "timed"])
 def test_hold_ended_leaves_ended_envs_unstepped(mod, preset, kw):
     with pytest.raises(ValueError, match="disabled"):
@@ -353,11 +352,13 @@ def test_seeding_int_list_and_determinism():
 
 @pytest.mark.parametrize("name", ["orchard_v0", "timed_tasks_v0"])
 def test_per_env_configs_on_the_compiled_step(name):
-    """Worlds with their own configs in one compiled batch: each is the single env with
-    its own overrides."""
+    """Worlds with their own configs in one compiled batch (on the orchard, one with
+    Gilbert-Elliott loss beside lossless ones): each is the single env with its own
+    overrides."""
     mod = MODS[name]
     preset, ov = SHORT[name]
-    per_env = ([{"max_time": 25.0}, {"v_max": 0.6, "reward": {"shared": False}}, {}]
+    per_env = ([{"max_time": 25.0}, {"v_max": 0.6, "reward": {"shared": False}},
+                {"loss_model": "gilbert_elliott", "ge_p_good_to_bad": 0.05}]
                if name == "orchard_v0" else
                [{"work_model": "thesis"}, {"max_time": 12.0, "broadcast_period": 0.5},
                 {"work_time": 2.0, "reward": {"shared": False}}])

@@ -37,9 +37,11 @@ def _strip(row):
     ("orchard_v0", "small", {"max_time": 90.0, "loss_prob": 0.2, "jitter": 0.3},
      ("alliance",), True),
     ("orchard_v0", "small", {"max_time": 90.0, "loss_model": "gilbert_elliott"},
+     ("alliance",), True),
+    ("orchard_v0", "small", {"max_time": 90.0, "schedule": [[5.0, 3.0, 3.0, 10]]},
      ("alliance",), False),
 ], ids=["timed", "orchard", "orchard-lossy-faults", "orchard-jitter",
-        "orchard-gilbert-elliott"])
+        "orchard-gilbert-elliott", "orchard-schedule"])
 def test_a_group_gives_the_rows_of_its_episodes_alone(env_id, preset, overrides, policies,
                                                       fast, monkeypatch):
     jobs = _jobs(env_id, preset, overrides, policies, (3, 4, 5), times=True)

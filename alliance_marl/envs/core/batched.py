@@ -45,9 +45,11 @@ to the compiled code in a typed List of its own (numba's ``Generator`` support r
 NumPy's algorithms on the same bit generator), one scalar draw at a time in the order
 the Python step draws arrays, so the stream and every value match. The draws are calls
 (:func:`uniform_py`, :func:`normal_py`), not inlined: inlined, the generator code made
-the step of every world slower, drawing or not. Out of scope (:func:`out_of_scope`):
-Gilbert-Elliott loss (its chains are not compiled), scripted task drops, velocity
-mode, pybullet, ``invalid_action`` other than ``"ignore"``.
+the step of every world slower, drawing or not. Gilbert-Elliott loss
+(:func:`ge_loss_py`) draws after a send call's rows, as ``Radio._draw_loss`` does: the
+candidates' draws, then one per chain used, on the chains of the world's own radio.
+Out of scope (:func:`out_of_scope`): scripted task drops, velocity mode, pybullet,
+``invalid_action`` other than ``"ignore"``.
 
 The Python step of a world talks to the same ring buffer through :class:`RingRadio`
 (the ``Radio`` interface), so messages keep their order whichever side sends them.
@@ -156,6 +158,10 @@ class WorldArrays(NamedTuple):
     pq_due_rx: np.ndarray  # (cap, R) with jitter: the delivery step of each (row, robot)
     latency: float
     jitter: float  # 0: every row is delivered fixed_steps after it was sent
+    ge_bad: np.ndarray  # Gilbert-Elliott: Radio._ge_bad, each chain's state (one object)
+    ge_step: np.ndarray  # ... Radio._ge_step, the step each chain was last advanced to
+    ge_u: np.ndarray  # ... (cap, R) scratch: a send call's loss draws per (row, robot)
+    ge_par: tuple  # ... (on, per_link, pi, lam, loss_good, loss_bad); on = 0.0: Bernoulli
 
 
 # ---------------------------------------------------------------- compiled pieces
@@ -170,10 +176,10 @@ class WorldArrays(NamedTuple):
  W_RAY_MID, W_RAY_END, W_WEIGHTS, W_SHARED, W_DT, W_N_SLOTS, W_N_TARGETS, W_INBOX_SIZE,
  W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_PQ_RX, W_SEQ,
  W_LOSS_PROB, W_RANGE2, W_EXPIRY, W_GPS_NOISE, W_COMPASS_NOISE, W_PQ_DUE_RX, W_LATENCY,
- W_JITTER) = range(60)
+ W_JITTER, W_GE_BAD, W_GE_STEP, W_GE_U, W_GE_PAR) = range(64)
 F_ACTIVE, F_PRESENT, F_DEP, F_RADIO = range(4)  # rows of WorldArrays.flags
 assert WorldArrays._fields.index("compass_noise") == W_COMPASS_NOISE
-assert len(WorldArrays._fields) == W_JITTER + 1
+assert len(WorldArrays._fields) == W_GE_PAR + 1
 assert WorldArrays._fields.index("pq_rx") == W_PQ_RX
 _world_drive = kernels.world_drive_py
 _observe_into = kernels.observe_into_py
@@ -219,7 +225,8 @@ def python_due_py(wi, wf, phase, active, busy_left, dt, t):
     return False
 
 
-def announce_py(ring, chan, wi, wf, pose, tasks, base_xy, beacon_period, rngs, b, k, t):
+def announce_py(ring, chan, ge, wi, wf, pose, tasks, base_xy, beacon_period, rngs, b, k,
+                t):
     """The rest of ``OrchardWorld._publish`` (no basket full this step): every
     ``beacon_period`` the waiting tasks are announced again (and the end of work once
     it is done); the end of work is announced as soon as it is done. ``tasks``: the
@@ -233,19 +240,19 @@ def announce_py(ring, chan, wi, wf, pose, tasks, base_xy, beacon_period, rngs, b
             if state[j] == TASK_WAITING:
                 ring_send_py(ring, chan, wi, pose, rngs, b, k, t, n + max(source[j], 0), j,
                              rd.COLLECTION, rd.ANNOUNCE, pickup[j, 0], pickup[j, 1])
-        jitter_py(ring, chan, wi, rngs, b, k, first)
+        sent_py(ring, chan, ge, wi, rngs, b, k, first)
         if wi[WI_WORK_DONE]:
-            eow_send_py(ring, chan, wi, pose, base_xy, rngs, b, k, t)
+            eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t)
     elif wi[WI_WORK_DONE] and not wi[WI_EOW_SENT]:
-        eow_send_py(ring, chan, wi, pose, base_xy, rngs, b, k, t)
+        eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t)
 
 
-def eow_send_py(ring, chan, wi, pose, base_xy, rngs, b, k, t):
+def eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t):
     """The end-of-work announcement (from the first base)."""
     first = wi[WI_TAIL]
     ring_send_py(ring, chan, wi, pose, rngs, b, k, t, pose.shape[0], END_OF_WORK,
                  rd.COLLECTION, rd.ANNOUNCE, base_xy[0, 0], base_xy[0, 1])
-    jitter_py(ring, chan, wi, rngs, b, k, first)
+    sent_py(ring, chan, ge, wi, rngs, b, k, first)
     wi[WI_EOW_SENT] = 1
 
 
@@ -256,8 +263,9 @@ def ring_send_py(ring, chan, wi, pose, rngs, b, k, t, sender, task, ttype, kind,
     now) does not; one in range loses it with ``loss_prob``, one draw from the world's
     generator per such robot, in robot order (the draws of ``Radio._draw_loss``).
     ``ring``: ``(pq, pq_due, pq_rx, seq, pq_due_rx)``; ``chan``: ``(fixed_steps,
-    comm_range ** 2, loss_prob, latency, jitter, dt)``. With jitter, :func:`jitter_py`
-    then sets the delivery steps of the call's rows."""
+    comm_range ** 2, loss_prob, latency, jitter, dt)``, with ``loss_prob`` 0 under
+    Gilbert-Elliott loss, which :func:`sent_py` draws after the call's rows (then the
+    jitter)."""
     pq, pq_due, rx, seq, _due_rx = ring
     fixed, range2, loss = chan[0], chan[1], chan[2]
     cap = pq.shape[0]
@@ -291,6 +299,67 @@ def ring_send_py(ring, chan, wi, pose, rngs, b, k, t, sender, task, ttype, kind,
                 ok = False
                 wi[WI_ANN_LOST if ann else WI_MSG_LOST] += 1
         rx[row, r] = ok
+
+
+def sent_py(ring, chan, ge, wi, rngs, b, k, first):
+    """The end of one send call (its rows ``first`` .. tail written): Gilbert-Elliott
+    loss (:func:`ge_loss_py`), then the jitter (:func:`jitter_py`), as ``Radio.send``
+    draws them."""
+    if ge[3][0] != 0.0:
+        ge_loss_py(ring, ge, wi, rngs, b, k, first)
+    jitter_py(ring, chan, wi, rngs, b, k, first)
+
+
+def ge_loss_py(ring, ge, wi, rngs, b, k, first):
+    """``Radio._draw_loss`` under Gilbert-Elliott loss for the rows ``first`` .. tail of
+    one send call: one draw per candidate delivery (a robot in range other than the
+    sender, which :func:`ring_send_py` left reached), row-major; then each chain those
+    candidates use (per (sender, robot) link, or the one global chain), in sorted
+    order, is advanced to step ``k`` in closed form, ``p_bad = pi + (1 - pi) lam ** n``
+    from bad or ``pi (1 - lam ** n)`` from good over the ``n`` steps since its last
+    use, with one draw per chain (drawn for every chain, used where ``n > 0``); a
+    candidate is then lost when its draw is below its chain's loss probability.
+    ``ge``: ``(ge_bad, ge_step, ge_u, ge_par)``."""
+    bad, last, u, par = ge
+    per_link, pi, lam, p_good, p_bad = par[1] != 0.0, par[2], par[3], par[4], par[5]
+    pq, rx = ring[0], ring[2]
+    cap, n = rx.shape
+    tail = wi[WI_TAIL]
+    used = np.zeros(bad.shape, dtype=np.bool_)
+    nc = 0
+    for h in range(first, tail):
+        row = h % cap
+        s = int(pq[row, 2])
+        for r in range(n):
+            if rx[row, r] and r != s:
+                u[row, r] = uniform_py(rngs, b)
+                nc += 1
+                if per_link:
+                    used[s, r] = True
+                else:
+                    used[0, 0] = True
+    if nc == 0:
+        return
+    for s in range(used.shape[0]):
+        for r in range(used.shape[1]):
+            if not used[s, r]:
+                continue
+            m = k - last[s, r]
+            lam_n = math.pow(lam, float(m))
+            p = pi + (1 - pi) * lam_n if bad[s, r] else pi * (1 - lam_n)
+            x = uniform_py(rngs, b)
+            if m > 0:
+                bad[s, r] = x < p
+            last[s, r] = k
+    for h in range(first, tail):
+        row = h % cap
+        s = int(pq[row, 2])
+        for r in range(n):
+            if rx[row, r] and r != s:
+                state = bad[s, r] if per_link else bad[0, 0]
+                if u[row, r] < (p_bad if state else p_good):
+                    rx[row, r] = False
+                    wi[WI_ANN_LOST if s >= n else WI_MSG_LOST] += 1
 
 
 def jitter_py(ring, chan, wi, rngs, b, k, first):
@@ -327,7 +396,7 @@ def normal_py(rngs, b, scale):
     return rngs[b].normal(0.0, scale)
 
 
-def broadcast_py(ring, chan, wi, pose, robots, radio, rngs, b, k, t):
+def broadcast_py(ring, chan, ge, wi, pose, robots, radio, rngs, b, k, t):
     """``OrchardWorld._broadcast``: robots with a target send ACTIVATED at their period.
     ``robots``: ``(target_kind, target_id, next_tx, period)``; ``radio``: whose radio
     works."""
@@ -340,7 +409,7 @@ def broadcast_py(ring, chan, wi, pose, robots, radio, rngs, b, k, t):
             typ = rd.RETURN if tkind[r] == TARGET_BASE else rd.COLLECTION
             ring_send_py(ring, chan, wi, pose, rngs, b, k, t, r, tid[r], typ, rd.ACTIVATED,
                          pose[r, 0], pose[r, 1])
-    jitter_py(ring, chan, wi, rngs, b, k, first)
+    sent_py(ring, chan, ge, wi, rngs, b, k, first)
 
 
 def received_py(pq_rx, radio, wi, row, r, down):
@@ -483,7 +552,8 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
     wf[WF_T] = t
     ring = (w[W_PQ], w[W_PQ_DUE], w[W_PQ_RX], w[W_SEQ], w[W_PQ_DUE_RX])
     chan = (w[W_FIXED_STEPS], w[W_RANGE2], w[W_LOSS_PROB], w[W_LATENCY], w[W_JITTER], dt)
-    announce_py(ring, chan, wi, wf, pose, (w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]),
+    ge = (w[W_GE_BAD], w[W_GE_STEP], w[W_GE_U], w[W_GE_PAR])
+    announce_py(ring, chan, ge, wi, wf, pose, (w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]),
                 w[W_BASE_XY], w[W_BEACON_PERIOD], rngs, b, k, t)
     n = phase.shape[0]
     kind = np.empty(n, dtype=np.int64)
@@ -504,7 +574,7 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
         wi[WI_ERROR] |= ERR_COMPLETION
     picker_wait = (wi[WI_NPUB] - wi[WI_NCOMP]) * dt
     target_kind, target_id = w[W_TARGET_KIND], w[W_TARGET_ID]
-    broadcast_py(ring, chan, wi, pose, (target_kind, target_id, w[W_NEXT_TX], w[W_PERIOD]),
+    broadcast_py(ring, chan, ge, wi, pose, (target_kind, target_id, w[W_NEXT_TX], w[W_PERIOD]),
                  flags[F_RADIO], rngs, b, k, t)
     known, work_over, first_heard, pickup = w[W_KNOWN], w[W_WORK_OVER], w[W_FIRST_HEARD], \
         w[W_PICKUP]
@@ -567,6 +637,7 @@ def batch_step(parallel: bool = False):
 
     global _world_drive, _observe_into, _proximity, _prange
     global parse_actions_py, python_due_py, ring_send_py, jitter_py, eow_send_py, announce_py
+    global sent_py, ge_loss_py
     global broadcast_py, received_py, deliver_py, uniform_py, normal_py
     global sense_py, rewards_py, step_world_py
     if not _built:
@@ -583,6 +654,8 @@ def batch_step(parallel: bool = False):
         normal_py = call(normal_py)
         ring_send_py = jit(ring_send_py)
         jitter_py = jit(jitter_py)
+        ge_loss_py = call(ge_loss_py)  # rare: a call keeps the hot step small
+        sent_py = jit(sent_py)
         eow_send_py = jit(eow_send_py)
         announce_py = jit(announce_py)
         broadcast_py = jit(broadcast_py)
@@ -621,7 +694,6 @@ def out_of_scope(env) -> str | None:
         (cfg.physics == "kinematic", "physics is not kinematic"),
         (cfg.action_mode == "task", "action_mode is not 'task'"),
         (kernels.use_compiled(cfg), "kernels is 'python'"),
-        (cfg.radio.loss_model != "gilbert_elliott", "Gilbert-Elliott radio loss"),
         (not cfg.schedule, "scripted schedule"),
         (cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
         (bool(np.all(wd.load_time - cfg.dt > _EPS) and np.all(wd.unload_time - cfg.dt > _EPS)),
@@ -667,11 +739,10 @@ class RingRadio:
     """``Radio`` for the Python steps of a fast-path world: its messages in flight are
     the rows of the world's ring buffer (shared with the compiled steps), each with the
     robots it reaches. Same sequence numbers, range and loss draws (``Radio.links`` of
-    the world's own radio), jitter draws, counters and delivery order. No
-    Gilbert-Elliott loss (:func:`out_of_scope`)."""
+    the world's own radio, whose Gilbert-Elliott chains the compiled steps share),
+    jitter draws, counters and delivery order."""
 
     def __init__(self, radio: rd.Radio, w: WorldArrays) -> None:
-        assert not radio._ge
         self.cfg, self.n_robots, self.n_nodes, self.dt = (radio.cfg, radio.n_robots,
                                                           radio.n_nodes, radio.dt)
         self.w = w
@@ -892,6 +963,15 @@ class FastPath(FastPathBase):
             FastWorld.adopt(wd, self.wi[b], self.wf[b])
         self.wi[b, _RING_FIELDS] = 0
         self.seq[b] = 0
+        ge, rc = wd.radio._ge, cfg.radio
+        if ge:  # the chains are the world radio's own (its Python steps advance them too)
+            ge_arrays = (wd.radio._ge_bad, wd.radio._ge_step, np.zeros(self.pq_rx.shape[1:]))
+            ge_par = (1.0, float(rc.ge_per_link), float(wd.radio._ge_pi),
+                      float(wd.radio._ge_lam), float(rc.ge_loss_good), float(rc.ge_loss_bad))
+        else:
+            ge_arrays = (np.zeros((1, 1), dtype=bool), np.zeros((1, 1), dtype=np.int64),
+                         np.zeros((1, 1)))
+            ge_par = (0.0,) * 6
         w = WorldArrays(
             drive=wd._drive_args, pose=be.pose, picker_xy=be.picker_xy, sensed=env._pose,
             prox=env._prox, mask=env._mask, slots=env._slots, no_twist=wd._no_twist,
@@ -913,10 +993,12 @@ class FastPath(FastPathBase):
             beacon_period=float(env.config.radio.beacon_period),
             wi=self.wi[b], wf=self.wf[b], pq=self.pq[b], pq_due=self.pq_due[b],
             pq_rx=self.pq_rx[b], seq=self.seq[b, :wd.radio.n_nodes],
-            loss_prob=float(cfg.radio.loss_prob), range2=float(cfg.radio.comm_range) ** 2,
+            loss_prob=0.0 if ge else float(cfg.radio.loss_prob),
+            range2=float(cfg.radio.comm_range) ** 2,
             expiry=float(cfg.radio.task_expiry), gps_noise=float(cfg.gps_noise),
             compass_noise=float(cfg.compass_noise), pq_due_rx=self.pq_due_rx[b],
-            latency=float(cfg.radio.latency), jitter=float(cfg.radio.jitter))
+            latency=float(cfg.radio.latency), jitter=float(cfg.radio.jitter),
+            ge_bad=ge_arrays[0], ge_step=ge_arrays[1], ge_u=ge_arrays[2], ge_par=ge_par)
         # the compiled step draws from the world's generator, the one its radio uses
         assert wd.radio.rng is wd.rng and wd.faults.rng is wd.rng
         # every in-flight-state array the compiled step writes must be the world's own

@@ -217,7 +217,9 @@ class Radio:
         keys = np.unique(np.stack([si, rj], axis=1), axis=0)
         ks, kr = keys[:, 0], keys[:, 1]
         n = step - self._ge_step[ks, kr]
-        lam_n = self._ge_lam ** n
+        # libm's pow, one chain at a time (NumPy's array power may use SIMD code with
+        # other roundings; the compiled step computes the same math.pow)
+        lam_n = np.array([math.pow(self._ge_lam, m) for m in n.tolist()])
         p_bad = np.where(self._ge_bad[ks, kr], self._ge_pi + (1 - self._ge_pi) * lam_n,
                          self._ge_pi * (1 - lam_n))
         adv = n > 0
