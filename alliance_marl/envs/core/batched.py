@@ -618,7 +618,9 @@ def batch_step_py(worlds, rngs, go, acts, times, o_self, o_prox, o_tasks, o_base
     for b in _prange(len(worlds)):
         if go[b]:
             out = (o_self, o_prox, o_tasks, o_bases, o_inbox, o_mask, o_time)
-            tr, t = step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid)
+            # (prange's index is unsigned; the typed Lists take a signed one)
+            tr, t = step_world_py(worlds, rngs, np.int64(b), acts, times, out, rewards,
+                                  invalid)
             trunc[b] = tr
             o_time[b, 0] = t
 

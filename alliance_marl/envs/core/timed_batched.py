@@ -158,8 +158,9 @@ def batch_step_py(worlds, go, acts, times, o_self, o_tasks, o_inbox, o_mask, o_t
     the batch observation arrays."""
     for b in _prange(len(worlds)):
         if go[b]:
-            done, tr, t = world_step_py(worlds, b, acts, times, o_self, o_tasks, o_inbox,
-                                        o_mask, rewards, invalid)
+            # (prange's index is unsigned; the typed List takes a signed one)
+            done, tr, t = world_step_py(worlds, np.int64(b), acts, times, o_self, o_tasks,
+                                        o_inbox, o_mask, rewards, invalid)
             term[b] = done
             trunc[b] = tr
             o_time[b, 0] = t
