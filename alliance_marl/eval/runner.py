@@ -13,7 +13,7 @@ here under their old names.
 from __future__ import annotations
 
 from alliance_marl.envs.factory import DEFAULT_PRESETS, ENV_MODULES, env_module, make_env
-from alliance_marl.policies.rollout import make_team_policy, run_episode, write_video
+from alliance_marl.policies.rollout import make_team_policy, run_episode, run_episodes, write_video
 
 __all__ = ["ENV_MODULES", "DEFAULT_PRESETS", "env_module", "make_env", "make_team_policy",
-           "run_episode", "write_video"]
+           "run_episode", "run_episodes", "write_video"]

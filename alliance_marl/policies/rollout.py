@@ -18,21 +18,24 @@ whose jobs the runner sends out alone): a
 for all of them, and each row is the one :func:`run_job` gives for that job (env
 ``b`` of a batch plays the single env's trajectory, the batched policy the per-env
 decisions), except ``wall_time``: the batch's wall time over its episodes. Other
-groups run their jobs one after the other, in the group's envs.
+groups run their jobs one after the other, in the group's envs. :func:`run_episodes`
+does the same for one policy (a registered name, or a function of the env that builds
+one) over several seeds, outside an experiment grid.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from alliance_marl.envs.factory import make_env
 
-__all__ = ["make_team_policy", "run_episode", "run_job", "run_job_group", "env_key",
+__all__ = ["make_team_policy", "run_episode", "run_episodes", "run_job", "run_job_group",
+           "env_key",
            "group_key", "grouping", "write_video"]
 
 
@@ -192,14 +195,23 @@ def run_job_group(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def _run_batched(jobs: list[dict[str, Any]], venv) -> list[dict[str, Any]]:
     """:func:`run_job_group` on the compiled batch step: ``venv`` has one env per job."""
+    seeds = [int(j["seed"]) for j in jobs]
+    pols = [make_team_policy(j.get("policy_name", j["policy"]), e, s, j.get("policy_kwargs"))
+            for j, e, s in zip(jobs, venv.envs, seeds, strict=True)]
+    metrics = _batched_metrics(pols, seeds, venv,
+                               [bool(j.get("completion_times")) for j in jobs])
+    return [_job_row(j, m) for j, m in zip(jobs, metrics, strict=True)]
+
+
+def _batched_metrics(pols: list, seeds: list[int], venv,
+                     completion_times: list[bool] | None = None) -> list[dict[str, Any]]:
+    """Episode ``b`` of policy ``pols[b]`` on env ``b`` of ``venv`` (seed ``seeds[b]``),
+    all as one batch: :func:`run_episode`'s rows (with ``completion_times[b]`` its
+    tasks' completion times), ``wall_time`` the batch's over its episodes."""
     from alliance_marl.policies.batched import BatchedTeamPolicy
 
-    n = len(jobs)
-    seeds = [int(j["seed"]) for j in jobs]
-    team = BatchedTeamPolicy(
-        [make_team_policy(j.get("policy_name", j["policy"]), e, s, j.get("policy_kwargs"))
-         for j, e, s in zip(jobs, venv.envs, seeds, strict=True)],
-        venv.possible_agents, velocity=venv.velocity)
+    n = len(pols)
+    team = BatchedTeamPolicy(pols, venv.possible_agents, velocity=venv.velocity)
     team.reset(seed=seeds)
     venv.hold_ended = True  # an env whose episode ended waits for the others, unstepped
     obs, _ = venv.reset(seed=seeds)
@@ -216,15 +228,53 @@ def _run_batched(jobs: list[dict[str, Any]], venv) -> list[dict[str, Any]]:
             env = venv.envs[b]
             m = dict(env.metrics())
             m["steps"] = int(steps[b])
-            if jobs[b].get("completion_times"):
+            if completion_times and completion_times[b]:
                 m["completion_times"] = env.task_times()[1].tolist()
             metrics[b] = m
     wall = (time.perf_counter() - t0) / n
-    rows = []
-    for j, m in zip(jobs, metrics, strict=True):
+    for m in metrics:
         ct = m.pop("completion_times", None)
         m["wall_time"] = wall
         if ct is not None:
             m["completion_times"] = ct
-        rows.append(_job_row(j, m))
-    return rows
+    return metrics
+
+
+def run_episodes(policy: Any, seeds: Sequence[int], env_id: str = "orchard_v0",
+                 preset: str | None = None, overrides: Mapping[str, Any] | None = None,
+                 policy_kwargs: Mapping[str, Any] | None = None,
+                 batch: bool = True) -> list[dict[str, Any]]:
+    """One episode per seed, each row the one :func:`run_episode` gives for it alone
+    (but for ``wall_time``). ``policy``: a registered name, or a function of the env
+    that returns a new team policy for it (called once per episode). With ``batch``,
+    the episodes run as one vector env with a batched team policy when the compiled
+    batch step can run the config (``venv.fast_path``), else one after the other."""
+    from alliance_marl.envs.factory import DEFAULT_PRESETS, env_module
+    from alliance_marl.envs.vector import make_vector_env
+
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        return []
+
+    def make(env):
+        if callable(policy) and not isinstance(policy, str):
+            return policy(env)
+        return make_team_policy(policy, env, None, policy_kwargs)
+
+    preset = preset or DEFAULT_PRESETS[env_id]
+    overrides = dict(overrides or {})
+    if not batch or len(seeds) == 1:
+        rows = []
+        for s in seeds:
+            env = make_env(env_id, preset, overrides)
+            rows.append(run_episode(make(env), env=env, seed=s))
+        return rows
+    venv = make_vector_env(env_module(env_id), len(seeds), preset, None, None, "disabled",
+                           overrides)
+    try:
+        if not venv.fast_path:
+            return [run_episode(make(e), env=e, seed=s)
+                    for e, s in zip(venv.envs, seeds, strict=True)]
+        return _batched_metrics([make(e) for e in venv.envs], seeds, venv)
+    finally:
+        venv.close()

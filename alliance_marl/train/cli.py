@@ -206,6 +206,7 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     c.add_argument("--learn-seed", type=int, default=1000)
     c.add_argument("--out", default="l-alliance-curve.csv")
     c.add_argument("--quiet", action="store_true")
+    add_no_batch(c)
     c.set_defaults(func=cmd_l_alliance_curve)
 
     g = ts.add_parser("migrate", help="rewrite a format-1 checkpoint as format 2 (adds the "
@@ -476,7 +477,8 @@ def cmd_l_alliance_curve(args: argparse.Namespace) -> int:
     if args.no_categories:
         kw["categories"] = False
     rows = l_alliance_curve(args.preset, args.missions, args.val_seeds, args.learn_seed,
-                            _parse_set(args.set), args.out, not args.quiet, **kw)
+                            _parse_set(args.set), args.out, not args.quiet,
+                            batch=not args.no_batch, **kw)
     print(f"wrote {args.out}: " + ", ".join(
         f"{r['missions']} missions {r['val_T_task_mean']:.2f} s" for r in rows)
         + f" (alliance {rows[0]['alliance_T_task_mean']:.2f} s on the same seeds)")

@@ -33,13 +33,16 @@ VAL_SEED0 = 5000
 def l_alliance_curve(preset: str = "hetero-speed-capacity",
                      missions: Sequence[int] = (0, 1, 2, 3, 5, 8), val_seeds: int = 4,
                      learn_seed: int = 1000, overrides: Mapping[str, Any] | None = None,
-                     out: str | None = None, progress: bool = True,
+                     out: str | None = None, progress: bool = True, batch: bool = True,
                      **kw: Any) -> list[dict[str, Any]]:
     """The curve rows (see the module docstring); ``kw``: L-ALLIANCE options (e.g.
-    ``estimator="regression"``). Written to ``out`` (CSV and PNG) if given."""
+    ``estimator="regression"``). Written to ``out`` (CSV and PNG) if given. ``batch``:
+    the validation episodes of a point (and the reference's) run as one vector env
+    (:func:`~alliance_marl.policies.rollout.run_episodes`; the same rows); the learning
+    missions run one after the other, each learning from the last."""
     from alliance_marl.envs.factory import make_env
     from alliance_marl.policies.l_alliance.policy import L_ALLIANCE_PRESET, LAlliancePolicy
-    from alliance_marl.policies.rollout import run_episode
+    from alliance_marl.policies.rollout import run_episode, run_episodes
 
     ms = sorted({int(m) for m in missions})
     if not ms or ms[0] < 0:
@@ -52,7 +55,10 @@ def l_alliance_curve(preset: str = "hetero-speed-capacity",
     def env():
         return make_env("orchard_v0", preset, ov)
 
-    ref = [run_episode("alliance", env=env(), seed=s)["T_task_mean"] for s in seeds]
+    def validate(policy):
+        return run_episodes(policy, seeds, "orchard_v0", preset, ov, batch=batch)
+
+    ref = [m["T_task_mean"] for m in validate("alliance")]
     learner = LAlliancePolicy.from_env(env(), **kw)
     done = steps = 0
     rows: list[dict[str, Any]] = []
@@ -61,13 +67,10 @@ def l_alliance_curve(preset: str = "hetero-speed-capacity",
             steps += run_episode(learner, env=env(), seed=learn_seed + done)["steps"]
             done += 1
         stats = learner.stats()
-        tt, fr = [], []
-        for s in seeds:
-            e = env()
-            m = run_episode(LAlliancePolicy.from_env(e, stats=copy.deepcopy(stats), **kw),
-                            env=e, seed=s)
-            tt.append(m["T_task_mean"])
-            fr.append(m["F_ratio"])
+        val = validate(lambda e, st=stats: LAlliancePolicy.from_env(
+            e, stats=copy.deepcopy(st), **kw))
+        tt = [m["T_task_mean"] for m in val]
+        fr = [m["F_ratio"] for m in val]
         rows.append({"missions": n, "env_steps": steps,
                      "val_T_task_mean": float(np.nanmean(tt)), "val_F_ratio": float(np.mean(fr)),
                      "alliance_T_task_mean": float(np.nanmean(ref))})

@@ -9,7 +9,7 @@ import os
 
 import pytest
 
-from alliance_marl.envs.factory import env_module
+from alliance_marl.envs.factory import env_module, make_env
 from alliance_marl.envs.vector import make_vector_env
 from alliance_marl.eval.report import run_experiments
 from alliance_marl.policies.batched import BatchedTeamPolicy
@@ -208,3 +208,30 @@ def ray_group_check(run) -> None:
     assert len({r["wall_time"] for r in rows[:4]}) == 1  # the orchard group
     assert len({r["wall_time"] for r in rows[4:]}) == 1  # the timed group
     assert len({r["wall_time"] for r in alone}) == len(alone)
+
+
+def test_run_episodes_batched_gives_the_rows_of_the_episodes_alone(monkeypatch):
+    """``run_episodes`` with a policy factory: one vector env on the compiled step, the
+    rows of :func:`run_episode` per seed, in seed order."""
+    from alliance_marl.policies.alliance.policy import AlliancePolicy
+    from alliance_marl.policies.rollout import run_episode, run_episodes
+
+    calls = []
+    act = BatchedTeamPolicy.act
+    monkeypatch.setattr(BatchedTeamPolicy, "act",
+                        lambda self, *a, **k: calls.append(self.num_envs) or act(self, *a, **k))
+    ov = {"max_time": 90.0, "loss_prob": 0.2}
+    seeds = [5, 3, 4]
+    together = run_episodes(lambda e: AlliancePolicy.from_env(e, rate_jitter=0.3), seeds,
+                            "orchard_v0", "small", ov)
+    alone = []
+    for s in seeds:
+        env = make_env("orchard_v0", "small", ov)
+        alone.append(run_episode(AlliancePolicy.from_env(env, rate_jitter=0.3), env=env,
+                                 seed=s))
+    assert repr([_strip(r) for r in together]) == repr([_strip(r) for r in alone])
+    assert calls and set(calls) == {3}  # one batch of the three episodes
+    assert len({repr(_strip(r)) for r in together}) == 3  # the seeds' episodes differ
+    by_name = [run_episodes("alliance", seeds, "orchard_v0", "small", ov, batch=b)
+               for b in (True, False)]
+    assert repr([_strip(r) for r in by_name[0]]) == repr([_strip(r) for r in by_name[1]])

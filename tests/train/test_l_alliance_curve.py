@@ -27,3 +27,21 @@ def test_curve_learns_missions_and_writes_csv(tmp_path):
     assert again[0]["val_T_task_mean"] == pytest.approx(float(rows[0]["val_T_task_mean"]))
     with pytest.raises(ValueError, match="missions"):
         l_alliance_curve("small", [-1], 1, progress=False)
+
+
+def test_batched_validation_gives_the_rows_of_the_episodes_alone(monkeypatch):
+    """The validation and reference episodes of a point run as one vector env (on its
+    compiled step); every row is the one of the episodes run one by one."""
+    from alliance_marl.policies.batched import BatchedTeamPolicy
+
+    calls = []
+    act = BatchedTeamPolicy.act
+    monkeypatch.setattr(BatchedTeamPolicy, "act",
+                        lambda self, *a, **k: calls.append(self.num_envs) or act(self, *a, **k))
+    kw = {"overrides": {"max_time": 120.0}, "progress": False, "estimator": "regression"}
+    together = l_alliance_curve("small", [0, 1], 3, **kw)
+    assert calls and set(calls) == {3}  # ran batched, three episodes a batch
+    calls.clear()
+    alone = l_alliance_curve("small", [0, 1], 3, batch=False, **kw)
+    assert not calls
+    assert repr(together) == repr(alone)
