@@ -222,6 +222,9 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         self._buf_spec = {k: (sp.shape, sp.dtype)
                           for k, sp in self.observation_space.spaces.items()}
         self._ended = np.zeros(self.num_envs, dtype=bool)  # needs a reset (next_step)
+        self._go_all = np.ones(self.num_envs, dtype=bool)  # the fast path's go: every env
+        self._all_true = np.ones(self.num_envs, dtype=bool)  # infos' "_invalid_action"
+        self._all_true.setflags(write=False)
         self._hold = False
         self._started = False
         self.episode_start = np.zeros(self.num_envs, dtype=bool)
@@ -472,7 +475,7 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
 
     def _finish_step(self, obs, rewards, term, trunc, invalid, infos):
         infos["invalid_action"] = invalid
-        infos["_invalid_action"] = np.ones(self.num_envs, dtype=bool)
+        infos["_invalid_action"] = self._all_true
         self._last = obs
         return obs, rewards, term, trunc, infos
 
@@ -481,15 +484,20 @@ class MultiAgentVectorEnv(gym.vector.VectorEnv):
         fp = self._fast
         obs, rewards, term, trunc, invalid = self._new_step_arrays()
         infos: dict[str, Any] = {}
-        held = self._held(obs)
-        ended = np.flatnonzero(self._ended) if held is None else np.zeros(0, dtype=np.int64)
-        if len(ended):
-            self._check_autoreset(int(ended[0]))
-        go = ~self._ended
-        for b in ended.tolist():
-            self._write(obs, b, self._reset_one(b, None))  # action ignored
-        self._ended[ended] = False
-        self.episode_start[:] = ~go if held is None else False
+        if not self._ended.any():  # (most steps) every env steps
+            go = self._go_all
+            self.episode_start[:] = False
+        else:
+            held = self._held(obs)
+            ended = (np.flatnonzero(self._ended) if held is None
+                     else np.zeros(0, dtype=np.int64))
+            if len(ended):
+                self._check_autoreset(int(ended[0]))
+            go = ~self._ended
+            for b in ended.tolist():
+                self._write(obs, b, self._reset_one(b, None))  # action ignored
+            self._ended[ended] = False
+            self.episode_start[:] = ~go if held is None else False
         out = tuple(obs[k] for k in self.obs_keys)
         for b in fp.step(go, acts, out, rewards, term, trunc, invalid).tolist():
             arrays, rew, done, tr, _info, bad = fp.python_step(b, acts[b].tolist())

@@ -625,6 +625,26 @@ def batch_step_py(worlds, rngs, go, acts, times, o_self, o_prox, o_tasks, o_base
             o_time[b, 0] = t
 
 
+def after_step_py(wi, go, py):
+    """:meth:`FastPath.step`'s bookkeeping after the batch step, in one call: the worlds
+    ``go`` left to Python into ``py`` (in order), and ``(first world with an error bit
+    or -1, their count, the count of compiled world steps, whether one of those
+    started a load)``."""
+    err, n_py, n_done, starts = -1, 0, 0, False
+    for b in range(wi.shape[0]):
+        if err < 0 and wi[b, WI_ERROR] != 0:
+            err = b
+        if not go[b]:
+            continue
+        if wi[b, WI_PYTHON] != 0:
+            py[n_py] = b
+            n_py += 1
+        else:
+            n_done += 1
+            starts = starts or wi[b, WI_NSTARTS] > 0
+    return err, n_py, n_done, starts
+
+
 _prange = range
 _built: dict[bool, Any] = {}
 
@@ -639,10 +659,11 @@ def batch_step(parallel: bool = False):
 
     global _world_drive, _observe_into, _proximity, _prange
     global parse_actions_py, python_due_py, ring_send_py, jitter_py, eow_send_py, announce_py
-    global sent_py, ge_loss_py
+    global sent_py, ge_loss_py, after_step_py
     global broadcast_py, received_py, deliver_py, uniform_py, normal_py
     global sense_py, rewards_py, step_world_py
     if not _built:
+        after_step_py = numba.njit(cache=True, nogil=True)(after_step_py)
         _world_drive = kernels.kernel("world_drive")
         kernels.kernel("observe")  # compiles the kernels observe_into calls
         _observe_into = kernels.kernel("observe_into")
@@ -935,6 +956,7 @@ class FastPath(FastPathBase):
         self._entries: list[WorldArrays | None] = [None] * B
         self._list = self._rngs = None
         self._go = np.ones(B, dtype=bool)
+        self._py = np.zeros(B, dtype=np.int64)  # FastPath.step: the worlds left to Python
         self.python_steps = 0
         """Steps run by the single env's Python code (events), since construction."""
         self.compiled_steps = 0
@@ -1109,14 +1131,14 @@ class FastPath(FastPathBase):
             self.build_lists()
         batch_step(self.parallel)(self._list, self._rngs, go, acts, self.times, *out, rewards,
                                   trunc, invalid)
-        wi = self.wi
-        if wi[:, WI_ERROR].any():
-            b = int(np.flatnonzero(wi[:, WI_ERROR])[0])
-            raise RuntimeError(f"fast path: env {b} broke an invariant "
-                               f"(error bits {int(wi[b, WI_ERROR])})")
-        py = go & (wi[:, WI_PYTHON] != 0)
-        done = go & ~py
-        self.compiled_steps += int(done.sum())
-        for b in np.flatnonzero(done & (wi[:, WI_NSTARTS] > 0)).tolist():
-            self._record_starts(b)
-        return np.flatnonzero(py)
+        wi, py = self.wi, self._py
+        err, n_py, n_done, starts = after_step_py(wi, go, py)
+        if err >= 0:
+            raise RuntimeError(f"fast path: env {err} broke an invariant "
+                               f"(error bits {int(wi[err, WI_ERROR])})")
+        self.compiled_steps += n_done
+        if starts:
+            done = go & (wi[:, WI_PYTHON] == 0)
+            for b in np.flatnonzero(done & (wi[:, WI_NSTARTS] > 0)).tolist():
+                self._record_starts(b)
+        return py[:n_py]
