@@ -160,9 +160,11 @@ def _kernels_in_use(choice: str = "auto") -> str:
     return "python (uncompiled)" if choice == "python" else "numba"
 
 
-def time_vector(venv, env_steps: int, seed: int = 0, policy=None) -> float:
-    """Env-steps/s of a vector env (``B`` env-steps per ``step`` call): random masked
-    actions, or ``policy`` (a :class:`~alliance_marl.policies.batched.BatchedTeamPolicy`)."""
+def time_vector(venv, env_steps: int, seed: int = 0, policy=None) -> tuple[float, float]:
+    """Env-steps/s of a vector env (``B`` env-steps per ``step`` call) with random masked
+    actions, or ``policy`` (a :class:`~alliance_marl.policies.batched.BatchedTeamPolicy`),
+    in the loop; and of its ``step`` calls alone (the single env's ``env.step alone``;
+    VMAS's rows draw their actions before the timing)."""
     rng = np.random.default_rng(seed)
     if policy is not None:
         policy.reset(seed=seed)
@@ -176,10 +178,20 @@ def time_vector(venv, env_steps: int, seed: int = 0, policy=None) -> float:
 
     for _ in range(min(20, calls)):  # warm-up
         obs, *_ = venv.step(act(obs))
-    t0 = time.perf_counter()
+    clock, alone = time.perf_counter, 0.0
+    t0 = clock()
     for _ in range(calls):
-        obs, *_ = venv.step(act(obs))
-    return calls * venv.num_envs / (time.perf_counter() - t0)
+        a = act(obs)
+        t1 = clock()
+        obs, *_ = venv.step(a)
+        alone += clock() - t1
+    n = calls * venv.num_envs
+    return n / (clock() - t0), n / alone
+
+
+def _best(runs: list[tuple[float, ...]]) -> tuple[float, ...]:
+    """The fastest of repeated runs, column by column."""
+    return tuple(max(col) for col in zip(*runs, strict=True))
 
 
 def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int,
@@ -204,7 +216,7 @@ def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int
           f"({'policy and env' if alliance else 'env.step alone'})"
           + (f"; overrides {overrides}" if overrides else ""))
     print(f"{'robots':>6} {'policy':>14} {'B':>6} {'path':>9} {'vector env-steps/s':>19} "
-          f"{'single env-steps/s':>19} {'ratio':>6}")
+          f"{'single env-steps/s':>19} {'ratio':>6} {'venv.step alone':>16}")
     for n in robots:
         for name in (policies if alliance else ("random",)):
             ov = {"n_robots": n, **(overrides or {})}
@@ -222,10 +234,11 @@ def vector_table(robots: list[int], num_envs: list[int], preset: str, steps: int
                     path = ("per-world" if not venv.fast_path
                             else "fast-par" if fast_parallel else "fast")
                     pol = BatchedTeamPolicy.from_vector_env(name, venv) if alliance else None
-                    vec = max(time_vector(venv, steps, seed, pol) for _ in range(repeat))
+                    vec, alone = _best([time_vector(venv, steps, seed, pol)
+                                        for _ in range(repeat)])
                     venv.close()
                     print(f"{n:>6} {name:>14} {b:>6} {path:>9} {vec:>19,.0f} "
-                          f"{single:>19,.0f} {vec / single:>6.2f}")
+                          f"{single:>19,.0f} {vec / single:>6.2f} {alone:>16,.0f}")
 
 
 def time_vmas(scenario: str, num_envs: int, n_agents: int, env_steps: int,
@@ -264,13 +277,17 @@ def vmas_rows(num_envs: list[int], steps: int, seed: int, repeat: int,
     print(f"VMAS transport (4 agents, torch CPU, {__import__('torch').get_num_threads()} "
           "threads) beside orchard_v0 vector_env (3 robots, default preset, fast path"
           f"{', fast_parallel' if fast_parallel else ''}), same run")
-    print(f"{'B':>6} {'VMAS env-steps/s':>17} {'orchard env-steps/s':>20} {'ratio':>6}")
+    print("(orchard: with its random masked actions drawn in the loop, and its step calls "
+          "alone as VMAS is timed)")
+    print(f"{'B':>6} {'VMAS env-steps/s':>17} {'orchard env-steps/s':>20} {'ratio':>6} "
+          f"{'orchard step alone':>19} {'ratio':>6}")
     for b in num_envs:
         vm = max(time_vmas("transport", b, 4, steps, seed) for _ in range(repeat))
         venv = orchard_v0.vector_env(b, "default", n_robots=3, fast_parallel=fast_parallel)
-        orc = max(time_vector(venv, steps, seed) for _ in range(repeat))
+        orc, alone = _best([time_vector(venv, steps, seed) for _ in range(repeat)])
         venv.close()
-        print(f"{b:>6} {vm:>17,.0f} {orc:>20,.0f} {orc / vm:>6.2f}")
+        print(f"{b:>6} {vm:>17,.0f} {orc:>20,.0f} {orc / vm:>6.2f} {alone:>19,.0f} "
+              f"{alone / vm:>6.2f}")
 
 
 def mappo_rows(num_envs: list[int], preset: str, steps: int, seed: int, repeat: int,
@@ -297,7 +314,7 @@ def mappo_rows(num_envs: list[int], preset: str, steps: int, seed: int, repeat: 
     print(f"{'B':>5} {'what':>26} {'env-steps/s':>12} {'ratio':>6}")
     for b in num_envs:
         venv = orchard_v0.vector_env(b, preset)
-        raw = max(time_vector(venv, steps, seed) for _ in range(repeat))
+        raw = max(time_vector(venv, steps, seed)[0] for _ in range(repeat))
         print(f"{b:>5} {'vector env, random':>26} {raw:>12,.0f} {1.0:>6.2f}")
         layout = team_layout(venv.envs[0])
         cfg = MappoConfig(num_envs=b, preset=preset)

@@ -197,8 +197,11 @@ def test_bench_prints_its_tables(capsys):
                        "--steps", "40", "--repeat", "1", "--per-world"]) == 0
     out = capsys.readouterr().out
     assert "timed_tasks_v0 preset=thesis-1" in out
-    paths = [line.split()[3] for line in out.splitlines() if line.split()[:1] == ["2"]]
-    assert paths == ["fast", "per-world", "fast", "per-world"]
+    rows = [line.split() for line in out.splitlines() if line.split()[:1] == ["2"]]
+    assert [r[3] for r in rows] == ["fast", "per-world", "fast", "per-world"]
+    for r in rows:  # the step calls alone take part of the loop's time
+        vec, alone = (float(r[i].replace(",", "")) for i in (4, 7))
+        assert alone >= vec > 0
     with pytest.raises(SystemExit):
         bench.main(["--repeat", "0"])
     # --set: overrides of the envs timed; the faults and loss run the fast path
