@@ -35,8 +35,7 @@ import numpy as np
 from alliance_marl.envs.factory import make_env
 
 __all__ = ["make_team_policy", "run_episode", "run_episodes", "run_job", "run_job_group",
-           "env_key",
-           "group_key", "grouping", "write_video"]
+           "env_key", "group_key", "grouping", "write_video"]
 
 
 def make_team_policy(policy: Any, env, seed: int | None = None,
@@ -252,14 +251,18 @@ def run_episodes(policy: Any, seeds: Sequence[int], env_id: str = "orchard_v0",
     from alliance_marl.envs.factory import DEFAULT_PRESETS, env_module
     from alliance_marl.envs.vector import make_vector_env
 
+    if not (isinstance(policy, str) or callable(policy)) or hasattr(policy, "act"):
+        raise TypeError(f"policy {policy!r}: expected a registered name or a function of "
+                        "the env that returns a new team policy (one policy object cannot "
+                        "play several episodes at once)")
     seeds = [int(s) for s in seeds]
     if not seeds:
         return []
 
     def make(env):
-        if callable(policy) and not isinstance(policy, str):
-            return policy(env)
-        return make_team_policy(policy, env, None, policy_kwargs)
+        if isinstance(policy, str):
+            return make_team_policy(policy, env, None, policy_kwargs)
+        return policy(env)
 
     preset = preset or DEFAULT_PRESETS[env_id]
     overrides = dict(overrides or {})

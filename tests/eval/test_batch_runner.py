@@ -235,3 +235,6 @@ def test_run_episodes_batched_gives_the_rows_of_the_episodes_alone(monkeypatch):
     by_name = [run_episodes("alliance", seeds, "orchard_v0", "small", ov, batch=b)
                for b in (True, False)]
     assert repr([_strip(r) for r in by_name[0]]) == repr([_strip(r) for r in by_name[1]])
+    with pytest.raises(TypeError, match="registered name or a function"):
+        run_episodes(AlliancePolicy.from_env(make_env("orchard_v0", "small", ov)), seeds,
+                     "orchard_v0", "small", ov)
