@@ -23,9 +23,10 @@ its next action is ignored) its policy is not asked at all. So env ``b`` plays e
 the episodes of the single env and the single policy seeded with ``seed + b`` (tested
 for ALLIANCE, ``alliance-eta`` and ``greedy`` on both envs).
 
-For ALLIANCE itself (every policy an :class:`AlliancePolicy` in task mode) the batch
-steps every compiled controller of every env in one kernel call
-(``kernel.batch_step_py``), each on its own row of the arrays; a controller that runs
+For ALLIANCE itself (the envs whose policy is an :class:`AlliancePolicy` in task mode;
+the others of a mixed batch act env by env) the batch steps every compiled controller
+of those envs in one kernel call (``kernel.batch_step_py``), each on its own row of the
+arrays; a controller that runs
 its Python code (a callable parameter, a trace, an attempt-log listener, an input the
 kernel hands back) steps on its own, so the decisions and attempt logs are those of
 the per-env policies (tested with mixed teams and a parameter changed mid-episode).
@@ -64,7 +65,8 @@ class BatchedTeamPolicy:
         self.possible_agents = list(possible_agents)
         self.velocity = velocity
         self._fresh = np.ones(len(self.policies), dtype=bool)
-        self._ctrls: list | None = None  # the ALLIANCE controllers, robot-major (_alliance)
+        self._ctrls: list | None = None  # per robot, robot-major: its ALLIANCE controller
+        self._ally: np.ndarray | None = None  # ... whether env b's policy is ALLIANCE
         self._states = None  # their kernel states (a numba typed List), and who holds each
         self._held: list | None = None
         self._ready: np.ndarray | None = None  # the controllers ready for the kernel ...
@@ -117,12 +119,14 @@ class BatchedTeamPolicy:
         self._fresh[:] = False
         keys = [k for k in obs if k != "time"]
         target = np.zeros((B, R), dtype=np.int64)
-        if self._alliance():
-            self._act_alliance(obs, keys, skipped, target)
-            return target
+        ally = self._alliance_envs()
+        if ally.any():
+            self._act_alliance(obs, keys, skipped | ~ally, target)
+            if ally.all():
+                return target
         twist = np.zeros((B, R, 2), dtype=np.float32) if self.velocity else None
         for b, pol in enumerate(self.policies):
-            if skipped[b]:
+            if skipped[b] or ally[b]:
                 continue
             t = obs["time"][b]
             rows = {a: {**{k: obs[k][b, i] for k in keys}, "time": t}
@@ -141,23 +145,31 @@ class BatchedTeamPolicy:
 
     # ------------------------------------------------------------------ ALLIANCE
     def _alliance(self) -> bool:
-        """Whether every policy is a task-mode :class:`AlliancePolicy` whose ``act`` is
-        its controllers' (then :meth:`_act_alliance` steps them)."""
-        if self._ctrls is None:
+        """Whether every policy is ALLIANCE (:meth:`_alliance_envs`)."""
+        return bool(self._alliance_envs().all())
+
+    def _alliance_envs(self) -> np.ndarray:
+        """``(B,)``: whether env ``b``'s policy is a task-mode :class:`AlliancePolicy`
+        whose ``act`` is its controllers' (:meth:`_act_alliance` steps those)."""
+        if self._ally is None:
             from alliance_marl.policies.alliance.policy import AlliancePolicy
 
-            ok = not self.velocity and all(
-                isinstance(p, AlliancePolicy) and type(p).act is AlliancePolicy.act
-                and list(p.controllers) == self.possible_agents for p in self.policies)
-            self._ctrls = ([c for p in self.policies for c in p.controllers.values()]
-                           if ok else [])
-        return bool(self._ctrls)
+            R = len(self.possible_agents)
+            self._ally = np.array([
+                not self.velocity and isinstance(p, AlliancePolicy)
+                and type(p).act is AlliancePolicy.act
+                and list(p.controllers) == self.possible_agents for p in self.policies],
+                dtype=bool)
+            self._ctrls = [c for p, ok in zip(self.policies, self._ally.tolist(), strict=True)
+                           for c in (p.controllers.values() if ok else [None] * R)]
+        return self._ally
 
     def _act_alliance(self, obs, keys, skipped, target) -> None:
-        """Every controller's step, the compiled ones in one kernel call
-        (``kernel.batch_step_py``); each still reads only its own row. The others
-        (Python controllers, inputs the kernel hands back) step on their own, in the
-        same robot order, so attempt logs get the same operations in the same order."""
+        """Every controller's step of the envs not ``skipped`` (all ALLIANCE), the
+        compiled ones in one kernel call (``kernel.batch_step_py``); each still reads
+        only its own row. The others (Python controllers, inputs the kernel hands back)
+        step on their own, in the same robot order, so attempt logs get the same
+        operations in the same order."""
         from alliance_marl.policies.alliance import kernel as K
 
         B, R = target.shape
@@ -210,8 +222,10 @@ class BatchedTeamPolicy:
         skip = skipped.tolist()
         ready = []
         for q, c in enumerate(ctrls):
+            if skip[q // R]:
+                continue
             f = c.compiled_state
-            if f is None or skip[q // R] or not f.ready(n_rows):
+            if f is None or not f.ready(n_rows):
                 continue
             h = held[q]
             if h is None or h[0] is not f or h[1] != f.state_version:

@@ -141,6 +141,39 @@ def test_compiled_alliance_steps_in_one_call_and_equals_per_env():
     assert compiled[2] == [True, False]
 
 
+def test_mixed_batch_steps_its_alliance_envs_in_the_kernel(monkeypatch):
+    """A batch of ALLIANCE and other policies: the ALLIANCE envs' controllers step in
+    one kernel call, the others env by env; every env plays its per-env episode."""
+    from alliance_marl.policies.alliance import kernel as K
+
+    calls = []
+    batch = K.compiled_batch()
+    monkeypatch.setattr(K, "compiled_batch", lambda: lambda states, which, *a: (
+        calls.append(which.tolist()), batch(states, which, *a))[1])
+    ov, steps, seed = {"max_time": 60.0, "loss_prob": 0.1}, 1300, 21
+    names = ["greedy", "alliance", "random", "alliance-eta", "alliance"]
+    venv = orchard_v0.vector_env(len(names), "small", **ov)
+    pol = BatchedTeamPolicy([make_policy(n, e) for n, e in zip(names, venv.envs, strict=True)],
+                            venv.possible_agents)
+    pol.reset(seed=seed)
+    obs, _ = venv.reset(seed=seed)
+    got = [[] for _ in names]
+    for _ in range(steps):
+        waiting = venv.awaiting_reset
+        a = pol.act(obs, venv.episode_start, waiting)
+        for b in range(len(names)):
+            got[b].append(None if waiting[b] else a[b].tolist())
+        obs, *_ = venv.step(a)
+    assert pol._alliance_envs().tolist() == [False, True, False, True, True]
+    assert not pol._alliance()
+    R = len(venv.possible_agents)
+    ran = {q // R for w in calls for q in w}
+    assert len(calls) >= steps // 2 and ran == {1, 4}  # alliance-eta's callables: Python
+    for b, name in enumerate(names):
+        env = orchard_v0.parallel_env("small", **ov)
+        _check_alone(b, got[b], env, make_policy(name, env), seed + b, lambda t: None)
+
+
 def _calls(log: list):
     return lambda attempt: log.append((attempt.robot, attempt.key, attempt.outcome))
 
