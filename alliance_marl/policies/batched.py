@@ -144,10 +144,6 @@ class BatchedTeamPolicy:
         return target if twist is None else {"target": target, "twist": twist}
 
     # ------------------------------------------------------------------ ALLIANCE
-    def _alliance(self) -> bool:
-        """Whether every policy is ALLIANCE (:meth:`_alliance_envs`)."""
-        return bool(self._alliance_envs().all())
-
     def _alliance_envs(self) -> np.ndarray:
         """``(B,)``: whether env ``b``'s policy is a task-mode :class:`AlliancePolicy`
         whose ``act`` is its controllers' (:meth:`_act_alliance` steps those)."""

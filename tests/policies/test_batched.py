@@ -123,7 +123,7 @@ def test_compiled_alliance_steps_in_one_call_and_equals_per_env():
         for b in range(B):
             got[b].append(None if waiting[b] else a[b].tolist())
         obs, *_ = venv.step(a)
-    assert pol._alliance()
+    assert pol._alliance_envs().all()
     for b in range(B):
         env = orchard_v0.parallel_env("small", **ov)
         ref = make_policy("alliance", env, kernels=kernels[b])
@@ -165,7 +165,7 @@ def test_mixed_batch_steps_its_alliance_envs_in_the_kernel(monkeypatch):
             got[b].append(None if waiting[b] else a[b].tolist())
         obs, *_ = venv.step(a)
     assert pol._alliance_envs().tolist() == [False, True, False, True, True]
-    assert not pol._alliance()
+    assert not pol._alliance_envs().all()
     R = len(venv.possible_agents)
     ran = {q // R for w in calls for q in w}
     assert len(calls) >= steps // 2 and ran == {1, 4}  # alliance-eta's callables: Python
@@ -233,7 +233,7 @@ def test_batched_alliance_sees_every_change_between_steps():
             if t == at[b]:  # the kernel's copy of what changed, as the step used it
                 assert _seen(b, pol.policies[b].controllers["robot_0"]), b
         obs, *_ = venv.step(a)
-    assert pol._alliance()
+    assert pol._alliance_envs().all()
     assert logs[4]  # the listener was called
     for b in range(B):
         env = orchard_v0.parallel_env("small", **ov)
