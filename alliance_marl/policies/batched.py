@@ -205,14 +205,13 @@ class BatchedTeamPolicy:
         at = (CHANGES.value, n_rows, skipped.tobytes())
         if at == self._ready_at:
             return self._ready
-        from numba import typed
-
+        from alliance_marl.envs.core.typed_lists import set_item, typed_list
         from alliance_marl.policies.alliance import kernel as K
 
         ctrls, R = self._ctrls, len(self.possible_agents)
         if self._states is None:
             blank = (*K.new_state(1, 1, 1, 1), np.zeros(K.N_PAR))
-            self._states = typed.List([blank] * len(ctrls))
+            self._states = typed_list([blank] * len(ctrls))
             self._held = [None] * len(ctrls)
         states, held = self._states, self._held
         skip = skipped.tolist()
@@ -225,7 +224,7 @@ class BatchedTeamPolicy:
                 continue
             h = held[q]
             if h is None or h[0] is not f or h[1] != f.state_version:
-                states[q] = f.state()
+                set_item(states, q, f.state())
                 held[q] = (f, f.state_version)
             ready.append(q)
         self._ready = np.array(ready, dtype=np.int64)

@@ -77,6 +77,7 @@ from alliance_marl.envs.core.obs_layout import (
     TARGET_TASK,
 )
 from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
+from alliance_marl.envs.core.typed_lists import set_item, typed_list
 from alliance_marl.envs.core.world import END_OF_WORK, OrchardWorld
 
 # world scalars in ``wi`` (int64) and ``wf`` (float64), one row per world
@@ -1032,8 +1033,8 @@ class FastPath(FastPathBase):
         self._entries[b] = w
         self.from_python(b)
         if self._list is not None:
-            self._list[b] = tuple(w)
-            self._rngs[b] = wd.rng
+            set_item(self._list, b, tuple(w))
+            set_item(self._rngs, b, wd.rng)
 
     def to_python(self, b: int) -> None:
         """Bring world ``b``'s Python objects up to date (its own scalars live in the
@@ -1091,10 +1092,8 @@ class FastPath(FastPathBase):
         """The compiled step's typed Lists: each world's arrays as a tuple, and each
         world's generator (read only by the worlds that draw: a Generator in the tuple
         would be unboxed with it on every step of every world)."""
-        from numba import typed
-
-        self._list = typed.List([tuple(w) for w in self._entries])
-        self._rngs = typed.List([e.world.rng for e in self.envs])
+        self._list = typed_list([tuple(w) for w in self._entries])
+        self._rngs = typed_list([e.world.rng for e in self.envs])
 
     def step_one(self, acts: np.ndarray, out: tuple, rewards: np.ndarray,
                  trunc: np.ndarray, invalid: np.ndarray) -> bool:

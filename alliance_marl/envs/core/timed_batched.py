@@ -66,6 +66,7 @@ from alliance_marl.envs.core.kernels import (
     WI_SWITCHES,
 )
 from alliance_marl.envs.core.timed import TimedWorld
+from alliance_marl.envs.core.typed_lists import set_item, typed_list
 
 # a world's entry in the compiled step: a plain tuple, fields at these positions
 (E_WI, E_WF, E_ARGS, E_SEG, E_COMPLETERS, E_SEQ, E_PQ, E_PQ_STEP, E_TAIL, E_N_DEPLOYED,
@@ -344,7 +345,7 @@ class TimedFastPath(batched.FastPathBase):
         w = self._entries[b] = self._entry(b)
         self._seg_rows[b] = len(w[E_SEG])
         if self._list is not None:
-            self._list[b] = w
+            set_item(self._list, b, w)
 
     def attach(self, b: int) -> None:
         """World ``b`` was just reset: its rows join the batch, its arrays the entry."""
@@ -387,9 +388,7 @@ class TimedFastPath(batched.FastPathBase):
 
     def _call(self, go, acts, out, rewards, term, trunc, invalid) -> None:
         if self._list is None:
-            from numba import typed
-
-            self._list = typed.List(self._entries)
+            self._list = typed_list(self._entries)
         batch_step(self.parallel)(self._list, go, acts, self.times, *out, rewards, term,
                                   trunc, invalid)
 
