@@ -4,10 +4,10 @@ The compiled batch steps take their worlds (and the worlds' generators, and the
 batched ALLIANCE its controllers' states) in ``numba.typed.List`` objects. That
 class's Python methods (the constructor, ``append``, ``__setitem__``) call ``njit``
 functions that numba compiles for the item type in every process and does not keep in
-its on-disk cache: for a world's tuple of 64 arrays that took about 6 s, at the first
-step of every process (every CLI call, worker and test subprocess). The functions here
-do the same inside ``cache=True`` functions, loaded from the cache after the first
-process (``python -m alliance_marl.compile`` fills it).
+its on-disk cache: for a world's tuple of 64 fields (mostly arrays) that took about 6 s,
+at the first step of every process (every CLI call, worker and test subprocess). The
+functions here do the same inside ``cache=True`` functions, loaded from the cache after
+the first process (``python -m alliance_marl.compile`` fills it).
 """
 
 from __future__ import annotations
