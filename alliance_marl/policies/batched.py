@@ -36,6 +36,13 @@ options, ``hold_on_idle_mask``, attempt-log listeners, a reset or a hand-over to
 Python code), and the kernel keeps each robot's last target itself, so a step in
 which nothing changed costs the kernel call and a few array operations, not a Python
 call per robot (tested: each kind of change, made mid-episode, reaches the next step).
+
+Policies that define ``batch_key()`` and ``batched(policies)`` act as one group per
+key: the MAPPO / IPPO set policies of one checkpoint
+(:class:`~alliance_marl.train.policies.SetPolicyBatch`) track their robots' events in
+one array over the group's rows and call the actor env by env on that env's deciding
+robots, so each env plays its per-env episode (tested with two checkpoints and a
+baseline in one batch).
 """
 
 from __future__ import annotations
@@ -71,6 +78,7 @@ class BatchedTeamPolicy:
         self._held: list | None = None
         self._ready: np.ndarray | None = None  # the controllers ready for the kernel ...
         self._ready_at: tuple | None = None  # ... at this (change count, inbox rows, skip)
+        self._groups: list | None = None  # policies that act as one (_batches)
 
     @classmethod
     def from_vector_env(cls, name: str, venv: Any, **kw: Any) -> BatchedTeamPolicy:
@@ -116,6 +124,7 @@ class BatchedTeamPolicy:
         start, skipped = flags
         for b in np.flatnonzero(start & ~self._fresh):
             self.policies[b].reset()
+        begins = start | self._fresh
         self._fresh[:] = False
         keys = [k for k in obs if k != "time"]
         target = np.zeros((B, R), dtype=np.int64)
@@ -124,9 +133,17 @@ class BatchedTeamPolicy:
             self._act_alliance(obs, keys, skipped | ~ally, target)
             if ally.all():
                 return target
+        together = ally.copy()
+        for envs, group in self._batches():
+            sel = np.asarray(envs)
+            got = group.act({k: v[sel] for k, v in obs.items()}, begins[sel], skipped[sel])
+            target[sel] = np.where(skipped[sel][:, None], 0, got)
+            together[sel] = True
+        if together.all():
+            return target
         twist = np.zeros((B, R, 2), dtype=np.float32) if self.velocity else None
         for b, pol in enumerate(self.policies):
-            if skipped[b] or ally[b]:
+            if skipped[b] or together[b]:
                 continue
             t = obs["time"][b]
             rows = {a: {**{k: obs[k][b, i] for k in keys}, "time": t}
@@ -142,6 +159,21 @@ class BatchedTeamPolicy:
                 else:
                     target[b, i] = int(v)
         return target if twist is None else {"target": target, "twist": twist}
+
+    def _batches(self) -> list[tuple[list[int], Any]]:
+        """``(envs, group)`` per set of policies that act as one (task mode): those
+        with a ``batch_key()`` (equal keys group) and a ``batched(policies)`` that
+        makes the group, ``group.act(obs, episode_start, skip) -> (n, R)`` on the
+        rows of its envs (the MAPPO / IPPO set policies, ``SetPolicy``)."""
+        if self._groups is None:
+            found: dict[Any, list[int]] = {}
+            for b, p in enumerate(self.policies):
+                key = getattr(p, "batch_key", None)
+                if not self.velocity and key is not None and hasattr(p, "batched"):
+                    found.setdefault(key(), []).append(b)
+            self._groups = [(envs, type(self.policies[envs[0]]).batched(
+                [self.policies[b] for b in envs])) for envs in found.values()]
+        return self._groups
 
     # ------------------------------------------------------------------ ALLIANCE
     def _alliance_envs(self) -> np.ndarray:

@@ -52,7 +52,7 @@ without pickle (:mod:`alliance_marl.train.checkpoint`).
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -367,6 +367,58 @@ class SetPolicy(TeamPolicy):
         return {"policy": self.checkpoint.kind, "checkpoint": self.checkpoint.path,
                 "sha256": self.checkpoint.meta["sha256"], "algo": self.checkpoint.algo,
                 "tau": self.team.tau, "idle_period": self.team.idle_period}
+
+    def batch_key(self) -> tuple:
+        """Set policies with equal keys (the same actor weights, event settings and env
+        layout) act together in a
+        :class:`~alliance_marl.policies.batched.BatchedTeamPolicy`, as one
+        :class:`SetPolicyBatch` (:meth:`batched`)."""
+        lay = self.team.layout
+        return ("set", self.checkpoint.meta["sha256"], self.team.tau, self.team.idle_period,
+                tuple((k, v) for k, v in sorted(lay.items()) if k != "field"),
+                lay.get("field"))
+
+    @staticmethod
+    def batched(policies: Sequence[SetPolicy]) -> SetPolicyBatch:
+        """One :class:`SetPolicyBatch` for ``policies`` (equal :meth:`batch_key`)."""
+        return SetPolicyBatch(policies)
+
+
+class SetPolicyBatch:
+    """The set policies of several envs of a batch, as one: one
+    :class:`~alliance_marl.train.events.RobotEvents` over their ``(n, R)`` rows (its
+    events, holds and inbox memory are elementwise, row by row), with the actor called
+    env by env on that env's deciding robots, the rows it gets alone (a matrix
+    product's rounding may depend on how many rows it has). Each env plays the episode
+    its policy plays alone; the members' own event state is not used."""
+
+    def __init__(self, policies: Sequence[SetPolicy]) -> None:
+        from alliance_marl.train.events import RobotEvents
+
+        keys = {p.batch_key() for p in policies}
+        if len(keys) != 1:
+            raise ValueError("SetPolicyBatch: the policies differ in checkpoint, event "
+                             "settings or env layout")
+        first = policies[0]
+        self.actor = first.actor
+        self.team = RobotEvents(first.team.layout, len(policies), tau=first.team.tau,
+                                idle_period=first.team.idle_period)
+
+    def act(self, obs: Mapping[str, np.ndarray], episode_start: np.ndarray,
+            skip: np.ndarray) -> np.ndarray:
+        """``(n, R)`` actions for the members' rows ``obs`` (vector-env arrays);
+        ``episode_start`` ``(n,)`` forgets those envs first, ``skip`` ``(n,)``: envs
+        whose robots do not decide (their actions are to be ignored)."""
+        team = self.team
+        deciding = team.observe(obs, episode_start) & ~np.asarray(skip, bool)[:, None]
+        if deciding.any():
+            b, i = np.nonzero(deciding)
+            a = np.empty(len(b), np.int64)
+            for env in np.unique(b).tolist():
+                k = np.flatnonzero(b == env)
+                a[k] = self.actor.act(team.features(obs, b[k], i[k]), None)[0]
+            team.choose(obs, b, i, a)
+        return team.actions(obs)
 
 
 def _mappo(env: Any, path: str | None = None, **kw: Any) -> SetPolicy:

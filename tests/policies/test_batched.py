@@ -174,6 +174,36 @@ def test_mixed_batch_steps_its_alliance_envs_in_the_kernel(monkeypatch):
         _check_alone(b, got[b], env, make_policy(name, env), seed + b, lambda t: None)
 
 
+def test_set_policies_of_a_batch_act_as_one_and_play_their_per_env_episodes(monkeypatch):
+    """The MAPPO / IPPO envs of a batch act through one ``SetPolicyBatch`` per
+    checkpoint (never their own ``act``); every env plays its per-env episode."""
+    pytest.importorskip("torch")  # the train extra, which the shipped actors come with
+    from alliance_marl.train.policies import SetPolicy
+
+    ov, steps, seed = {"max_time": 60.0, "loss_prob": 0.1}, 1300, 31
+    names = ["mappo", "greedy", "ippo", "mappo", "ippo", "mappo"]
+    venv = orchard_v0.vector_env(len(names), "small", **ov)
+    pol = BatchedTeamPolicy([make_policy(n, e) for n, e in zip(names, venv.envs, strict=True)],
+                            venv.possible_agents)
+    alone = SetPolicy.act
+    monkeypatch.setattr(SetPolicy, "act", lambda self, o: pytest.fail("per-env act"))
+    pol.reset(seed=seed)
+    obs, _ = venv.reset(seed=seed)
+    got = [[] for _ in names]
+    for _ in range(steps):
+        waiting = venv.awaiting_reset
+        a = pol.act(obs, venv.episode_start, waiting)
+        for b in range(len(names)):
+            got[b].append(None if waiting[b] else a[b].tolist())
+        obs, *_ = venv.step(a)
+    assert sorted(envs for envs, _ in pol._batches()) == [[0, 3, 5], [2, 4]]
+    assert sum(x is None for x in got[0]) >= 1  # an episode ended: the reset is covered
+    monkeypatch.setattr(SetPolicy, "act", alone)
+    for b, name in enumerate(names):
+        env = orchard_v0.parallel_env("small", **ov)
+        _check_alone(b, got[b], env, make_policy(name, env), seed + b, lambda t: None)
+
+
 def _calls(log: list):
     return lambda attempt: log.append((attempt.robot, attempt.key, attempt.outcome))
 
