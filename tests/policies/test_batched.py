@@ -150,9 +150,25 @@ def test_mixed_batch_steps_its_alliance_envs_in_the_kernel(monkeypatch):
     batch = K.compiled_batch()
     monkeypatch.setattr(K, "compiled_batch", lambda: lambda states, which, *a: (
         calls.append(which.tolist()), batch(states, which, *a))[1])
-    ov, steps, seed = {"max_time": 60.0, "loss_prob": 0.1}, 1300, 21
+    steps, seed = 1300, 21
     names = ["greedy", "alliance", "random", "alliance-eta", "alliance"]
-    venv = orchard_v0.vector_env(len(names), "small", **ov)
+    venv, pol, got = _play_mixed(names, steps, seed)
+    assert pol._alliance_envs().tolist() == [False, True, False, True, True]
+    assert not pol._alliance_envs().all()
+    R = len(venv.possible_agents)
+    ran = {q // R for w in calls for q in w}
+    assert len(calls) >= steps // 2 and ran == {1, 4}  # alliance-eta's callables: Python
+    _check_mixed_alone(names, got, seed)
+
+
+MIXED_OV = {"max_time": 60.0, "loss_prob": 0.1}
+
+
+def _play_mixed(names, steps, seed):
+    """The policies ``names`` over a vector env of ``small`` orchards (``MIXED_OV``) for
+    ``steps`` steps; returns the env, the batched policy and each env's actions
+    (``None``: the vector env's reset step)."""
+    venv = orchard_v0.vector_env(len(names), "small", **MIXED_OV)
     pol = BatchedTeamPolicy([make_policy(n, e) for n, e in zip(names, venv.envs, strict=True)],
                             venv.possible_agents)
     pol.reset(seed=seed)
@@ -164,13 +180,12 @@ def test_mixed_batch_steps_its_alliance_envs_in_the_kernel(monkeypatch):
         for b in range(len(names)):
             got[b].append(None if waiting[b] else a[b].tolist())
         obs, *_ = venv.step(a)
-    assert pol._alliance_envs().tolist() == [False, True, False, True, True]
-    assert not pol._alliance_envs().all()
-    R = len(venv.possible_agents)
-    ran = {q // R for w in calls for q in w}
-    assert len(calls) >= steps // 2 and ran == {1, 4}  # alliance-eta's callables: Python
+    return venv, pol, got
+
+
+def _check_mixed_alone(names, got, seed):
     for b, name in enumerate(names):
-        env = orchard_v0.parallel_env("small", **ov)
+        env = orchard_v0.parallel_env("small", **MIXED_OV)
         _check_alone(b, got[b], env, make_policy(name, env), seed + b, lambda t: None)
 
 
@@ -180,28 +195,15 @@ def test_set_policies_of_a_batch_act_as_one_and_play_their_per_env_episodes(monk
     pytest.importorskip("torch")  # the train extra, which the shipped actors come with
     from alliance_marl.train.policies import SetPolicy
 
-    ov, steps, seed = {"max_time": 60.0, "loss_prob": 0.1}, 1300, 31
+    seed = 31
     names = ["mappo", "greedy", "ippo", "mappo", "ippo", "mappo"]
-    venv = orchard_v0.vector_env(len(names), "small", **ov)
-    pol = BatchedTeamPolicy([make_policy(n, e) for n, e in zip(names, venv.envs, strict=True)],
-                            venv.possible_agents)
     alone = SetPolicy.act
     monkeypatch.setattr(SetPolicy, "act", lambda self, o: pytest.fail("per-env act"))
-    pol.reset(seed=seed)
-    obs, _ = venv.reset(seed=seed)
-    got = [[] for _ in names]
-    for _ in range(steps):
-        waiting = venv.awaiting_reset
-        a = pol.act(obs, venv.episode_start, waiting)
-        for b in range(len(names)):
-            got[b].append(None if waiting[b] else a[b].tolist())
-        obs, *_ = venv.step(a)
+    _, pol, got = _play_mixed(names, 1300, seed)
     assert sorted(envs for envs, _ in pol._batches()) == [[0, 3, 5], [2, 4]]
     assert sum(x is None for x in got[0]) >= 1  # an episode ended: the reset is covered
     monkeypatch.setattr(SetPolicy, "act", alone)
-    for b, name in enumerate(names):
-        env = orchard_v0.parallel_env("small", **ov)
-        _check_alone(b, got[b], env, make_policy(name, env), seed + b, lambda t: None)
+    _check_mixed_alone(names, got, seed)
 
 
 def _calls(log: list):
