@@ -95,7 +95,8 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
     needs the Python step (a fault or team change is due, a basket becomes full, or a
     loading / unloading timer runs out) is left untouched by the compiled call and
     stepped by the single env's own Python code (``OrchardEnv._advance``), whose radio
-    is a ``RingRadio`` over the same ring buffer, so messages keep their order. The clock
+    sends into the same ring buffer with the same compiled functions
+    (:mod:`alliance_marl.envs.core.radio`), so messages keep their order. The clock
     ``t = round(t + dt, 9)`` is precomputed with Python's ``round``. The scalars the
     compiled steps advance (time, step, counters) live in the batch, and each world
     object reads them there (``core.batched.FastWorld``), so ``venv.envs[b]`` and its

@@ -144,6 +144,86 @@ def test_sequence_numbers_count_per_sender():
     assert by_sender == {0: {0, 1}, 1: {0}}
 
 
+_CHANNELS = {
+    "ideal": {},
+    "loss-range": {"loss_prob": 0.3, "comm_range": 6.0},
+    "jitter-loss": {"loss_prob": 0.2, "latency": 0.15, "jitter": 0.4},
+    "ge-per-link": {"loss_model": "gilbert_elliott", "ge_p_good_to_bad": 0.1,
+                    "ge_p_bad_to_good": 0.2, "ge_loss_bad": 0.9, "comm_range": 8.0},
+    "ge-global-jitter": {"loss_model": "gilbert_elliott", "ge_per_link": False,
+                         "ge_p_good_to_bad": 0.1, "ge_loss_bad": 1.0, "jitter": 0.3},
+}
+
+
+def _traffic(radio, steps=300, burst=3, seed=1, grow=None, swap=None):
+    """Random send calls (robots and two sources, several per step), random receivers
+    down, one collect per step; returns everything the radio gave and its counters.
+    ``swap(radio, k)`` may replace the radio mid-run (a pickled copy)."""
+    rng = np.random.default_rng(seed)
+    n, out = radio.n_robots, []
+    for k in range(steps):
+        if swap is not None:
+            radio = swap(radio, k)
+        xy = rng.uniform(0.0, 10.0, (n, 2))
+        for _ in range(int(rng.integers(0, burst + 1))):
+            m = int(rng.integers(1, 2 * n + 1)) if grow is None or k != grow else 400
+            snd = rng.integers(0, radio.n_nodes, m)
+            radio.send(k, k * 0.1, snd, rng.uniform(0.0, 10.0, (m, 2)), rng.integers(0, 9, m),
+                       rd.COLLECTION, rng.integers(0, 3, m), xy)
+        up = rng.random(n) > 0.2
+        rcv, msgs = radio.collect(k, up if k % 3 else None)
+        out.append((rcv.tolist(), msgs.tolist()))
+    return out, radio.counts, radio.rng.random()
+
+
+def _radio(kw, compiled=True, n=4):
+    return rd.Radio(RadioConfig(**kw), n, 2, 0.1, np.random.default_rng(7), compiled=compiled)
+
+
+@pytest.mark.parametrize("kw", list(_CHANNELS.values()), ids=list(_CHANNELS))
+def test_the_compiled_radio_equals_its_python_functions(kw):
+    """``compiled=False`` (an env's ``kernels="python"``) runs the same functions as
+    plain Python: the same deliveries, counters and generator state."""
+    a, b = _traffic(_radio(kw)), _traffic(_radio(kw, compiled=False))
+    assert a == b
+    counts = a[1]
+    assert counts["messages_delivered"] > 0 and counts["messages_receiver_down"] > 0
+    if kw:  # the channel did lose or delay what is checked
+        assert counts["messages_lost"] + counts["announcements_out_of_range"] > 0
+
+
+@pytest.mark.parametrize("kw", list(_CHANNELS.values()), ids=list(_CHANNELS))
+def test_a_ring_that_grows_in_flight_or_is_pickled_keeps_its_messages(kw):
+    import pickle
+
+    ref = _traffic(_radio(kw))
+    small = _radio(kw)
+    cap0 = small.capacity
+    grown = _traffic(small, grow=150)  # one send call of 400 messages at step 150
+    assert small.capacity > cap0
+    big = _radio(kw)
+    big.reserve(5000)
+    assert _traffic(big, grow=150) == grown
+    copied = _traffic(_radio(kw), swap=lambda r, k: pickle.loads(pickle.dumps(r))
+                      if k % 50 == 7 else r)
+    assert copied == ref
+    assert ref != grown  # the grown run did send more
+
+
+def test_bind_moves_the_counters_and_ring_ends_into_the_given_row():
+    """:meth:`Radio.bind`: the counters, head and tail move to the given row, values
+    kept, and later sends count there."""
+    radio = _radio({})
+    radio.send(0, 0.0, np.array([0, 5]), None, np.array([1, 2]), rd.COLLECTION, rd.ANNOUNCE,
+               None)
+    row = np.zeros(rd.N_RI + 3, dtype=np.int64)
+    radio.bind(row)
+    assert row[rd.RI_MSG_SENT] == 1 and row[rd.RI_ANN_SENT] == 1 and row[rd.RI_TAIL] == 2
+    rcv, _ = radio.collect(1, None)
+    assert len(rcv) == 8 and radio.counts["messages_delivered"] == 4
+    assert row[rd.RI_MSG_DELIVERED] == 4 and row[rd.RI_HEAD] == 2
+
+
 # ---------------------------------------------------------------------- env level
 
 

@@ -115,11 +115,11 @@ def test_fast_path_with_faults_loss_and_noise_equals_the_python_step(kw):
         assert m["messages_out_of_range"] > 0
     if "comm_range" in kw and "jitter" not in kw:  # (the jitter run's episode has none)
         assert m["messages_receiver_down"] > 0
+    radio = fast.unwrapped.world.radio
     if "loss_model" in kw:  # the compiled steps used and advanced the chains
-        chains = fast.unwrapped.world.radio._channel
-        assert chains._ge_step.max() > 0
+        assert radio.ge_step.max() > 0
     if "jitter" in kw:  # one broadcast reached robots at different steps
-        due, reach = fp.pq_due_rx[0], fp.pq_rx[0]
+        due, reach = radio.pq_due_rx, radio.pq_rx
         assert max(len(set(due[i][reach[i]].tolist())) for i in range(len(due))) > 1
 
 

@@ -138,7 +138,9 @@ def test_fast_path_runs_in_scope_only():
     fp = venv._fast
     assert fp.compiled_steps > 0 and fp.python_steps > 0  # full baskets go to Python
     assert fp.compiled_steps > 10 * fp.python_steps
-    assert all(type(e.world.radio).__name__ == "RingRadio" for e in venv.envs)
+    # each world's radio counts in its batch row and sends into the ring the step reads
+    assert all(np.shares_memory(e.world.radio.wi, fp.wi[b])
+               and fp._entries[b].ring[0] is e.world.radio.pq for b, e in enumerate(venv.envs))
     for ov, why in (({"action_mode": "velocity"}, "action_mode"), ({"kernels": "python"},
                                                                    "python"),
                     ({"schedule": [[5.0, 3.0, 3.0, 10]]}, "schedule"),
@@ -228,6 +230,40 @@ def test_a_copied_batch_continues_identically(name):
     for v in batches[1:]:
         assert all(_same_metrics(x, y) for x, y in zip(v.metrics(), venv.metrics(),
                                                       strict=True))
+
+
+def test_a_ring_grown_in_a_python_step_is_the_one_the_compiled_steps_use(monkeypatch):
+    """A world's radio that grows its ring during a Python step (a send call larger than
+    its free rows) hands the new arrays to the compiled steps that follow."""
+    from alliance_marl.envs.core import radio as rd
+
+    def play():
+        venv = orchard_v0.vector_env(2, "small", max_time=100.0, loss_prob=0.2, jitter=0.2)
+        obs, _ = venv.reset(seed=3)
+        rng, out = np.random.default_rng(5), []
+        for _ in range(900):
+            obs, rew, *_ = venv.step(venv.sample_masked(obs, rng))
+            out.append((obs["self"].copy(), obs["inbox"].copy(), rew.copy()))
+        return venv, out
+
+    ref_venv, ref = play()
+    send, grown = rd.Radio.send, []
+
+    def growing_send(self, step, *args):
+        if step >= 400 and id(self) not in grown:  # once per radio, mid-episode
+            grown.append(id(self))
+            self.reserve(2 * self.capacity)
+        send(self, step, *args)
+
+    monkeypatch.setattr(rd.Radio, "send", growing_send)
+    venv, got = play()
+    assert len(grown) >= 2 and venv._fast.python_steps > 0
+    for (a, b, c), (x, y, z) in zip(got, ref, strict=True):
+        assert np.array_equal(a, x) and np.array_equal(b, y) and np.array_equal(c, z)
+    assert all(_same_metrics(x, y) for x, y in zip(venv.metrics(), ref_venv.metrics(),
+                                                  strict=True))
+    for b, e in enumerate(venv.envs):
+        assert venv._fast._entries[b].ring[0] is e.world.radio.pq
 
 
 def test_batch_of_one_is_the_single_env():

@@ -19,14 +19,13 @@ order (inlined into :func:`step_world_py`):
 - :func:`announce_py`: the rest of ``OrchardWorld._publish`` (beacons, the end-of-work
   announcement), which draws nothing;
 - :func:`broadcast_py`: ``OrchardWorld._broadcast`` (ACTIVATED at each robot's period);
-- :func:`ring_send_py` / :func:`deliver_py`: the radio as a ring buffer of broadcasts,
-  one row per message with the robots it reaches (``Radio.links``: its sender, and the
-  others within ``comm_range`` that the Bernoulli loss spares), delivered
-  ``fixed_steps`` steps later, message-major, to those of them whose radio works then
-  (``Radio.send`` / ``Radio.collect``); with radio jitter, :func:`jitter_py` gives each
-  (row, robot) its own delivery step, drawn after the send call's loss draws as
-  ``Radio.send`` draws them, and :func:`deliver_py` reads every row in flight for the
-  pairs due; then ``OrchardWorld._deliver`` /
+- the radio (:mod:`alliance_marl.envs.core.radio`): each world's ``Radio`` keeps its
+  messages in flight in a ring buffer, and the step inlines the radio module's own
+  functions on its arrays (:func:`~alliance_marl.envs.core.radio.ring_send_py` per
+  broadcast, :func:`~alliance_marl.envs.core.radio.sent_py` after each send call, the
+  rows due by :func:`~alliance_marl.envs.core.radio.due_rows_py`), the functions that
+  ``Radio.send`` and ``Radio.collect`` call when the world's Python step runs;
+  :func:`deliver_py` is ``Radio.collect`` then ``OrchardWorld._deliver`` /
   ``_deliver_news`` (announcements make tasks known, FINISHED about a collection
   forgets them, ``task_expiry`` forgets stale ones);
 - the end of :func:`step_world_py`: ``OrchardEnv._observe_arrays`` (GPS / compass
@@ -43,20 +42,19 @@ arguments), and the step at B = 256 ran about 1.5x faster.
 The loss and noise draws come from the world's own ``numpy.random.Generator``, passed
 to the compiled code in a typed List of its own (numba's ``Generator`` support runs
 NumPy's algorithms on the same bit generator), one scalar draw at a time in the order
-the Python step draws arrays, so the stream and every value match. The draws are calls
-(:func:`uniform_py`, :func:`normal_py`), not inlined: inlined, the generator code made
-the step of every world slower, drawing or not. Gilbert-Elliott loss
-(:func:`ge_loss_py`) draws after a send call's rows, as ``Radio._draw_loss`` does: the
-candidates' draws, then one per chain used, on the chains of the world's own radio.
+the Python step draws, so the stream and every value match. The draws are calls
+(``radio.uniform_py``, :func:`normal_py`), not inlined: inlined, the generator code made
+the step of every world slower, drawing or not.
 Out of scope (:func:`out_of_scope`): scripted task drops, velocity mode, pybullet,
 ``invalid_action`` other than ``"ignore"``.
 
-The Python step of a world talks to the same ring buffer through :class:`RingRadio`
-(the ``Radio`` interface), so messages keep their order whichever side sends them.
-The world's scalars that the compiled steps advance (time, step, counters) live in
-the ``wi`` / ``wf`` rows of the batch; the world becomes a :class:`FastWorld`, whose
-attributes of those names are properties over the rows, so it is current after every
-step.
+The Python step of a world sends into the same ring buffer (the world's radio, whose
+counters, head and tail live in the world's ``wi`` row: ``Radio.bind``), so messages
+keep their order whichever side sends them; a Python step whose sends grow the ring
+hands the new arrays to the compiled steps (:meth:`FastPath.from_python`). The world's
+scalars that the compiled steps advance (time, step, counters) live in the ``wi`` /
+``wf`` rows of the batch; the world becomes a :class:`FastWorld`, whose attributes of
+those names are properties over the rows, so it is current after every step.
 """
 
 from __future__ import annotations
@@ -68,6 +66,7 @@ import numpy as np
 
 from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core import radio as rd
+from alliance_marl.envs.core import world as world_mod
 from alliance_marl.envs.core.obs_layout import (
     PHASE_LOADING,
     PHASE_UNLOADING,
@@ -76,20 +75,24 @@ from alliance_marl.envs.core.obs_layout import (
     TARGET_NONE,
     TARGET_TASK,
 )
+from alliance_marl.envs.core.radio import ring_send_py, sent_py
 from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
 from alliance_marl.envs.core.typed_lists import set_item, typed_list
-from alliance_marl.envs.core.world import END_OF_WORK, OrchardWorld
+from alliance_marl.envs.core.world import END_OF_WORK, OrchardWorld, deliver_py
 
-# world scalars in ``wi`` (int64) and ``wf`` (float64), one row per world
-(WI_K, WI_NPUB, WI_NCOMP, WI_INVALID, WI_DROPPED, WI_MSG_SENT, WI_MSG_DELIVERED,
- WI_ANN_SENT, WI_ANN_DELIVERED, WI_HEAD, WI_TAIL, WI_WORK_DONE, WI_EOW_SENT, WI_NSTARTS,
- WI_PYTHON, WI_ERROR, WI_HITS, WI_MSG_LOST, WI_ANN_LOST, WI_MSG_RANGE, WI_ANN_RANGE,
- WI_MSG_DOWN, WI_ANN_DOWN, WI_FAULT_AFTER) = range(24)
-N_WI = 24
+# world scalars in ``wi`` (int64) and ``wf`` (float64), one row per world; ``wi``
+# starts with the world radio's row (``radio.RI_*``: counters, ring head and tail, error)
+WI_MSG_SENT, WI_MSG_DELIVERED, WI_ANN_SENT, WI_ANN_DELIVERED = (
+    rd.RI_MSG_SENT, rd.RI_MSG_DELIVERED, rd.RI_ANN_SENT, rd.RI_ANN_DELIVERED)
+WI_HEAD, WI_TAIL, WI_ERROR = rd.RI_HEAD, rd.RI_TAIL, rd.RI_ERROR
+WI_MSG_DOWN, WI_ANN_DOWN = rd.RI_MSG_DOWN, rd.RI_ANN_DOWN
+(WI_K, WI_NPUB, WI_NCOMP, WI_INVALID, WI_DROPPED, WI_WORK_DONE, WI_EOW_SENT, WI_NSTARTS,
+ WI_PYTHON, WI_HITS, WI_FAULT_AFTER) = range(rd.N_RI, rd.N_RI + 11)
+N_WI = rd.N_RI + 11
 WF_T, WF_NEXT_BEACON, WF_NEXT_FULL, WF_MAX_TIME, WF_NEXT_FAULT = range(5)
 N_WF = 5
 NO_FAULT_AFTER = np.iinfo(np.int64).max  # wi[WI_FAULT_AFTER] with no after_tasks event
-ERR_RING_FULL, ERR_COMPLETION = 1, 2  # wi[WI_ERROR]: a broken invariant (never expected)
+ERR_RING_FULL, ERR_COMPLETION = rd.ERR_RING_FULL, 2  # wi[WI_ERROR]: a broken invariant
 _EPS = 1e-9
 
 
@@ -143,27 +146,16 @@ class WorldArrays(NamedTuple):
     n_slots: int
     n_targets: int
     inbox_size: int
-    fixed_steps: int
     beacon_period: float
-    wi: np.ndarray  # this world's row of FastPath.wi
+    wi: np.ndarray  # this world's row of FastPath.wi (it starts with the radio's row)
     wf: np.ndarray  # ... of FastPath.wf
-    pq: np.ndarray  # ring buffer of broadcasts (cap, N_FIELDS)
-    pq_due: np.ndarray  # (cap,) delivery step of each row
-    pq_rx: np.ndarray  # (cap, R) bool: the robots each row reaches (range and loss)
-    seq: np.ndarray  # per-node sequence numbers (Radio.seq)
-    loss_prob: float  # Bernoulli loss per delivery to another robot
-    range2: float  # comm_range ** 2 (inf: unlimited)
+    ring: tuple  # the world radio's Radio.ring: its messages in flight
+    chan: tuple  # ... Radio.chan: (fixed_steps, comm_range ** 2, loss_prob, latency,
+    # jitter, dt)
+    ge: tuple  # ... Radio.ge: the Gilbert-Elliott chains (the radio's own) and parameters
     expiry: float  # task_expiry (inf: never)
     gps_noise: float
     compass_noise: float
-    pq_due_rx: np.ndarray  # (cap, R) with jitter: the delivery step of each (row, robot)
-    latency: float
-    jitter: float  # 0: every row is delivered fixed_steps after it was sent
-    ge_bad: np.ndarray  # Gilbert-Elliott: Radio._ge_bad, each chain's state (one object)
-    ge_step: np.ndarray  # ... Radio._ge_step, the step each chain was last advanced to
-    ge_u: np.ndarray  # ... (cap, R) scratch: a send call's loss draws per (row, robot)
-    ge_par: tuple  # ... (on, per_link, pi, lam, loss_good, loss_bad); on = 0.0: Bernoulli
-
 
 # ---------------------------------------------------------------- compiled pieces
 # The compiled code gets each world as a plain tuple (a typed List of NamedTuples is
@@ -175,13 +167,11 @@ class WorldArrays(NamedTuple):
  W_SPEED_FACTOR, W_WORK_OVER, W_KNOWN, W_HEARD_DONE, W_FIRST_HEARD, W_LAST_HEARD,
  W_NEXT_TX, W_PERIOD, W_AMOUNT, W_PICKUP, W_TASK_STATE, W_SOURCE, W_BASE_XY, W_TMPL, W_RAY,
  W_RAY_MID, W_RAY_END, W_WEIGHTS, W_SHARED, W_DT, W_N_SLOTS, W_N_TARGETS, W_INBOX_SIZE,
- W_FIXED_STEPS, W_BEACON_PERIOD, W_WI, W_WF, W_PQ, W_PQ_DUE, W_PQ_RX, W_SEQ,
- W_LOSS_PROB, W_RANGE2, W_EXPIRY, W_GPS_NOISE, W_COMPASS_NOISE, W_PQ_DUE_RX, W_LATENCY,
- W_JITTER, W_GE_BAD, W_GE_STEP, W_GE_U, W_GE_PAR) = range(64)
+ W_BEACON_PERIOD, W_WI, W_WF, W_RING, W_CHAN, W_GE, W_EXPIRY, W_GPS_NOISE,
+ W_COMPASS_NOISE) = range(53)
 F_ACTIVE, F_PRESENT, F_DEP, F_RADIO = range(4)  # rows of WorldArrays.flags
-assert WorldArrays._fields.index("compass_noise") == W_COMPASS_NOISE
-assert len(WorldArrays._fields) == W_GE_PAR + 1
-assert WorldArrays._fields.index("pq_rx") == W_PQ_RX
+assert WorldArrays._fields.index("compass_noise") == W_COMPASS_NOISE == 52
+assert WorldArrays._fields.index("ring") == W_RING
 _world_drive = kernels.world_drive_py
 _observe_into = kernels.observe_into_py
 _proximity = kernels.proximity_py
@@ -257,141 +247,6 @@ def eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t):
     wi[WI_EOW_SENT] = 1
 
 
-def ring_send_py(ring, chan, wi, pose, rngs, b, k, t, sender, task, ttype, kind, sx, sy):
-    """``Radio.send`` of one broadcast from ``(sx, sy)``: a ring row, delivered at step
-    ``k + fixed_steps`` to the robots of its ``pq_rx`` row. ``Radio.links``: the
-    sender hears its own copy; another robot beyond ``comm_range`` (at the robots' poses
-    now) does not; one in range loses it with ``loss_prob``, one draw from the world's
-    generator per such robot, in robot order (the draws of ``Radio._draw_loss``).
-    ``ring``: ``(pq, pq_due, pq_rx, seq, pq_due_rx)``; ``chan``: ``(fixed_steps,
-    comm_range ** 2, loss_prob, latency, jitter, dt)``, with ``loss_prob`` 0 under
-    Gilbert-Elliott loss, which :func:`sent_py` draws after the call's rows (then the
-    jitter)."""
-    pq, pq_due, rx, seq, _due_rx = ring
-    fixed, range2, loss = chan[0], chan[1], chan[2]
-    cap = pq.shape[0]
-    tail = wi[WI_TAIL]
-    if tail - wi[WI_HEAD] >= cap:
-        wi[WI_ERROR] |= ERR_RING_FULL
-        return
-    row = tail % cap
-    q = seq[sender]
-    seq[sender] = q + 1
-    pq[row, 0], pq[row, 1], pq[row, 2] = q, t, sender
-    pq[row, 3], pq[row, 4], pq[row, 5] = task, ttype, kind
-    pq_due[row] = k + fixed
-    wi[WI_TAIL] = tail + 1
-    n = rx.shape[1]
-    ann = sender >= n
-    if ann:
-        wi[WI_ANN_SENT] += 1
-    else:
-        wi[WI_MSG_SENT] += 1
-    limited = range2 < math.inf
-    for r in range(n):
-        ok = True
-        if r != sender:
-            if limited:
-                dx, dy = sx - pose[r, 0], sy - pose[r, 1]
-                if not (dx ** 2 + dy ** 2 <= range2):
-                    ok = False
-                    wi[WI_ANN_RANGE if ann else WI_MSG_RANGE] += 1
-            if ok and loss != 0.0 and uniform_py(rngs, b) < loss:
-                ok = False
-                wi[WI_ANN_LOST if ann else WI_MSG_LOST] += 1
-        rx[row, r] = ok
-
-
-def sent_py(ring, chan, ge, wi, rngs, b, k, first):
-    """The end of one send call (its rows ``first`` .. tail written): Gilbert-Elliott
-    loss (:func:`ge_loss_py`), then the jitter (:func:`jitter_py`), as ``Radio.send``
-    draws them."""
-    if ge[3][0] != 0.0:
-        ge_loss_py(ring, ge, wi, rngs, b, k, first)
-    jitter_py(ring, chan, wi, rngs, b, k, first)
-
-
-def ge_loss_py(ring, ge, wi, rngs, b, k, first):
-    """``Radio._draw_loss`` under Gilbert-Elliott loss for the rows ``first`` .. tail of
-    one send call: one draw per candidate delivery (a robot in range other than the
-    sender, which :func:`ring_send_py` left reached), row-major; then each chain those
-    candidates use (per (sender, robot) link, or the one global chain), in sorted
-    order, is advanced to step ``k`` in closed form, ``p_bad = pi + (1 - pi) lam ** n``
-    from bad or ``pi (1 - lam ** n)`` from good over the ``n`` steps since its last
-    use, with one draw per chain (drawn for every chain, used where ``n > 0``); a
-    candidate is then lost when its draw is below its chain's loss probability.
-    ``ge``: ``(ge_bad, ge_step, ge_u, ge_par)``."""
-    bad, last, u, par = ge
-    per_link, pi, lam, p_good, p_bad = par[1] != 0.0, par[2], par[3], par[4], par[5]
-    pq, rx = ring[0], ring[2]
-    cap, n = rx.shape
-    tail = wi[WI_TAIL]
-    used = np.zeros(bad.shape, dtype=np.bool_)
-    nc = 0
-    for h in range(first, tail):
-        row = h % cap
-        s = int(pq[row, 2])
-        for r in range(n):
-            if rx[row, r] and r != s:
-                u[row, r] = uniform_py(rngs, b)
-                nc += 1
-                if per_link:
-                    used[s, r] = True
-                else:
-                    used[0, 0] = True
-    if nc == 0:
-        return
-    for s in range(used.shape[0]):
-        for r in range(used.shape[1]):
-            if not used[s, r]:
-                continue
-            m = k - last[s, r]
-            lam_n = math.pow(lam, float(m))
-            p = pi + (1 - pi) * lam_n if bad[s, r] else pi * (1 - lam_n)
-            x = uniform_py(rngs, b)
-            if m > 0:
-                bad[s, r] = x < p
-            last[s, r] = k
-    for h in range(first, tail):
-        row = h % cap
-        s = int(pq[row, 2])
-        for r in range(n):
-            if rx[row, r] and r != s:
-                state = bad[s, r] if per_link else bad[0, 0]
-                if u[row, r] < (p_bad if state else p_good):
-                    rx[row, r] = False
-                    wi[WI_ANN_LOST if s >= n else WI_MSG_LOST] += 1
-
-
-def jitter_py(ring, chan, wi, rngs, b, k, first):
-    """``Radio.send``'s delays with jitter, for the rows ``first`` .. tail of one send
-    call (after its loss draws): each (row, robot) it reaches is delivered
-    ``max(1, ceil((latency + U(0, jitter)) / dt))`` steps after ``k``, one draw per
-    pair in row-major order (``Generator.uniform``: ``0 + jitter * random()``). The
-    row's ``pq_due`` becomes its last delivery step, so the ring frees it after that."""
-    _fixed, _range2, _loss, latency, jitter, dt = chan
-    if jitter == 0.0:
-        return
-    _pq, pq_due, rx, _seq, due_rx = ring
-    cap = rx.shape[0]
-    for h in range(first, wi[WI_TAIL]):
-        row = h % cap
-        last = k + 1
-        for r in range(rx.shape[1]):
-            if rx[row, r]:
-                delay = latency + (0.0 + jitter * uniform_py(rngs, b))
-                steps = max(1, math.ceil(delay / dt - 1e-9))
-                due_rx[row, r] = k + steps
-                last = max(last, k + steps)
-        pq_due[row] = last
-
-
-def uniform_py(rngs, b):
-    """One ``Generator.random()`` draw of world ``b`` (a call, not inlined: the hot
-    step stays small)."""
-    return rngs[b].random()
-
-
 def normal_py(rngs, b, scale):
     """One ``Generator.normal(0.0, scale)`` draw of world ``b`` (a call, not inlined)."""
     return rngs[b].normal(0.0, scale)
@@ -411,94 +266,6 @@ def broadcast_py(ring, chan, ge, wi, pose, robots, radio, rngs, b, k, t):
             ring_send_py(ring, chan, wi, pose, rngs, b, k, t, r, tid[r], typ, rd.ACTIVATED,
                          pose[r, 0], pose[r, 1])
     sent_py(ring, chan, ge, wi, rngs, b, k, first)
-
-
-def received_py(pq_rx, radio, wi, row, r, down):
-    """Whether robot ``r`` receives ring row ``row``: the row reaches it and its radio
-    works now; a reached robot whose radio is down counts in ``wi[down]``."""
-    if not pq_rx[row, r]:
-        return False
-    if not radio[r]:
-        wi[down] += 1
-        return False
-    return True
-
-
-def deliver_py(ring, wi, news, radio, expiry, jittered, k, t):
-    """``Radio.collect`` at step ``k`` then ``OrchardWorld._deliver`` /
-    ``_deliver_news``; returns the inbox deliveries ``(receivers (D,), msgs (D, 6))``
-    (the robot messages, message-major, each to the robots its row reaches). A robot
-    whose radio does not work now receives nothing (``*_receiver_down``). ``news``:
-    ``(known, heard_done, work_over, first_heard, last_heard)``. Without jitter the rows
-    due are the first ones of the ring; with jitter (``jittered``) every row in flight
-    is read for its (row, robot) pairs due now, in ring order (``Radio.collect``: the
-    send calls in order, each message-major), and the ring frees the rows at its head
-    whose last delivery is done."""
-    pq, pq_due, pq_rx, _seq, due_rx = ring
-    known, heard_done, work_over, first_heard, last_heard = news
-    n = known.shape[0]
-    cap = pq.shape[0]
-    head, tail = wi[WI_HEAD], wi[WI_TAIL]
-    h1 = head
-    if jittered:
-        while h1 < tail and pq_due[h1 % cap] <= k:
-            h1 += 1
-        hi = tail
-    else:
-        while h1 < tail and pq_due[h1 % cap] == k:
-            h1 += 1
-        hi = h1
-    wi[WI_HEAD] = h1
-    n_ann = 0
-    for h in range(head, hi):  # announcements: heard before this step's FINISHED
-        row = h % cap
-        if pq[row, 5] != rd.ANNOUNCE:
-            continue
-        j = int(pq[row, 3])
-        for r in range(n):
-            if jittered and due_rx[row, r] != k:
-                continue
-            if not received_py(pq_rx, radio, wi, row, r, WI_ANN_DOWN):
-                continue
-            n_ann += 1
-            if j == END_OF_WORK:
-                work_over[r] = True
-            elif not heard_done[r, j]:
-                known[r, j] = True
-                last_heard[r, j] = t
-                if math.isnan(first_heard[r, j]):
-                    first_heard[r, j] = t
-    size = (hi - head) * n
-    rcv = np.empty(size, dtype=np.int64)
-    msgs = np.empty((size, rd.N_FIELDS))
-    d = 0
-    for h in range(head, hi):
-        row = h % cap
-        kind = pq[row, 5]
-        if kind == rd.ANNOUNCE:
-            continue
-        fin = kind == rd.FINISHED and pq[row, 4] == rd.COLLECTION
-        j = int(pq[row, 3])
-        for r in range(n):
-            if jittered and due_rx[row, r] != k:
-                continue
-            if not received_py(pq_rx, radio, wi, row, r, WI_MSG_DOWN):
-                continue
-            if fin:
-                known[r, j] = False
-                heard_done[r, j] = True
-            rcv[d] = r
-            for f in range(rd.N_FIELDS):
-                msgs[d, f] = pq[row, f]
-            d += 1
-    wi[WI_ANN_DELIVERED] += n_ann
-    wi[WI_MSG_DELIVERED] += d
-    if n_ann + d > 0 and expiry < math.inf:  # _deliver: stale tasks are forgotten
-        for r in range(n):
-            for q in range(known.shape[1]):
-                if known[r, q] and t - last_heard[r, q] > expiry:
-                    known[r, q] = False
-    return rcv[:d], msgs[:d]
 
 
 def sense_py(pose, sensed, gps, compass, rngs, b):
@@ -551,9 +318,7 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
     wi[WI_PYTHON] = 0
     wi[WI_K] = k
     wf[WF_T] = t
-    ring = (w[W_PQ], w[W_PQ_DUE], w[W_PQ_RX], w[W_SEQ], w[W_PQ_DUE_RX])
-    chan = (w[W_FIXED_STEPS], w[W_RANGE2], w[W_LOSS_PROB], w[W_LATENCY], w[W_JITTER], dt)
-    ge = (w[W_GE_BAD], w[W_GE_STEP], w[W_GE_U], w[W_GE_PAR])
+    ring, chan, ge = w[W_RING], w[W_CHAN], w[W_GE]
     announce_py(ring, chan, ge, wi, wf, pose, (w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]),
                 w[W_BASE_XY], w[W_BEACON_PERIOD], rngs, b, k, t)
     n = phase.shape[0]
@@ -581,7 +346,7 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
         w[W_PICKUP]
     rcv, msgs = deliver_py(ring, wi, (known, w[W_HEARD_DONE], work_over, first_heard,
                                       w[W_LAST_HEARD]), flags[F_RADIO], w[W_EXPIRY],
-                            w[W_JITTER] > 0.0, k, t)
+                            chan[4] > 0.0, k, t)
     # ---- OrchardEnv._observe_arrays: sensed pose, rays, the observation kernel, written
     # into env b's rows of the batch arrays and the arrays the next step reads
     sensed, prox_keep = w[W_SENSED], w[W_PROX]
@@ -659,9 +424,9 @@ def batch_step(parallel: bool = False):
     import numba
 
     global _world_drive, _observe_into, _proximity, _prange
-    global parse_actions_py, python_due_py, ring_send_py, jitter_py, eow_send_py, announce_py
-    global sent_py, ge_loss_py, after_step_py
-    global broadcast_py, received_py, deliver_py, uniform_py, normal_py
+    global parse_actions_py, python_due_py, ring_send_py, eow_send_py, announce_py
+    global sent_py, after_step_py, due_rows_py
+    global broadcast_py, received_py, deliver_py, normal_py
     global sense_py, rewards_py, step_world_py
     if not _built:
         after_step_py = numba.njit(cache=True, nogil=True)(after_step_py)
@@ -669,21 +434,18 @@ def batch_step(parallel: bool = False):
         kernels.kernel("observe")  # compiles the kernels observe_into calls
         _observe_into = kernels.kernel("observe_into")
         _proximity = kernels.kernel("proximity")
+        rd.compile_pieces()  # the radio's send and delivery pieces, inlined
+        world_mod.deliver_kernel()  # ... and deliver_py's (the world module's names)
+        ring_send_py, sent_py, received_py, due_rows_py = (
+            rd.ring_send_py, rd.sent_py, rd.received_py, rd.due_rows_py)
         # inlined into the batch step (each piece's arguments still count references)
         jit = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
         parse_actions_py = jit(parse_actions_py)
         python_due_py = jit(python_due_py)
-        call = numba.njit(cache=True, fastmath=False, nogil=True)
-        uniform_py = call(uniform_py)
-        normal_py = call(normal_py)
-        ring_send_py = jit(ring_send_py)
-        jitter_py = jit(jitter_py)
-        ge_loss_py = call(ge_loss_py)  # rare: a call keeps the hot step small
-        sent_py = jit(sent_py)
+        normal_py = numba.njit(cache=True, fastmath=False, nogil=True)(normal_py)
         eow_send_py = jit(eow_send_py)
         announce_py = jit(announce_py)
         broadcast_py = jit(broadcast_py)
-        received_py = jit(received_py)
         deliver_py = jit(deliver_py)
         sense_py = jit(sense_py)
         rewards_py = jit(rewards_py)
@@ -750,117 +512,6 @@ def batch_out_of_scope(envs, one=out_of_scope) -> str | None:
     return None
 
 
-# ---------------------------------------------------------------- ring radio
-_COUNTS = (("messages_sent", WI_MSG_SENT), ("messages_delivered", WI_MSG_DELIVERED),
-           ("messages_lost", WI_MSG_LOST), ("messages_out_of_range", WI_MSG_RANGE),
-           ("messages_receiver_down", WI_MSG_DOWN), ("announcements_sent", WI_ANN_SENT),
-           ("announcements_delivered", WI_ANN_DELIVERED), ("announcements_lost", WI_ANN_LOST),
-           ("announcements_out_of_range", WI_ANN_RANGE),
-           ("announcements_receiver_down", WI_ANN_DOWN))
-
-
-class RingRadio:
-    """``Radio`` for the Python steps of a fast-path world: its messages in flight are
-    the rows of the world's ring buffer (shared with the compiled steps), each with the
-    robots it reaches. Same sequence numbers, range and loss draws (``Radio.links`` of
-    the world's own radio, whose Gilbert-Elliott chains the compiled steps share),
-    jitter draws, counters and delivery order."""
-
-    def __init__(self, radio: rd.Radio, w: WorldArrays) -> None:
-        self.cfg, self.n_robots, self.n_nodes, self.dt = (radio.cfg, radio.n_robots,
-                                                          radio.n_nodes, radio.dt)
-        self.w = w
-        self.seq = w.seq
-        self.fixed_steps = radio.fixed_steps
-        self.ideal, self.needs_positions = radio.ideal, radio.needs_positions
-        self._channel = None if radio.ideal else radio  # its range and loss draws
-        self._rx = np.arange(radio.n_robots)
-
-    @property
-    def counts(self) -> dict[str, int]:
-        wi = self.w.wi
-        return {name: int(wi[i]) for name, i in _COUNTS}
-
-    def send(self, step: int, t: float, sender, sender_xy, task_id, task_type, kind,
-             rx_xy) -> None:
-        m = len(sender)
-        if m == 0:
-            return
-        snd, tid = rd.as_list(sender, m), rd.as_list(task_id, m)
-        typ, knd = rd.as_list(task_type, m), rd.as_list(kind, m)
-        w, wi, r = self.w, self.w.wi, self.n_robots
-        cap = w.pq.shape[0]
-        if self._channel is None:
-            reach = np.ones((m, r), dtype=bool)
-        else:  # the channel's own range and loss draws (and counters), then read out
-            radio = self._channel
-            mi, ri = radio.links(step, np.asarray(snd, dtype=np.int64), sender_xy, rx_xy,
-                                 np.asarray(snd) >= r)
-            reach = np.zeros((m, r), dtype=bool)
-            reach[mi, ri] = True
-            for name, i in _COUNTS:
-                if radio.counts[name]:
-                    wi[i] += radio.counts[name]
-                    radio.counts[name] = 0
-        jitter = self.cfg.jitter
-        if jitter > 0:  # Radio.send's delays: one draw per pair reached, row-major
-            due = np.zeros((m, r), dtype=np.int64)
-            mi, ri = np.nonzero(reach)
-            if len(mi):
-                delay = self.cfg.latency + self._channel.rng.uniform(0.0, jitter, len(mi))
-                due[mi, ri] = step + np.maximum(1, np.ceil(delay / self.dt - 1e-9)).astype(
-                    np.int64)
-        for i, s in enumerate(snd):
-            tail = int(wi[WI_TAIL])
-            if tail - wi[WI_HEAD] >= cap:
-                raise RuntimeError("fast path: radio ring buffer full")
-            row = tail % cap
-            q = int(self.seq[s])
-            self.seq[s] = q + 1
-            w.pq[row] = (q, t, s, tid[i], typ[i], knd[i])
-            w.pq_rx[row] = reach[i]
-            if jitter > 0:
-                w.pq_due_rx[row] = due[i]
-                w.pq_due[row] = max(step + 1, int(due[i].max()))
-            else:
-                w.pq_due[row] = step + self.fixed_steps
-            wi[WI_TAIL] = tail + 1
-            wi[WI_ANN_SENT if s >= r else WI_MSG_SENT] += 1
-
-    def collect(self, step: int, rx_ok) -> tuple[np.ndarray, np.ndarray]:
-        w, wi = self.w, self.w.wi
-        cap = w.pq.shape[0]
-        head, tail = int(wi[WI_HEAD]), int(wi[WI_TAIL])
-        h1 = head
-        if self.cfg.jitter > 0:  # every row in flight, its pairs due now
-            while h1 < tail and w.pq_due[h1 % cap] <= step:
-                h1 += 1
-            at = np.arange(head, tail) % cap
-            due = w.pq_rx[at] & (w.pq_due_rx[at] == step)
-        else:
-            while h1 < tail and w.pq_due[h1 % cap] == step:
-                h1 += 1
-            at = np.arange(head, h1) % cap
-            due = w.pq_rx[at]
-        wi[WI_HEAD] = h1
-        mi, ri = np.nonzero(due)  # message-major, robots in order
-        if len(mi) == 0:
-            return rd._EMPTY_R, rd._EMPTY_M
-        rows = w.pq[at]
-        ann = rows[mi, rd.F_SENDER] >= self.n_robots
-        if rx_ok is not None:
-            alive = rx_ok[ri]
-            dead = ~alive
-            n_down = int(np.count_nonzero(ann[dead]))
-            wi[WI_ANN_DOWN] += n_down
-            wi[WI_MSG_DOWN] += int(np.count_nonzero(dead)) - n_down
-            mi, ri, ann = mi[alive], ri[alive], ann[alive]
-        n_ann = int(np.count_nonzero(ann))
-        wi[WI_ANN_DELIVERED] += n_ann
-        wi[WI_MSG_DELIVERED] += len(mi) - n_ann
-        return ri, rows[mi]
-
-
 # ---------------------------------------------------------------- the fast path
 def step_times(dt: float, max_time: float) -> np.ndarray:
     """The clock of an episode of up to ``max_time`` [s] (and a few steps more), as the
@@ -892,7 +543,7 @@ class FastPathBase:
         return out
 
 
-_RING_FIELDS = [i for _, i in _COUNTS] + [WI_HEAD, WI_TAIL, WI_NSTARTS, WI_PYTHON, WI_ERROR]
+_STEP_FIELDS = [WI_NSTARTS, WI_PYTHON, WI_ERROR]  # zeroed when a world resets
 
 
 def scalar_property(name: str, row: str, i: int, kind: type) -> property:
@@ -944,16 +595,11 @@ class FastPath(FastPathBase):
         n_pk = max(e.config.n_pickers for e in envs)
         span = max(max(1, math.ceil((e.config.radio.latency + e.config.radio.jitter) / self.dt
                                     - 1e-9)) for e in envs)  # the longest delivery delay
-        self.cap = (span + 2) * (2 * n_pk + 2 * r + 4)
-        n_nodes = r + max(1, n_pk)
+        self.cap = rd.ring_capacity(span, n_pk, r)
+        """Ring rows each world's radio keeps for the compiled steps' sends."""
         self.wi = np.zeros((B, N_WI), dtype=np.int64)
         self.wf = np.zeros((B, N_WF))
-        self.pq = np.zeros((B, self.cap, rd.N_FIELDS))
-        self.pq_due = np.zeros((B, self.cap), dtype=np.int64)
-        self.pq_rx = np.zeros((B, self.cap, r), dtype=bool)
-        self.pq_due_rx = np.zeros((B, self.cap, r), dtype=np.int64)
         self.robot_flags = np.ones((B, 4, r), dtype=bool)  # active, present, dep, can_radio
-        self.seq = np.zeros((B, n_nodes), dtype=np.int64)
         self._entries: list[WorldArrays | None] = [None] * B
         self._list = self._rngs = None
         self._go = np.ones(B, dtype=bool)
@@ -974,9 +620,8 @@ class FastPath(FastPathBase):
             wd._fast_wi, wd._fast_wf = self.wi[b], self.wf[b]
             w = self._entries[b]
             if w is not None:
-                w = w._replace(wi=self.wi[b], wf=self.wf[b])
-                self._entries[b] = w
-                wd.radio.w = w
+                self._entries[b] = w._replace(wi=self.wi[b], wf=self.wf[b])
+                wd.radio.wi = wd._fast_wi
         self._list = None
 
     # -------------------------------------------------------------- per world
@@ -986,17 +631,10 @@ class FastPath(FastPathBase):
         wd, be, cfg = env.world, env.world.backend, env.config
         if not isinstance(wd, FastWorld):  # its scalars move into the batch rows
             FastWorld.adopt(wd, self.wi[b], self.wf[b])
-        self.wi[b, _RING_FIELDS] = 0
-        self.seq[b] = 0
-        ge, rc = wd.radio._ge, cfg.radio
-        if ge:  # the chains are the world radio's own (its Python steps advance them too)
-            ge_arrays = (wd.radio._ge_bad, wd.radio._ge_step, np.zeros(self.pq_rx.shape[1:]))
-            ge_par = (1.0, float(rc.ge_per_link), float(wd.radio._ge_pi),
-                      float(wd.radio._ge_lam), float(rc.ge_loss_good), float(rc.ge_loss_bad))
-        else:
-            ge_arrays = (np.zeros((1, 1), dtype=bool), np.zeros((1, 1), dtype=np.int64),
-                         np.zeros((1, 1)))
-            ge_par = (0.0,) * 6
+        self.wi[b, _STEP_FIELDS] = 0
+        rad = wd.radio
+        rad.reserve(self.cap)
+        rad.bind(wd._fast_wi)  # its counters, head and tail: the world's batch row
         w = WorldArrays(
             drive=wd._drive_args, pose=be.pose, picker_xy=be.picker_xy, sensed=env._pose,
             prox=env._prox, mask=env._mask, slots=env._slots, no_twist=wd._no_twist,
@@ -1014,21 +652,14 @@ class FastPath(FastPathBase):
             ray_mid=be._kargs_ray_tail, ray_end=be._kargs_ray_end,
             weights=np.asarray(env._w, dtype=np.float64), shared=bool(env.config.reward.shared),
             dt=float(env.config.dt), n_slots=int(env.n_slots), n_targets=int(env.n_targets),
-            inbox_size=int(env.config.radio.inbox_size), fixed_steps=int(wd.radio.fixed_steps),
-            beacon_period=float(env.config.radio.beacon_period),
-            wi=self.wi[b], wf=self.wf[b], pq=self.pq[b], pq_due=self.pq_due[b],
-            pq_rx=self.pq_rx[b], seq=self.seq[b, :wd.radio.n_nodes],
-            loss_prob=0.0 if ge else float(cfg.radio.loss_prob),
-            range2=float(cfg.radio.comm_range) ** 2,
-            expiry=float(cfg.radio.task_expiry), gps_noise=float(cfg.gps_noise),
-            compass_noise=float(cfg.compass_noise), pq_due_rx=self.pq_due_rx[b],
-            latency=float(cfg.radio.latency), jitter=float(cfg.radio.jitter),
-            ge_bad=ge_arrays[0], ge_step=ge_arrays[1], ge_u=ge_arrays[2], ge_par=ge_par)
+            inbox_size=int(env.config.radio.inbox_size),
+            beacon_period=float(env.config.radio.beacon_period), wi=self.wi[b], wf=self.wf[b],
+            ring=rad.ring, chan=rad.chan, ge=rad.ge, expiry=float(cfg.radio.task_expiry),
+            gps_noise=float(cfg.gps_noise), compass_noise=float(cfg.compass_noise))
         # the compiled step draws from the world's generator, the one its radio uses
         assert wd.radio.rng is wd.rng and wd.faults.rng is wd.rng
         # every in-flight-state array the compiled step writes must be the world's own
         assert w.drive[0] is wd.phase and w.drive[17] is wd.v_ach
-        wd.radio = RingRadio(wd.radio, w)
         self.wf[b, WF_MAX_TIME] = env.config.max_time
         self._entries[b] = w
         self.from_python(b)
@@ -1055,6 +686,10 @@ class FastPath(FastPathBase):
         if w is None:
             return
         self.refresh_faults(b)
+        if w.ring[0] is not wd.radio.pq:  # a Python step's sends grew the ring
+            w = self._entries[b] = w._replace(ring=wd.radio.ring, ge=wd.radio.ge)
+            if self._list is not None:
+                set_item(self._list, b, tuple(w))
         be = wd.backend
         for name, owner, attr in (("pose", be, "pose"), ("picker_xy", be, "picker_xy"),
                                   ("sensed", env, "_pose"), ("prox", env, "_prox"),

@@ -139,7 +139,7 @@ class TimedWorld:
         else:
             self.period = per_robot(cfg.broadcast_period, n)
         self.publish_at = publish_times(cfg, rng)
-        self.radio = rd.Radio(cfg.radio, n, 1, cfg.dt, rng)
+        self.radio = rd.Radio(cfg.radio, n, 1, cfg.dt, rng, compiled=self.compiled)
         self.faults = Faults(cfg.faults, n, rng)
         # tasks (N,)
         self.n_published = 0
@@ -214,9 +214,9 @@ class TimedWorld:
             np.array(snd, dtype=np.int64), np.array(task, dtype=np.int64),
             np.array(kind, dtype=np.int64), len(snd), float(self.t), fixed, n, self.radio.seq,
             self._pq, self._pq_step, self._wi)
-        c = self.radio.counts
-        c["messages_sent"] = int(self._wi[kernels.WI_MSG_SENT])
-        c["announcements_sent"] = int(self._wi[kernels.WI_ANN_SENT])
+        rw = self.radio.wi  # the fused step keeps the counts in its own row
+        rw[rd.RI_MSG_SENT] = self._wi[kernels.WI_MSG_SENT]
+        rw[rd.RI_ANN_SENT] = self._wi[kernels.WI_ANN_SENT]
         f = self.faults
         self._fused_args = (
             self.known, self.heard_done, self.first_heard, self.last_heard, self.work_units,
@@ -284,9 +284,9 @@ class TimedWorld:
             self._sync_segments()
         if changed & kernels.CH_TARGETS:
             self.refresh_target_lists()
-        c = self.radio.counts
-        c["messages_sent"], c["announcements_sent"] = m_sent, a_sent
-        c["messages_delivered"], c["announcements_delivered"] = m_del, a_del
+        rw = self.radio.wi
+        rw[rd.RI_MSG_SENT], rw[rd.RI_ANN_SENT] = m_sent, a_sent
+        rw[rd.RI_MSG_DELIVERED], rw[rd.RI_ANN_DELIVERED] = m_del, a_del
         return ev, out
 
     @property

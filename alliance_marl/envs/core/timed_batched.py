@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from alliance_marl.envs.core import batched, kernels
+from alliance_marl.envs.core import radio as rd
 from alliance_marl.envs.core.batched import clone_function, scalar_property
 from alliance_marl.envs.core.kernels import (
     WF_COMPLETED,
@@ -291,9 +292,8 @@ class TimedFastWorld(TimedWorld):
     def radio(self):
         """The world's ``Radio``, its message counters read from the batch row."""
         r = self._radio
-        c = r.counts
-        (c["messages_sent"], c["announcements_sent"], c["messages_delivered"],
-         c["announcements_delivered"]) = self._wi[WI_MSG_SENT:WI_HEAD].tolist()
+        r.wi[[rd.RI_MSG_SENT, rd.RI_ANN_SENT, rd.RI_MSG_DELIVERED, rd.RI_ANN_DELIVERED]] = \
+            self._wi[WI_MSG_SENT:WI_HEAD]
         return r
 
     @radio.setter

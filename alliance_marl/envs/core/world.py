@@ -19,9 +19,11 @@ No gymnasium or pettingzoo here. :meth:`OrchardWorld.step` takes each robot's ta
 State lives in numpy arrays over robots ``(R,)`` and (robot, task) pairs. Steps 3
 to 6 are the kernels of :mod:`alliance_marl.envs.core.kernels` (targets, commands,
 motion, arrivals, timers, phases: one call with the kinematic backend, two around the
-pybullet step); the rest of the step (faults, publications, completions, broadcasts,
-the radio) is Python, with scalar element access, which costs less than numpy's
-per-call overhead for teams of up to tens of robots.
+pybullet step); the radio's sends and deliveries are the compiled functions of
+:mod:`alliance_marl.envs.core.radio`; the rest of the step (faults, publications,
+completions, which robots broadcast, what a delivery makes known) is Python, with
+scalar element access, which costs less than numpy's per-call overhead for teams of up
+to tens of robots.
 """
 
 from __future__ import annotations
@@ -48,9 +50,95 @@ from alliance_marl.envs.core.obs_layout import (
     TARGET_NONE,
     TARGET_TASK,
 )
+from alliance_marl.envs.core.radio import due_rows_py, received_py
 from alliance_marl.envs.core.tasks import WAITING, Pickers, TaskTable
 
 END_OF_WORK = -1  # task id of the "every basket collected" announcement
+
+
+def deliver_py(ring, wi, news, radio, expiry, jittered, k, t):
+    """Step 8 of the world's step (module docstring) at step ``k``: the radio's
+    deliveries due (``Radio.collect``) and what they make known; returns the inbox
+    deliveries ``(receivers (D,), msgs (D, 6))``
+    (the robot messages, message-major, each to the robots its row reaches). A robot
+    whose radio does not work now receives nothing (``*_receiver_down``). ``news``:
+    ``(known, heard_done, work_over, first_heard, last_heard)``. Without jitter the rows
+    due are the first ones of the ring; with jitter (``jittered``) every row in flight
+    is read for its (row, robot) pairs due now, in ring order (``Radio.collect``: the
+    send calls in order, each message-major), and the ring frees the rows at its head
+    whose last delivery is done."""
+    pq, pq_due, pq_rx, _seq, due_rx = ring
+    known, heard_done, work_over, first_heard, last_heard = news
+    n = known.shape[0]
+    cap = pq.shape[0]
+    head, hi = due_rows_py(pq_due, wi, jittered, k)
+    n_ann = 0
+    for h in range(head, hi):  # announcements: heard before this step's FINISHED
+        row = h % cap
+        if pq[row, 5] != rd.ANNOUNCE:
+            continue
+        j = int(pq[row, 3])
+        for r in range(n):
+            if jittered and due_rx[row, r] != k:
+                continue
+            if not received_py(pq_rx, radio, wi, row, r, rd.RI_ANN_DOWN):
+                continue
+            n_ann += 1
+            if j == END_OF_WORK:
+                work_over[r] = True
+            elif not heard_done[r, j]:
+                known[r, j] = True
+                last_heard[r, j] = t
+                if math.isnan(first_heard[r, j]):
+                    first_heard[r, j] = t
+    size = (hi - head) * n
+    rcv = np.empty(size, dtype=np.int64)
+    msgs = np.empty((size, rd.N_FIELDS))
+    d = 0
+    for h in range(head, hi):
+        row = h % cap
+        kind = pq[row, 5]
+        if kind == rd.ANNOUNCE:
+            continue
+        fin = kind == rd.FINISHED and pq[row, 4] == rd.COLLECTION
+        j = int(pq[row, 3])
+        for r in range(n):
+            if jittered and due_rx[row, r] != k:
+                continue
+            if not received_py(pq_rx, radio, wi, row, r, rd.RI_MSG_DOWN):
+                continue
+            if fin:
+                known[r, j] = False
+                heard_done[r, j] = True
+            rcv[d] = r
+            for f in range(rd.N_FIELDS):
+                msgs[d, f] = pq[row, f]
+            d += 1
+    wi[rd.RI_ANN_DELIVERED] += n_ann
+    wi[rd.RI_MSG_DELIVERED] += d
+    if n_ann + d > 0 and expiry < math.inf:  # stale tasks are forgotten
+        for r in range(n):
+            for q in range(known.shape[1]):
+                if known[r, q] and t - last_heard[r, q] > expiry:
+                    known[r, q] = False
+    return rcv[:d], msgs[:d]
+
+_deliver_compiled: list = []
+
+
+def deliver_kernel(compiled: bool = True):
+    """:func:`deliver_py` compiled (or loaded from numba's cache) on first call, its
+    radio pieces compiled first; ``compiled=False``: the Python function."""
+    global received_py, due_rows_py
+    if not compiled:
+        return deliver_py
+    if not _deliver_compiled:
+        import numba
+
+        rd.compile_pieces()
+        received_py, due_rows_py = rd.received_py, rd.due_rows_py
+        _deliver_compiled.append(numba.njit(cache=True, fastmath=False, nogil=True)(deliver_py))
+    return _deliver_compiled[0]
 
 
 class OrchardWorld:
@@ -81,6 +169,7 @@ class OrchardWorld:
         self._k_drive = kernels.kernel("world_drive" if self._fused else "drive_begin", compiled)
         self._k_end = None if self._fused else kernels.kernel("drive_end", compiled)
         self._k_finish = kernels.kernel("drive_finish", compiled)
+        self._k_deliver = deliver_kernel(compiled)
         self._no_twist = np.zeros((n, 2))
         self._free = np.zeros(n, dtype=bool)
         self._phase_before = np.zeros(n, dtype=np.int64)
@@ -98,7 +187,8 @@ class OrchardWorld:
         self.schedule = sorted(cfg.schedule, key=lambda s: s[0])
         self.sched_i = 0
         n_sources = max(1, self.pickers.n)
-        self.radio = rd.Radio(cfg.radio, n, n_sources, cfg.dt, rng)
+        self.radio = rd.Radio(cfg.radio, n, n_sources, cfg.dt, rng,
+                              compiled=kernels.use_compiled(cfg))
         self.faults = Faults(cfg.faults, n, rng)
         if cfg.broadcast_period is None:
             self.period = rng.uniform(cfg.broadcast_period_min, cfg.broadcast_period_max, n)
@@ -136,6 +226,8 @@ class OrchardWorld:
         self.step_events: dict[str, float] = {}
         self.fault_records: list = []
         self._eow_sent = False
+        self._news = (self.known, self.heard_done, self.work_over, self.first_heard,
+                      self.last_heard)  # what deliveries change (deliver_py)
         # the drive kernels' arguments that are the same all episode
         tasks, cfg = self.tasks, self.cfg
         self._world_args = (
@@ -363,42 +455,14 @@ class OrchardWorld:
                         pose[:, :2] if pos else None)
 
     def _deliver(self, t: float) -> None:
-        rcv, msgs = self.radio.collect(
-            self.k, self.faults.can_radio if self.faults.any_fault else None)
-        self.inbox_rcv, self.inbox_msgs = rcv, msgs
-        if len(rcv) == 0:
+        rad = self.radio
+        if rad.nothing_due(self.k):
+            self.inbox_rcv, self.inbox_msgs = rd._EMPTY_R, rd._EMPTY_M
             return
-        kind = msgs[:, rd.F_KIND]
-        if np.count_nonzero(kind):  # not only ACTIVATED (0): announcements or FINISHED
-            self._deliver_news(t, rcv, msgs, kind)
-        exp = self.cfg.radio.task_expiry
-        if math.isfinite(exp):
-            stale = self.known & (t - self.last_heard > exp)
-            self.known[stale] = False
-
-    def _deliver_news(self, t: float, rcv: np.ndarray, msgs: np.ndarray,
-                      kind: np.ndarray) -> None:
-        """Announcements make tasks known (and the end of work heard); FINISHED about a
-        collection makes it forgotten for good. Robot messages stay in the inbox."""
-        ann = kind == rd.ANNOUNCE
-        if ann.any():
-            ar, aj = rcv[ann], msgs[ann, rd.F_TASK].astype(np.int64)
-            eow = aj == END_OF_WORK
-            if eow.any():
-                self.work_over[ar[eow]] = True
-                ar, aj = ar[~eow], aj[~eow]
-            ok = ~self.heard_done[ar, aj]
-            ar, aj = ar[ok], aj[ok]
-            self.known[ar, aj] = True
-            self.last_heard[ar, aj] = t
-            fresh = np.isnan(self.first_heard[ar, aj])
-            self.first_heard[ar[fresh], aj[fresh]] = t
-            self.inbox_rcv, self.inbox_msgs = rcv[~ann], msgs[~ann]
-        fin = (kind == rd.FINISHED) & (msgs[:, rd.F_TYPE] == rd.COLLECTION)
-        if fin.any():
-            fr, fj = rcv[fin], msgs[fin, rd.F_TASK].astype(np.int64)
-            self.known[fr, fj] = False
-            self.heard_done[fr, fj] = True
+        ok = self.faults.can_radio if self.faults.any_fault else rad._ones
+        self.inbox_rcv, self.inbox_msgs = self._k_deliver(
+            rad.ring, rad.wi, self._news, ok, self.cfg.radio.task_expiry, rad.jittered,
+            self.k, t)
 
     # ------------------------------------------------------------------ faults
     def _fault_step(self, t: float) -> None:
