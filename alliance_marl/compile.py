@@ -44,6 +44,8 @@ def compile_all() -> list[tuple[str, float]]:
         ("orchard, velocity mode", lambda: single(orchard_v0, "small",
                                                   action_mode="velocity")),
         ("timed tasks, ALLIANCE", lambda: single(timed_tasks_v0, "thesis-1")),
+        ("timed tasks, Python step", lambda: single(timed_tasks_v0, "thesis-1",
+                                                    loss_prob=0.1)),
         ("vector env, batched ALLIANCE", lambda: batch(False)),
         ("vector env, parallel", lambda: batch(True)),
         ("timed vector env", lambda: batch(False, timed_tasks_v0, "thesis-1")),
