@@ -284,6 +284,6 @@ def test_compile_runs_every_kernel_path():
     from alliance_marl.compile import compile_all
 
     names = [name for name, _ in compile_all()]
-    assert names[:6] == ["orchard, ALLIANCE", "orchard, Python step", "orchard, velocity mode",
-                         "timed tasks, ALLIANCE", "vector env, batched ALLIANCE",
-                         "vector env, parallel"]
+    assert names[:7] == ["orchard, ALLIANCE", "orchard, Python step", "orchard, velocity mode",
+                         "timed tasks, ALLIANCE", "timed tasks, Python step",
+                         "vector env, batched ALLIANCE", "vector env, parallel"]

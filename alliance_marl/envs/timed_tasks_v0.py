@@ -93,11 +93,11 @@ Other accessors (``env.unwrapped``)
     (the core :class:`TimedWorld`, read only), ``config``.
 
 Speed
-    The observation arrays and, for an episode without faults and with an ideal radio,
-    the whole step are numba kernels (:mod:`alliance_marl.envs.core.kernels`);
+    The observation arrays and, for an episode without faults and without task expiry
+    (any radio channel), the whole step are numba kernels (:mod:`alliance_marl.envs.core.kernels`);
     ``kernels="python"`` runs the same functions uncompiled, for debugging, with
-    bit-identical trajectories. Such an episode (compiled kernels, no faults, an ideal
-    radio, no task expiry) runs on the vector env's compiled batch step with a batch of
+    bit-identical trajectories. Such an episode (compiled kernels, no faults, no task
+    expiry) runs on the vector env's compiled batch step with a batch of
     one (``env.unwrapped.fast_path``, :mod:`alliance_marl.envs.core.timed_batched`): the
     action parse, world step, observation and rewards in one call. Masked-out actions
     are checked in Python first, so ``invalid_action="raise"`` raises before the step.
@@ -486,7 +486,8 @@ def vector_env(num_envs: int = 1, preset: str = "thesis-1", config: TimedTasksCo
     apply to every env, ``per_env[b]`` to env ``b`` on top of them. ``fast``,
     ``fast_parallel``: the compiled batch step (:mod:`alliance_marl.envs.core.timed_batched`)
     as in :func:`alliance_marl.envs.orchard_v0.vector_env`; its scope is the fused
-    step's (no faults, an ideal radio, no task expiry) with ``invalid_action="ignore"``."""
+    step's (no faults, no task expiry; loss, range and jitter included) with
+    ``invalid_action="ignore"``."""
     from alliance_marl.envs.vector import make_vector_env
 
     return make_vector_env(sys.modules[__name__], num_envs, preset, config, per_env,

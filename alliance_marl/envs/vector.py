@@ -118,7 +118,7 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
 Timed-task fast path (:mod:`alliance_marl.envs.core.timed_batched`)
     ``timed_tasks_v0.vector_env`` batches in scope advance all worlds in one compiled
     call too, with the same ``fast`` / ``fast_parallel`` options. Scope, per env: the
-    compiled kernels, no faults, an ideal radio, infinite ``task_expiry``,
+    compiled kernels, no faults (loss, range and jitter included), infinite ``task_expiry``,
     ``invalid_action="ignore"``, and one ``dt`` for the batch: the episodes that the
     single env runs on its fused step (``TimedWorld.step_fused``). Per world the call
     runs the action parse, the fused step's world kernel (``timed_advance``) and the

@@ -129,10 +129,17 @@ def _world_state(w) -> dict:
     ("thesis-2", dict(n_robots=3, n_tasks=30, schedule="start_gaps", latency=0.35,
                       inbox_size=2, beacon_period=1.0), "alliance"),
     ("thesis-1", dict(n_robots=3, work_time=[5.0, 10.0, 3.0], broadcast_period=0.1), "random"),
-], ids=["plain", "thesis-few-slots-truncated", "latency-beacons", "random-policy"])
+    ("thesis-1", dict(n_robots=4, loss_prob=0.3), "alliance"),
+    ("thesis-2", dict(n_robots=3, n_tasks=20, comm_range=4.0, loss_prob=0.2, jitter=0.3,
+                      robot_positions=[[0.0, 0.0], [3.0, 0.0], [6.0, 0.0]],
+                      latency=0.15, beacon_period=1.0), "alliance"),
+    ("thesis-1", dict(n_robots=3, loss_model="gilbert_elliott", ge_p_good_to_bad=0.1,
+                      ge_p_bad_to_good=0.2, ge_loss_bad=1.0), "alliance"),
+], ids=["plain", "thesis-few-slots-truncated", "latency-beacons", "random-policy", "loss",
+        "range-loss-jitter", "gilbert-elliott"])
 def test_timed_fused_step_matches_python(preset, kw, policy):
-    """Without faults and with an ideal radio the compiled env runs the fused world
-    step: as the compiled batch step with a batch of one (``env.fast_path``), or
+    """Without faults and task expiry the compiled env runs the fused world step (any
+    radio channel): as the compiled batch step with a batch of one (``env.fast_path``), or
     ``TimedWorld.step_fused`` called from Python (``allow_fast = False``). Every step's
     observations, rewards, flags and world state equal those of the general step,
     ``TimedWorld.step``."""
@@ -165,18 +172,24 @@ def test_timed_fused_step_matches_python(preset, kw, policy):
     m = [repr(sorted(env.unwrapped.metrics().items())) for env in envs]
     assert m[0] == m[1] == m[2] and envs[0].unwrapped.world.n_completed > 0
     assert envs[2].unwrapped._solo.compiled_steps == steps
+    counts = envs[0].unwrapped.world.radio.counts  # what is compared did happen
+    if "loss_prob" in kw or "loss_model" in kw:
+        assert counts["messages_lost"] > 0 and counts["announcements_lost"] > 0
+    if "comm_range" in kw:
+        assert counts["messages_out_of_range"] > 0
 
 
-@pytest.mark.parametrize("kw", [dict(loss_prob=0.1), dict(comm_range=5.0), dict(jitter=0.2),
-                                dict(task_expiry=3.0),
+@pytest.mark.parametrize("kw", [dict(task_expiry=3.0),
                                 dict(faults=[{"kind": "fail", "robot": 1, "at": 5.0}])])
-def test_timed_fused_step_needs_no_faults_and_an_ideal_radio(kw):
+def test_timed_fused_step_needs_no_faults_and_no_task_expiry(kw):
     env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="numba", **kw)
     env.reset(seed=0)
     assert not env.unwrapped.world.fused
-    env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="numba")
-    env.reset(seed=0)
-    assert env.unwrapped.world.fused
+    for ok in ({}, dict(loss_prob=0.1, comm_range=5.0, jitter=0.2),
+               dict(loss_model="gilbert_elliott")):
+        env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="numba", **ok)
+        env.reset(seed=0)
+        assert env.unwrapped.world.fused, ok
 
 
 def test_kernels_option_is_validated():

@@ -136,14 +136,16 @@ def test_fast_path_runs_only_in_scope():
         env = orchard_v0.parallel_env("small", **kw)
         env.reset(seed=0)
         assert env.fast_path, kw
-    for kw in ({"loss_prob": 0.2}, {"task_expiry": 3.0}, {"kernels": "python"},
+    for kw in ({"task_expiry": 3.0}, {"kernels": "python"},
                {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
         env = timed_tasks_v0.parallel_env("thesis-1", **kw)
         env.reset(seed=0)
         assert not env.fast_path, kw
-    env = timed_tasks_v0.parallel_env("thesis-1", invalid_action="warn")
-    env.reset(seed=0)
-    assert env.fast_path
+    for kw in ({"invalid_action": "warn"}, {"loss_prob": 0.2, "jitter": 0.2},
+               {"loss_model": "gilbert_elliott", "comm_range": 5.0}):
+        env = timed_tasks_v0.parallel_env("thesis-1", **kw)
+        env.reset(seed=0)
+        assert env.fast_path, kw
 
 
 def test_timed_fast_path_raises_before_the_step():

@@ -80,6 +80,13 @@ CASES = {  # name: (module, preset, overrides, B, vector-env options)
         "latency": 0.35, "max_time": 60.0}, 4, {}),
     "timed_tasks_v0-thesis-parallel": ("timed_tasks_v0", "thesis-1", {
         "n_robots": 4, "n_tasks": 6, "work_model": "thesis"}, 5, {"fast_parallel": True}),
+    "timed_tasks_v0-lossy": ("timed_tasks_v0", "thesis-2", {  # the radio's draws, compiled
+        "n_robots": 3, "n_tasks": 12, "loss_prob": 0.3, "jitter": 0.25, "latency": 0.15,
+        "comm_range": 4.0, "robot_positions": [[0.0, 0.0], [3.0, 0.0], [6.0, 0.0]],
+        "max_time": 60.0}, 4, {"fast_parallel": True}),
+    "timed_tasks_v0-gilbert-elliott": ("timed_tasks_v0", "thesis-1", {
+        "n_robots": 3, "n_tasks": 6, "loss_model": "gilbert_elliott", "ge_p_good_to_bad": 0.1,
+        "ge_loss_bad": 1.0}, 3, {}),
 }
 
 
@@ -169,8 +176,8 @@ def test_timed_fast_path_runs_in_scope_only():
     fp = venv._fast
     assert fp.compiled_steps > 20 * max(fp.python_steps, 1)
     assert all(type(e.world).__name__ == "TimedFastWorld" for e in venv.envs)
-    for ov, why in (({"loss_prob": 0.3}, "radio"), ({"comm_range": 5.0}, "radio"),
-                    ({"task_expiry": 30.0}, "task_expiry"), ({"kernels": "python"}, "python"),
+    assert timed_tasks_v0.vector_env(2, "thesis-1", loss_prob=0.3, comm_range=5.0).fast_path
+    for ov, why in (({"task_expiry": 30.0}, "task_expiry"), ({"kernels": "python"}, "python"),
                     ({"invalid_action": "warn"}, "invalid"),
                     ({"faults": ({"kind": "fail", "robot": 1, "at": 5.0},)}, "faults")):
         v = timed_tasks_v0.vector_env(2, "thesis-1", **ov)

@@ -488,13 +488,6 @@ def out_of_scope(env) -> str | None:
     return first_failed(checks)
 
 
-def ideal_radio(r) -> bool:
-    """Whether the radio config ``r`` loses, delays or limits nothing beyond its fixed
-    latency (Bernoulli model, ``loss_prob=0``, infinite ``comm_range``, ``jitter=0``)."""
-    return (math.isinf(r.comm_range) and r.loss_model != "gilbert_elliott"
-            and r.loss_prob == 0.0 and r.jitter == 0.0)
-
-
 def first_failed(checks) -> str | None:
     """The reason of the first ``(ok, reason)`` pair that is not ok, or None."""
     return next((why for ok, why in checks if not ok), None)

@@ -18,8 +18,9 @@
   :mod:`alliance_marl.envs.core.batched`);
 - the timed-task env's observation arrays (``TimedTasksEnv._observe``);
 - the whole timed-task step (world and observation arrays) as one kernel when the
-  episode has no faults and an ideal radio (``TimedWorld.step_fused``; other episodes
-  run ``TimedWorld.step`` and the observation kernel).
+  episode has no faults and no task expiry (``TimedWorld.step_fused``; other episodes
+  run ``TimedWorld.step`` and the observation kernel); its radio sends and deliveries
+  are the radio's own functions (:mod:`alliance_marl.envs.core.radio`).
 
 **Running them uncompiled.** Each kernel is a plain Python function (the ``*_py``
 names) that numba compiles on first use and caches on disk (``cache=True``), so later
@@ -43,6 +44,7 @@ import math
 
 import numpy as np
 
+from alliance_marl.envs.core import radio as rd
 from alliance_marl.envs.core.obs_layout import (
     PHASE_AT_BASE,
     PHASE_COLLECTING,
@@ -55,6 +57,15 @@ from alliance_marl.envs.core.obs_layout import (
     TARGET_BASE,
     TARGET_NONE,
     TARGET_TASK,
+)
+from alliance_marl.envs.core.radio import (
+    RI_ANN_DELIVERED,
+    RI_ERROR,
+    RI_MSG_DELIVERED,
+    RI_TAIL,
+    due_rows_py,
+    ring_send_py,
+    sent_py,
 )
 from alliance_marl.envs.core.tasks import LOADING as TASK_LOADING
 from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
@@ -715,9 +726,9 @@ _timed_observe_into = timed_observe_into_py
 
 # TimedWorld scalars in the fused step's ``wi`` (int64) and ``wf`` (float64) arrays
 (WI_K, WI_NPUB, WI_NCOMP, WI_ACTIVATIONS, WI_SWITCHES, WI_REDUNDANT, WI_IDLE, WI_DEPLOYED,
- WI_NSEG, WI_NCOMPLETERS, WI_MSG_SENT, WI_ANN_SENT, WI_MSG_DELIVERED, WI_ANN_DELIVERED,
- WI_HEAD, WI_TAIL, WI_CHANGED, WI_INVALID, WI_DROPPED, WI_PYTHON) = range(20)
-N_WI = 20  # the last three: the batch step's (core.timed_batched)
+ WI_NSEG, WI_NCOMPLETERS, WI_CHANGED, WI_INVALID, WI_DROPPED, WI_PYTHON, WI_ERROR) = range(15)
+N_WI = 15  # WI_INVALID .. WI_PYTHON: the batch step's (core.timed_batched); WI_ERROR: the
+# radio's error bits (its ring full: never expected, the ring is sized for the episode)
 WF_T, WF_NEXT_BEACON, WF_NEXT_DUE, WF_FIRST_WORK, WF_COMPLETED, WF_WAIT = range(6)
 N_WF = 6
 CH_TARGETS = 1  # wi[WI_CHANGED]: the targets changed (the Python side refreshes its lists)
@@ -733,48 +744,94 @@ def timed_set_targets_py(target, next_tx, wf):
     wf[WF_NEXT_DUE] = nd
 
 
-def timed_send_py(snd, task, kind, m, t, due, n, seq, pq, pq_step, wi):
-    """``Radio.send`` of an ideal radio (``TimedWorld._flush``): the first ``m``
-    broadcasts ``(snd, task, kind)`` at time ``t`` into the ring buffer ``pq``, one row
-    per broadcast, delivered at step ``due``; nodes ``>= n`` are announcement sources."""
-    cap = pq.shape[0]
-    tail = wi[WI_TAIL]
-    n_ann = 0
+def timed_send_py(radio, rngs, b, snd, task, kind, m, k, t, wi):
+    """``TimedWorld._flush``: the step's ``m`` broadcasts ``(snd, task, kind)`` as one
+    ``Radio.send`` call, by the radio's own functions (range, loss and jitter draws from
+    world ``b``'s generator in ``rngs``). ``radio``: ``TimedWorld._radio_args``,
+    ``(ring, chan, ge, radio row, node positions, robot positions)``."""
+    if m == 0:
+        return
+    ring, chan, ge, rwi, node_xy, robot_xy = radio
+    first = rwi[RI_TAIL]
     for i in range(m):
-        sd = snd[i]
-        row = tail % cap
-        pq[row, 0] = seq[sd]
-        seq[sd] += 1
-        pq[row, 1], pq[row, 2], pq[row, 3] = t, sd, task[i]
-        pq[row, 4], pq[row, 5] = _TIMED, kind[i]
-        pq_step[row] = due
-        tail += 1
-        if sd >= n:
+        s = snd[i]
+        ring_send_py(ring, chan, rwi, robot_xy, rngs, b, k, t, s, task[i], _TIMED, kind[i],
+                     node_xy[s, 0], node_xy[s, 1])
+    sent_py(ring, chan, ge, rwi, rngs, b, k, first)
+    wi[WI_ERROR] |= rwi[RI_ERROR]
+
+
+def timed_deliver_py(radio, known, heard_done, first_heard, last_heard, k, t):
+    """``TimedWorld._deliver`` (no faults: every radio works; no task expiry): the
+    deliveries due at step ``k`` (``Radio.collect``); announcements make tasks known
+    (not one heard finished), FINISHED makes them finished for good. Returns the inbox
+    deliveries, the robot messages ``(receivers (D,), messages (D, 6))``."""
+    ring, chan, _ge, rwi, _node_xy, _robot_xy = radio
+    pq, pq_due, pq_rx, _seq, due_rx = ring
+    jittered = chan[4] > 0.0
+    n, cap = pq_rx.shape[1], pq.shape[0]
+    head, hi = due_rows_py(pq_due, rwi, jittered, k)
+    n_ann = 0
+    for h in range(head, hi):
+        row = h % cap
+        if pq[row, 5] != _ANNOUNCE:
+            continue
+        j = int(pq[row, 3])
+        for r in range(n):
+            if not pq_rx[row, r] or (jittered and due_rx[row, r] != k):
+                continue
             n_ann += 1
-    wi[WI_TAIL] = tail
-    wi[WI_ANN_SENT] += n_ann
-    wi[WI_MSG_SENT] += m - n_ann
+            if not heard_done[r, j]:
+                if not known[r, j]:
+                    known[r, j] = True
+                    if first_heard[r, j] != first_heard[r, j]:
+                        first_heard[r, j] = t
+                last_heard[r, j] = t
+    size = (hi - head) * n
+    rcv = np.empty(size, dtype=np.int64)
+    msgs = np.empty((size, 6))
+    d = 0
+    for h in range(head, hi):
+        row = h % cap
+        kind = pq[row, 5]
+        if kind == _ANNOUNCE:
+            continue
+        j = int(pq[row, 3])
+        for r in range(n):
+            if not pq_rx[row, r] or (jittered and due_rx[row, r] != k):
+                continue
+            if kind == _FINISHED:
+                heard_done[r, j] = True
+                known[r, j] = False
+            rcv[d] = r
+            for f in range(6):
+                msgs[d, f] = pq[row, f]
+            d += 1
+    rwi[RI_ANN_DELIVERED] += n_ann
+    rwi[RI_MSG_DELIVERED] += d
+    return rcv[:d], msgs[:d]
 
 
 _timed_set_targets = timed_set_targets_py
 _timed_send = timed_send_py
+_timed_deliver = timed_deliver_py
 
 
 def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
                   b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
                   taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
-                  speed, req, need, status, active, seg, completers, seq, pq, pq_step, dt,
-                  thesis, b1_on, first, n_min, full_speed, beacon_period, fixed_steps,
+                  speed, req, need, status, active, seg, completers, radio, rngs, b, dt,
+                  thesis, b1_on, first, n_min, full_speed, beacon_period,
                   t_period, b1_start, gaps, n_slots, inbox_size, n_deployed):
     """``TimedWorld.step`` then ``TimedTasksEnv._observe`` as one call, for a world
-    without faults and with an ideal radio (``TimedWorld._fused``):
+    without faults and without task expiry (``TimedWorld._fused``):
     :func:`timed_advance_py` then :func:`timed_observe_py`, whose arrays it returns."""
     rcv, msgs = _timed_advance(
         tid, wi, wf, known, heard_done, first_heard, last_heard, work_units, b1_iters, k0,
         publish_at, t_publish, t_complete, completions, completer, taken_t, target, last_task,
         seg_start, next_tx, period, per_robot_done, speed, req, need, status, active, seg,
-        completers, seq, pq, pq_step, dt, thesis, b1_on, first, n_min, full_speed,
-        beacon_period, fixed_steps, t_period, b1_start, gaps, n_deployed)
+        completers, radio, rngs, b, dt, thesis, b1_on, first, n_min, full_speed,
+        beacon_period, t_period, b1_start, gaps, n_deployed)
     return _timed_observe(status, speed, target, active, known, wi[WI_NPUB], first_heard,
                           work_units, dt, wf[WF_T], wi[WI_K] + 1, thesis, k0, first, t_period,
                           b1_start, gaps, n_slots, rcv, msgs, inbox_size)
@@ -783,15 +840,16 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
 def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
                      b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
                      taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
-                     speed, req, need, status, active, seg, completers, seq, pq, pq_step, dt,
-                     thesis, b1_on, first, n_min, full_speed, beacon_period, fixed_steps,
+                     speed, req, need, status, active, seg, completers, radio, rngs, b, dt,
+                     thesis, b1_on, first, n_min, full_speed, beacon_period,
                      t_period, b1_start, gaps, n_deployed):
-    """``TimedWorld.step`` for a world without faults and with an ideal radio (no loss,
-    unlimited range, no jitter, no task expiry). ``wf[WF_T]`` and ``wi[WI_K]`` already
-    hold the new time and step. Segments go to ``seg`` rows ``(robot, task, t0, t1)``,
-    completers to ``completers``, messages in flight to the ring buffer ``pq`` (rows as
-    ``Radio.send`` makes them, one per broadcast) with their delivery step
-    ``pq_step``. Returns the inbox deliveries ``(receivers (D,), messages (D, 6))``."""
+    """``TimedWorld.step`` for a world without faults and without task expiry (any radio
+    channel: range, loss and jitter run on the radio's own functions, drawing from world
+    ``b``'s generator in ``rngs``). ``wf[WF_T]`` and ``wi[WI_K]`` already hold the new
+    time and step. Segments go to ``seg`` rows ``(robot, task, t0, t1)``, completers to
+    ``completers``, the step's broadcasts to the world radio's ring (``radio``, one
+    ``Radio.send`` call: :func:`timed_send_py`). Returns the inbox deliveries
+    ``(receivers (D,), messages (D, 6))`` (:func:`timed_deliver_py`)."""
     n, n_tasks = known.shape
     t, k = wf[WF_T], wi[WI_K]
     eps = 1e-9
@@ -921,50 +979,9 @@ def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, wo
             if target[r] >= 0 and next_tx[r] < nd:
                 nd = next_tx[r]
         wf[WF_NEXT_DUE] = nd if nd > t + eps else t + dt
-    _timed_send(o_snd, o_task, o_kind, m, t, k + fixed_steps, n, seq, pq, pq_step, wi)
-    tail = wi[WI_TAIL]
-    cap = pq.shape[0]
+    _timed_send(radio, rngs, b, o_snd, o_task, o_kind, m, k, t, wi)
     # _deliver: Radio.collect, then announcements and FINISHED update the task lists
-    head = wi[WI_HEAD]
-    h1 = head
-    while h1 < tail and pq_step[h1 % cap] == k:
-        h1 += 1
-    wi[WI_HEAD] = h1
-    n_rows = h1 - head
-    n_ann = 0
-    for h in range(head, h1):
-        row = h % cap
-        if pq[row, 5] == _ANNOUNCE:
-            n_ann += 1
-            j = int(pq[row, 3])
-            for r in range(n):
-                if not heard_done[r, j]:
-                    if not known[r, j]:
-                        known[r, j] = True
-                        if first_heard[r, j] != first_heard[r, j]:
-                            first_heard[r, j] = t
-                    last_heard[r, j] = t
-    wi[WI_ANN_DELIVERED] += n_ann * n
-    wi[WI_MSG_DELIVERED] += (n_rows - n_ann) * n
-    n_in = (n_rows - n_ann) * n
-    rcv = np.empty(n_in, dtype=np.int64)
-    msgs = np.empty((n_in, 6))
-    d = 0
-    for h in range(head, h1):
-        row = h % cap
-        kind = pq[row, 5]
-        if kind == _ANNOUNCE:
-            continue
-        if kind == _FINISHED:
-            j = int(pq[row, 3])
-            for r in range(n):
-                heard_done[r, j] = True
-                known[r, j] = False
-        for r in range(n):
-            rcv[d] = r
-            for f in range(6):
-                msgs[d, f] = pq[row, f]
-            d += 1
+    rcv, msgs = _timed_deliver(radio, known, heard_done, first_heard, last_heard, k, t)
     wi[WI_CHANGED] = changed
     return rcv, msgs
 
@@ -993,6 +1010,9 @@ def kernel(name: str, compiled: bool = True):
     if fn is None:
         import numba
 
+        global ring_send_py, sent_py, due_rows_py
+        rd.compile_pieces()  # the radio's functions the timed step calls
+        ring_send_py, sent_py, due_rows_py = rd.ring_send_py, rd.sent_py, rd.due_rows_py
         for called in src.__code__.co_names:
             if called.startswith("_") and called[1:] + "_py" in g:
                 g[called] = kernel(called[1:])

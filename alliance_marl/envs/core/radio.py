@@ -215,7 +215,8 @@ class Radio:
         wi[:N_RI] = self.wi[:N_RI]
         self.wi = wi
 
-    def _rng_list(self):
+    def rng_list(self):
+        """The radio's generator in a numba typed List (what the compiled functions take)."""
         if self._rngs is None:
             from alliance_marl.envs.core.typed_lists import typed_list
 
@@ -245,7 +246,7 @@ class Radio:
             rx = np.ascontiguousarray(rx_xy, dtype=np.float64)
         else:
             sxy = rx = self._no_xy if m <= len(self._no_xy) else np.zeros((m, 2))
-        rngs = self._rngs if self._rngs is not None else self._rng_list()
+        rngs = self._rngs if self._rngs is not None else self.rng_list()
         self._send(self._ring, self.chan, self._ge, wi, rx, rngs, step, float(t),
                    _ints(sender, m), _ints(task_id, m), _ints(task_type, m), _ints(kind, m),
                    sxy)

@@ -24,13 +24,14 @@ Step ``k`` (sim time ``t = k * dt``) given each robot's target task id (``-1`` i
 6. the radio delivers what is due: announcements make tasks known, FINISHED makes
    them forgotten (for good), robot messages go to the inbox.
 
-An episode without faults and with an ideal radio (no loss, unlimited range, no
-jitter, no task expiry) runs steps 1 to 6 and the env's observation arrays as one
-kernel call (:meth:`TimedWorld.step_fused`, source ``kernels.timed_step_py``: the
-world kernel ``timed_advance_py`` then the observation kernel), bit-identical to
-:meth:`TimedWorld.step`, which runs the other episodes; its messages in flight sit in
-a ring buffer instead of ``Radio.pending``, and ``inbox_rcv`` and ``inbox_msgs`` are
-not kept. The compiled batch step of :mod:`alliance_marl.envs.core.timed_batched`
+An episode without faults and without task expiry (any radio channel) runs steps 1
+to 6 and the env's observation arrays as one kernel call (:meth:`TimedWorld.step_fused`,
+source ``kernels.timed_step_py``: the world kernel ``timed_advance_py`` then the
+observation kernel), bit-identical to :meth:`TimedWorld.step`, which runs the other
+episodes. Both send into and deliver from the world radio's ring buffer with the
+radio's functions (the fused step inlines them, with the loss and jitter draws from
+the world's generator); on the fused step ``inbox_rcv`` and ``inbox_msgs`` are not
+kept. The compiled batch step of :mod:`alliance_marl.envs.core.timed_batched`
 calls the same two kernels per world; the vector env and, as a batch of one, the
 single env run those episodes on it (``step_fused`` stays for the env's step called
 from Python: ``allow_fast = False`` and the batch's fallback).
@@ -101,7 +102,7 @@ class TimedWorld:
     """Core state and step of ``timed_tasks_v0``. Create once; call :meth:`reset`."""
 
     allow_fused = True
-    """Whether fault-free episodes with an ideal radio run :meth:`step_fused` (set it to
+    """Whether episodes without faults and task expiry run :meth:`step_fused` (set it to
     False on an instance to run :meth:`step` for every episode, as the tests do to check
     the fused kernel against it)."""
 
@@ -110,7 +111,6 @@ class TimedWorld:
         self.compiled = compiled
         """Whether the kernels run compiled (``kernels="python"``: False)."""
         self._k_step = kernels.kernel("timed_step", compiled)
-        self._k_send = kernels.kernel("timed_send", compiled)
         n = cfg.n_robots
         self.n = n
         self.n_tasks = cfg.n_tasks
@@ -183,7 +183,7 @@ class TimedWorld:
         self._set_targets([-1] * n)
         self._refresh_status()
         self._publish(0.0)
-        self._fused = (self.allow_fused and not self.faults.any_fault and self.radio.ideal
+        self._fused = (self.allow_fused and not self.faults.any_fault
                        and math.isinf(cfg.radio.task_expiry))
         if self._fused:
             self._fused_reset()
@@ -202,21 +202,12 @@ class TimedWorld:
             self.next_beacon, self._next_due, self.first_work_t)
         self._seg = np.zeros((4 * n + 16, 4))
         self._completers = np.zeros(n, dtype=np.int64)
-        fixed = self.radio.fixed_steps
-        cap = (fixed + 1) * (2 * nt + 2 * n)
-        self._pq = np.zeros((cap, rd.N_FIELDS))
-        self._pq_step = np.zeros(cap, dtype=np.int64)
+        rad = self.radio  # room for the longest delay's sends (at most 2 N + 2 R a step)
+        rad.reserve((rad.span + 1) * (2 * nt + 2 * n))
         self._b1_on_a = np.array(self._b1_on, dtype=np.bool_)
         self._need_a = np.array(self._need_l, dtype=np.int64)
-        snd, task, kind = _concat(self._out)  # at reset: the tasks published at 0
-        self._out = []
-        self._k_send(
-            np.array(snd, dtype=np.int64), np.array(task, dtype=np.int64),
-            np.array(kind, dtype=np.int64), len(snd), float(self.t), fixed, n, self.radio.seq,
-            self._pq, self._pq_step, self._wi)
-        rw = self.radio.wi  # the fused step keeps the counts in its own row
-        rw[rd.RI_MSG_SENT] = self._wi[kernels.WI_MSG_SENT]
-        rw[rd.RI_ANN_SENT] = self._wi[kernels.WI_ANN_SENT]
+        self._flush()  # at reset: the tasks published at 0
+        self._radio_args = (rad.ring, rad.chan, rad.ge, rad.wi, self.node_xy, self.robot_xy)
         f = self.faults
         self._fused_args = (
             self.known, self.heard_done, self.first_heard, self.last_heard, self.work_units,
@@ -228,7 +219,7 @@ class TimedWorld:
         self._fused_tail = (  # typed once, so every config reuses the same compiled kernel
             float(cfg.dt), bool(self.thesis), self._b1_on_a, int(cfg.thesis_first_iteration),
             int(cfg.thesis_min_b1_iterations), bool(self._full_speed),
-            float(cfg.radio.beacon_period), int(fixed), int(cfg.thesis_period),
+            float(cfg.radio.beacon_period), int(cfg.thesis_period),
             int(cfg.thesis_b1_start), bool(cfg.thesis_feedback_gaps))
 
     def _new_rows(self) -> tuple[np.ndarray, np.ndarray]:
@@ -271,11 +262,13 @@ class TimedWorld:
         wf[kernels.WF_T] = t
         self.segment_room()
         out = self._k_step(
-            tid, wi, wf, *self._fused_args, self._seg, self._completers, self.radio.seq, self._pq,
-            self._pq_step, *self._fused_tail, n_slots, inbox_size, self.n_deployed)
+            tid, wi, wf, *self._fused_args, self._seg, self._completers, self._radio_args,
+            self.radio.rng_list(), 0, *self._fused_tail, n_slots, inbox_size, self.n_deployed)
         (_, self.n_published, self.n_completed, self.activations, self.work_switches,
-         self.redundant_finishes, self.idle_steps, self.deployed_steps, nseg, n_comp, m_sent,
-         a_sent, m_del, a_del, _, _, changed) = wi[:kernels.WI_INVALID].tolist()
+         self.redundant_finishes, self.idle_steps, self.deployed_steps, nseg, n_comp,
+         changed) = wi[:kernels.WI_INVALID].tolist()
+        if wi.item(kernels.WI_ERROR):
+            raise RuntimeError(f"timed fused step: error bits {wi.item(kernels.WI_ERROR)}")
         (_, self.next_beacon, self._next_due, self.first_work_t, done,
          wait) = wf.tolist()
         ev = self.step_events = {"task_completed": done, "task_wait": wait}
@@ -284,15 +277,12 @@ class TimedWorld:
             self._sync_segments()
         if changed & kernels.CH_TARGETS:
             self.refresh_target_lists()
-        rw = self.radio.wi
-        rw[rd.RI_MSG_SENT], rw[rd.RI_ANN_SENT] = m_sent, a_sent
-        rw[rd.RI_MSG_DELIVERED], rw[rd.RI_ANN_DELIVERED] = m_del, a_del
         return ev, out
 
     @property
     def fused(self) -> bool:
-        """Whether :meth:`step_fused` runs this episode: :attr:`allow_fused`, no faults, an
-        ideal radio (no loss, unlimited range, no jitter) and no task expiry."""
+        """Whether :meth:`step_fused` runs this episode: :attr:`allow_fused`, no faults and
+        no task expiry (any radio channel)."""
         return self._fused
 
     def _refresh_status(self) -> None:
@@ -324,8 +314,8 @@ class TimedWorld:
         reward terms: ``task_completed`` (count) and ``task_wait`` (task-seconds of
         waiting during the step)."""
         if self._fused:
-            raise RuntimeError("this episode runs TimedWorld.step_fused (no faults, an ideal "
-                               "radio); set TimedWorld.allow_fused = False before reset() "
+            raise RuntimeError("this episode runs TimedWorld.step_fused (no faults, no task "
+                               "expiry); set TimedWorld.allow_fused = False before reset() "
                                "to run TimedWorld.step")
         dt = self.cfg.dt
         self.t = t = round(self.t + dt, 9)

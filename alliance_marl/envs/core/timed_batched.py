@@ -1,7 +1,7 @@
 """The timed-task vector env's fast path: every world of a batch advanced by one compiled
 call per step (:class:`TimedFastPath`; used by :mod:`alliance_marl.envs.vector`).
 
-A world in scope (:func:`out_of_scope`: compiled kernels, no faults, an ideal radio, no
+A world in scope (:func:`out_of_scope`: compiled kernels, no faults (any radio channel), no
 task expiry, ``invalid_action="ignore"``) runs its episodes on the fused step
 (:meth:`TimedWorld.step_fused`). :func:`batch_step_py` does, for every world, what
 ``TimedTasksEnv._advance`` does on that path, with the same kernels:
@@ -41,7 +41,6 @@ from typing import Any
 import numpy as np
 
 from alliance_marl.envs.core import batched, kernels
-from alliance_marl.envs.core import radio as rd
 from alliance_marl.envs.core.batched import clone_function, scalar_property
 from alliance_marl.envs.core.kernels import (
     WF_COMPLETED,
@@ -53,11 +52,10 @@ from alliance_marl.envs.core.kernels import (
     WI_ACTIVATIONS,
     WI_DEPLOYED,
     WI_DROPPED,
-    WI_HEAD,
+    WI_ERROR,
     WI_IDLE,
     WI_INVALID,
     WI_K,
-    WI_MSG_SENT,
     WI_NCOMP,
     WI_NCOMPLETERS,
     WI_NPUB,
@@ -70,12 +68,12 @@ from alliance_marl.envs.core.timed import TimedWorld
 from alliance_marl.envs.core.typed_lists import set_item, typed_list
 
 # a world's entry in the compiled step: a plain tuple, fields at these positions
-(E_WI, E_WF, E_ARGS, E_SEG, E_COMPLETERS, E_SEQ, E_PQ, E_PQ_STEP, E_TAIL, E_N_DEPLOYED,
- E_MASK, E_IDS, E_WEIGHTS, E_SHARED, E_N_TASKS, E_MAX_TIME) = range(16)
+(E_WI, E_WF, E_ARGS, E_SEG, E_COMPLETERS, E_RADIO, E_TAIL, E_N_DEPLOYED, E_MASK, E_IDS,
+ E_WEIGHTS, E_SHARED, E_N_TASKS, E_MAX_TIME) = range(14)
 # positions in TimedWorld._fused_args / _fused_tail
 A_KNOWN, A_FIRST_HEARD, A_WORK_UNITS, A_K0, A_TARGET, A_SPEED, A_STATUS, A_ACTIVE = (
     0, 2, 4, 6, 13, 19, 22, 23)
-T_DT, T_THESIS, T_FIRST, T_PERIOD, T_B1_START, T_GAPS = 0, 1, 3, 8, 9, 10
+T_DT, T_THESIS, T_FIRST, T_PERIOD, T_B1_START, T_GAPS = 0, 1, 3, 7, 8, 9
 _EPS = 1e-9
 _advance = kernels.timed_advance_py
 _observe_into = kernels.timed_observe_into_py
@@ -117,7 +115,7 @@ def rewards_py(wi, wf, completers, weights, shared, out):
         out[c] = out[c] + weights[0]
 
 
-def world_step_py(worlds, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewards,
+def world_step_py(worlds, rngs, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewards,
                   invalid):
     """World ``b``'s step; returns ``(terminated, truncated, time)``, or leaves the world
     untouched (``wi[WI_PYTHON]`` = 1) when the Python step has to run it. The world's
@@ -138,8 +136,8 @@ def world_step_py(worlds, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewa
     t = times[k]
     wi[WI_K] = k
     wf[WF_T] = t
-    rcv, msgs = _advance(tid, wi, wf, *args, w[E_SEG], w[E_COMPLETERS], w[E_SEQ], w[E_PQ],
-                         w[E_PQ_STEP], *tail, w[E_N_DEPLOYED])
+    rcv, msgs = _advance(tid, wi, wf, *args, w[E_SEG], w[E_COMPLETERS], w[E_RADIO], rngs, b,
+                         *tail, w[E_N_DEPLOYED])
     wi[WI_DROPPED] += _observe_into(
         o_self[b], o_tasks[b], o_inbox[b], mask, ids, args[A_STATUS], args[A_SPEED], target,
         args[A_ACTIVE], args[A_KNOWN], wi[WI_NPUB], args[A_FIRST_HEARD], args[A_WORK_UNITS],
@@ -154,15 +152,15 @@ def world_step_py(worlds, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewa
     return done, (not done) and t >= w[E_MAX_TIME] - _EPS, t
 
 
-def batch_step_py(worlds, go, acts, times, o_self, o_tasks, o_inbox, o_mask, o_time, rewards,
-                  term, trunc, invalid):
+def batch_step_py(worlds, rngs, go, acts, times, o_self, o_tasks, o_inbox, o_mask, o_time,
+                  rewards, term, trunc, invalid):
     """Step every world ``b`` with ``go[b]`` (:func:`world_step_py`); the ``o_*`` are
     the batch observation arrays."""
     for b in _prange(len(worlds)):
         if go[b]:
             # (prange's index is unsigned; the typed List takes a signed one)
-            done, tr, t = world_step_py(worlds, np.int64(b), acts, times, o_self, o_tasks,
-                                        o_inbox, o_mask, rewards, invalid)
+            done, tr, t = world_step_py(worlds, rngs, np.int64(b), acts, times, o_self,
+                                        o_tasks, o_inbox, o_mask, rewards, invalid)
             term[b] = done
             trunc[b] = tr
             o_time[b, 0] = t
@@ -207,7 +205,6 @@ def out_of_scope(env, solo: bool = False) -> str | None:
         (wd.compiled, "kernels is 'python'"),
         (wd.allow_fused, "TimedWorld.allow_fused is False"),
         (not cfg.faults.events and math.isinf(cfg.faults.mttf), "faults"),
-        (batched.ideal_radio(r), "radio not ideal"),
         (math.isinf(r.task_expiry), "finite task_expiry"),
         (solo or cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
     ])
@@ -256,13 +253,11 @@ class TimedFastWorld(TimedWorld):
         values = {name: wd.__dict__.pop(name)
                   for fields in cls.SCALARS.values() for name, _ in fields}
         segments = wd.__dict__.pop("segments")
-        radio = wd.__dict__.pop("radio")
         wd.__class__ = cls
         wd._wi, wd._wf = wi, wf
         for name, v in values.items():
             setattr(wd, name, v)
         wd._segs = segments
-        wd._radio = radio
 
     def _new_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """The batch rows, with every field that is not a property zeroed (the
@@ -288,18 +283,6 @@ class TimedFastWorld(TimedWorld):
     def _segment_list(self) -> list:
         return self._segs
 
-    @property
-    def radio(self):
-        """The world's ``Radio``, its message counters read from the batch row."""
-        r = self._radio
-        r.wi[[rd.RI_MSG_SENT, rd.RI_ANN_SENT, rd.RI_MSG_DELIVERED, rd.RI_ANN_DELIVERED]] = \
-            self._wi[WI_MSG_SENT:WI_HEAD]
-        return r
-
-    @radio.setter
-    def radio(self, value) -> None:
-        self._radio = value
-
 
 # ---------------------------------------------------------------- the fast path
 class TimedFastPath(batched.FastPathBase):
@@ -316,7 +299,7 @@ class TimedFastPath(batched.FastPathBase):
         self.wf = np.zeros((B, kernels.N_WF))
         self._entries: list[tuple | None] = [None] * B
         self._seg_rows = np.zeros(B, dtype=np.int64)  # each world's segment buffer rows
-        self._list = None
+        self._list = self._rngs = None  # the entries and the worlds' generators (typed Lists)
         self._go = np.ones(1, dtype=bool)  # step_one's
         self.python_steps = 0
         """Steps run by the env's Python code, since construction."""
@@ -336,8 +319,8 @@ class TimedFastPath(batched.FastPathBase):
     def _entry(self, b: int) -> tuple:
         env = self.envs[b]
         wd = env.world
-        return (wd._wi, wd._wf, wd._fused_args, wd._seg, wd._completers, wd.radio.seq, wd._pq,
-                wd._pq_step, wd._fused_tail, int(wd.n_deployed), env._mask, env._slot_ids,
+        return (wd._wi, wd._wf, wd._fused_args, wd._seg, wd._completers, wd._radio_args,
+                wd._fused_tail, int(wd.n_deployed), env._mask, env._slot_ids,
                 np.array([env._w_done, env._w_wait]), bool(env.config.reward.shared),
                 int(wd.n_tasks), float(env.config.max_time))
 
@@ -346,6 +329,7 @@ class TimedFastPath(batched.FastPathBase):
         self._seg_rows[b] = len(w[E_SEG])
         if self._list is not None:
             set_item(self._list, b, w)
+            set_item(self._rngs, b, self.envs[b].world.rng)
 
     def attach(self, b: int) -> None:
         """World ``b`` was just reset: its rows join the batch, its arrays the entry."""
@@ -389,8 +373,13 @@ class TimedFastPath(batched.FastPathBase):
     def _call(self, go, acts, out, rewards, term, trunc, invalid) -> None:
         if self._list is None:
             self._list = typed_list(self._entries)
-        batch_step(self.parallel)(self._list, go, acts, self.times, *out, rewards, term,
-                                  trunc, invalid)
+            self._rngs = typed_list([e.world.rng for e in self.envs])
+        batch_step(self.parallel)(self._list, self._rngs, go, acts, self.times, *out, rewards,
+                                  term, trunc, invalid)
+        if self.wi[:, WI_ERROR].any():
+            b = int(np.flatnonzero(self.wi[:, WI_ERROR])[0])
+            raise RuntimeError(f"timed fast path: env {b} broke an invariant "
+                               f"(error bits {int(self.wi[b, WI_ERROR])})")
 
     def step(self, go: np.ndarray, acts: np.ndarray, out: tuple, rewards: np.ndarray,
              term: np.ndarray, trunc: np.ndarray, invalid: np.ndarray) -> np.ndarray:
