@@ -117,7 +117,7 @@ def rewards_py(wi, wf, completers, weights, shared, out):
 
 def world_step_py(worlds, rngs, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewards,
                   invalid):
-    """World ``b``'s step; returns ``(terminated, truncated, time)``, or leaves the world
+    """World ``b``'s step; returns ``(terminated, truncated, time, error)``, or leaves the world
     untouched (``wi[WI_PYTHON]`` = 1) when the Python step has to run it. The world's
     tuple is read here, once: numba counts a reference for every array a function
     receives, and passing the tuple would count all of them once more."""
@@ -128,7 +128,7 @@ def world_step_py(worlds, rngs, b, acts, times, o_self, o_tasks, o_inbox, o_mask
     k = wi[WI_K] + 1
     if k >= times.shape[0] or wi[WI_NSEG] + 2 * n > w[E_SEG].shape[0]:
         wi[WI_PYTHON] = 1
-        return False, False, wf[WF_T]
+        return False, False, wf[WF_T], False
     wi[WI_PYTHON] = 0
     mask, ids = w[E_MASK], w[E_IDS]
     tid = np.empty(n, dtype=np.int64)
@@ -149,21 +149,24 @@ def world_step_py(worlds, rngs, b, acts, times, o_self, o_tasks, o_inbox, o_mask
             om[r, q] = mask[r, q]
     rewards_py(wi, wf, w[E_COMPLETERS], w[E_WEIGHTS], w[E_SHARED], rewards[b])
     done = wi[WI_NCOMP] >= w[E_N_TASKS]
-    return done, (not done) and t >= w[E_MAX_TIME] - _EPS, t
+    return done, (not done) and t >= w[E_MAX_TIME] - _EPS, t, wi[WI_ERROR] != 0
 
 
 def batch_step_py(worlds, rngs, go, acts, times, o_self, o_tasks, o_inbox, o_mask, o_time,
-                  rewards, term, trunc, invalid):
+                  rewards, term, trunc, invalid, err):
     """Step every world ``b`` with ``go[b]`` (:func:`world_step_py`); the ``o_*`` are
-    the batch observation arrays."""
+    the batch observation arrays. A world whose step set an error bit (``WI_ERROR``)
+    is named in ``err[0]``."""
     for b in _prange(len(worlds)):
         if go[b]:
             # (prange's index is unsigned; the typed List takes a signed one)
-            done, tr, t = world_step_py(worlds, rngs, np.int64(b), acts, times, o_self,
-                                        o_tasks, o_inbox, o_mask, rewards, invalid)
+            done, tr, t, bad = world_step_py(worlds, rngs, np.int64(b), acts, times, o_self,
+                                             o_tasks, o_inbox, o_mask, rewards, invalid)
             term[b] = done
             trunc[b] = tr
             o_time[b, 0] = t
+            if bad:
+                err[0] = b
 
 
 _prange = range
@@ -301,6 +304,7 @@ class TimedFastPath(batched.FastPathBase):
         self._seg_rows = np.zeros(B, dtype=np.int64)  # each world's segment buffer rows
         self._list = self._rngs = None  # the entries and the worlds' generators (typed Lists)
         self._go = np.ones(1, dtype=bool)  # step_one's
+        self._err = np.full(1, -1, dtype=np.int64)  # a world with an error bit
         self.python_steps = 0
         """Steps run by the env's Python code, since construction."""
         self.compiled_steps = 0
@@ -374,10 +378,11 @@ class TimedFastPath(batched.FastPathBase):
         if self._list is None:
             self._list = typed_list(self._entries)
             self._rngs = typed_list([e.world.rng for e in self.envs])
+        err = self._err
         batch_step(self.parallel)(self._list, self._rngs, go, acts, self.times, *out, rewards,
-                                  term, trunc, invalid)
-        if self.wi[:, WI_ERROR].any():
-            b = int(np.flatnonzero(self.wi[:, WI_ERROR])[0])
+                                  term, trunc, invalid, err)
+        if err.item(0) >= 0:
+            b = err.item(0)
             raise RuntimeError(f"timed fast path: env {b} broke an invariant "
                                f"(error bits {int(self.wi[b, WI_ERROR])})")
 
