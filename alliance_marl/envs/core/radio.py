@@ -172,22 +172,10 @@ class Radio:
         return self.pq.shape[0]
 
     @property
-    def in_flight(self) -> int:
-        return int(self.wi[RI_TAIL] - self.wi[RI_HEAD])
-
-    @property
     def counts(self) -> dict[str, int]:
         """The counters (module docstring), by name."""
         wi = self.wi
         return {name: int(wi[i]) for name, i in COUNTS}
-
-    @property
-    def ideal(self) -> bool:
-        """No loss, unlimited range, no jitter: every message reaches every robot
-        exactly :attr:`fixed_steps` steps after it was sent."""
-        c = self.cfg
-        return (math.isinf(c.comm_range) and c.loss_model != "gilbert_elliott"
-                and c.loss_prob == 0.0 and c.jitter == 0)
 
     @property
     def needs_positions(self) -> bool:
@@ -201,12 +189,12 @@ class Radio:
         if cap <= old:
             return False
         head, tail = int(self.wi[RI_HEAD]), int(self.wi[RI_TAIL])
-        keep = [a for a in (self.pq, self.pq_due, self.pq_rx, self.pq_due_rx)]
+        keep = (self.pq, self.pq_due, self.pq_rx, self.pq_due_rx)
         self._alloc(max(cap, 2 * old))
         at = np.arange(head, tail)
         for new, a in zip((self.pq, self.pq_due, self.pq_rx, self.pq_due_rx), keep,
                           strict=True):
-            new[at % self.capacity] = a[at % old]
+            new[at % self.capacity] = a[at % old]  # the same rows, re-laid in the ring
         return True
 
     def bind(self, wi: np.ndarray) -> None:
