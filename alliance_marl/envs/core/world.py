@@ -59,8 +59,8 @@ END_OF_WORK = -1  # task id of the "every basket collected" announcement
 def deliver_py(ring, wi, news, radio, expiry, jittered, k, t):
     """Step 8 of the world's step (module docstring) at step ``k``: the radio's
     deliveries due (``Radio.collect``) and what they make known; returns the inbox
-    deliveries ``(receivers (D,), msgs (D, 6))``
-    (the robot messages, message-major, each to the robots its row reaches). A robot
+    deliveries ``(receivers (D,), msgs (D, 6))`` (the robot messages, message-major,
+    each to the robots its row reaches). A robot
     whose radio does not work now receives nothing (``*_receiver_down``). ``news``:
     ``(known, heard_done, work_over, first_heard, last_heard)``. Without jitter the rows
     due are the first ones of the ring; with jitter (``jittered``) every row in flight
@@ -122,6 +122,7 @@ def deliver_py(ring, wi, news, radio, expiry, jittered, k, t):
                 if known[r, q] and t - last_heard[r, q] > expiry:
                     known[r, q] = False
     return rcv[:d], msgs[:d]
+
 
 _deliver_compiled: list = []
 
