@@ -31,6 +31,10 @@ _FAULTS = [{"kind": "fail", "robot": 1, "at": 20.0}, {"kind": "join", "robot": 3
 _STALL = [{"kind": "stall", "robot": 2, "at": 15.0, "duration": 10.0},
           {"kind": "slow", "robot": 0, "at": 5.0, "factor": 0.5},
           {"kind": "fail", "robot": 1, "at": 60.0}]
+_TIMED_FAULTS = [{"kind": "slow", "robot": 0, "at": 5.0, "factor": 0.5},
+                 {"kind": "radio", "robot": 1, "at": 8.0, "duration": 20.0},
+                 {"kind": "stall", "robot": 2, "at": 15.0, "duration": 10.0},
+                 {"kind": "fail", "robot": 1, "at": 60.0}]
 
 # name -> (env, preset, policy, steps, seed, overrides)
 CASES: dict[str, tuple[str, str, str, int, int, dict]] = {
@@ -58,6 +62,17 @@ CASES: dict[str, tuple[str, str, str, int, int, dict]] = {
     "timed-loss-few-slots": ("timed", "thesis-1", "alliance", 0, 2,
                              dict(n_robots=5, work_model="thesis", thesis_first_iteration=10,
                                   loss_prob=0.3, inbox_size=1, n_task_slots=8)),
+    "timed-stall-radio-slow": ("timed", "thesis-1", "alliance", 0, 3,
+                               dict(n_robots=3, work_model="thesis", faults=_TIMED_FAULTS,
+                                    loss_prob=0.2)),
+    "timed-random-faults": ("timed", "thesis-1", "random", 0, 6,
+                            dict(n_robots=4, mttf=40.0, mttr=8.0, comm_range=6.0,
+                                 robot_positions=[[0, 0], [5, 0], [0, 5], [9, 9]],
+                                 jitter=0.3)),
+    "timed-expiry": ("timed", "thesis-1", "alliance", 0, 1,
+                     dict(n_robots=3, task_expiry=4.0, loss_model="gilbert_elliott",
+                          beacon_period=3.0, faults=[{"kind": "fail", "robot": 0,
+                                                      "at": 30.0}])),
     "timed-fused": ("timed", "thesis-1", "alliance", 0, 4, dict(n_robots=3)),
     "timed-random": ("timed", "thesis-1", "random", 0, 4,
                      dict(n_robots=3, work_time=[5.0, 10.0, 3.0], broadcast_period=0.1)),
