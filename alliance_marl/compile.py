@@ -44,7 +44,7 @@ def compile_all() -> list[tuple[str, float]]:
         ("orchard, velocity mode", lambda: single(orchard_v0, "small",
                                                   action_mode="velocity")),
         ("timed tasks, ALLIANCE", lambda: single(timed_tasks_v0, "thesis-1")),
-        ("timed tasks, Python step", lambda: single(timed_tasks_v0, "thesis-3-fail")),
+        ("timed tasks, faults", lambda: single(timed_tasks_v0, "thesis-3-fail")),
         ("vector env, batched ALLIANCE", lambda: batch(False)),
         ("vector env, parallel", lambda: batch(True)),
         ("timed vector env", lambda: batch(False, timed_tasks_v0, "thesis-1")),

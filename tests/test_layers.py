@@ -285,5 +285,5 @@ def test_compile_runs_every_kernel_path():
 
     names = [name for name, _ in compile_all()]
     assert names[:7] == ["orchard, ALLIANCE", "orchard, Python step", "orchard, velocity mode",
-                         "timed tasks, ALLIANCE", "timed tasks, Python step",
+                         "timed tasks, ALLIANCE", "timed tasks, faults",
                          "vector env, batched ALLIANCE", "vector env, parallel"]

@@ -154,7 +154,7 @@ class TimedTasksConfig:
     board_position: tuple[float, float] = (0.0, 0.0)
     """Position of the task-board node that announces tasks [m]."""
     kernels: str = "auto"
-    """How the step's kernels (the observation arrays, the fused step) run: compiled by
+    """How the step's kernels (the world step and observation arrays) run: compiled by
     numba (``"auto"``, the default, or ``"numba"``: the same) or as the Python functions
     (``"python"``, for debugging; bit-identical trajectories). See
     :mod:`alliance_marl.envs.core.kernels`."""

@@ -93,17 +93,19 @@ Other accessors (``env.unwrapped``)
     (the core :class:`TimedWorld`, read only), ``config``.
 
 Speed
-    The observation arrays and, for an episode without faults and without task expiry
-    (any radio channel), the whole step are numba kernels (:mod:`alliance_marl.envs.core.kernels`);
-    ``kernels="python"`` runs the same functions uncompiled, for debugging, with
-    bit-identical trajectories. Such an episode (compiled kernels, no faults, no task
-    expiry) runs on the vector env's compiled batch step with a batch of
-    one (``env.unwrapped.fast_path``, :mod:`alliance_marl.envs.core.timed_batched`): the
+    The world step and the observation arrays are one numba kernel
+    (:mod:`alliance_marl.envs.core.kernels`, ``timed_step``), for every episode: the
+    faults fire in Python first (:class:`alliance_marl.envs.core.faults.Faults`), then
+    the kernel runs with the robots' status. ``kernels="python"`` runs the same
+    functions uncompiled, for debugging, with bit-identical trajectories. An episode
+    without faults (compiled kernels; any radio channel, task expiry included) runs on
+    the vector env's compiled batch step with a batch of one
+    (``env.unwrapped.fast_path``, :mod:`alliance_marl.envs.core.timed_batched`): the
     action parse, world step, observation and rewards in one call. Masked-out actions
     are checked in Python first, so ``invalid_action="raise"`` raises before the step.
-    ``allow_fast = False`` on the instance, before ``reset``, calls the same fused step
-    from Python instead (``TimedWorld.step_fused``); the tests check the two, and the
-    general step, against each other.
+    ``allow_fast = False`` on the instance, before ``reset``, calls the world's step
+    (``TimedWorld.step``) from Python instead; the tests check the two against each
+    other.
 
 Version history
     v0: initial release.
@@ -196,9 +198,9 @@ class TimedTasksEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ reset / step
     allow_fast = True
-    """Whether an episode on the fused step runs the vector env's compiled batch step
-    with a batch of one (:attr:`fast_path`). Set it to False on an instance, before
-    ``reset``, for the fused step called from Python; the tests do, to check the two
+    """Whether an episode in the batch step's scope runs the vector env's compiled batch
+    step with a batch of one (:attr:`fast_path`). Set it to False on an instance, before
+    ``reset``, for the world's step called from Python; the tests do, to check the two
     against each other."""
 
     @property
@@ -285,8 +287,6 @@ class TimedTasksEnv(ParallelEnv):
         terms = wd.step_events = {"task_completed": done, "task_wait": wf.item(kernels.WF_WAIT)}
         n_comp = wi.item(kernels.WI_NCOMPLETERS)
         wd.step_completers = wd._completers[:n_comp].tolist() if n_comp else []
-        if wi.item(kernels.WI_CHANGED) & kernels.CH_TARGETS:
-            wd.refresh_target_lists()
         arrays = (out[0][0], out[1][0], out[2][0], out[3][0], wd.t)
         return (arrays, rewards[0].tolist(), term.item(0), trunc.item(0),
                 {"reward_terms": terms}, bad)
@@ -302,15 +302,11 @@ class TimedTasksEnv(ParallelEnv):
         if bad:  # masked out: idle, flagged, counted for robots able to act
             wd.invalid_actions += sum(wd.active.item(i) for i, _ in bad)
         tid = [ids.item(i, a) if a and mask.item(i, a) else -1 for i, a in enumerate(a_idx)]
-        if wd.fused:
-            terms, (s, tasks, inbox, mask, self._slot_ids, dropped) = wd.step_fused(
-                np.array(tid, dtype=np.int64), self.n_slots, self.config.radio.inbox_size)
-            self._mask = mask
-            wd.dropped_inbox += dropped
-            arrays = (s, tasks, inbox, mask, wd.t)
-        else:
-            terms = wd.step(tid)
-            arrays = self._observe_arrays()
+        terms, (s, tasks, inbox, mask, self._slot_ids, dropped) = wd.step(
+            np.array(tid, dtype=np.int64), self.n_slots, self.config.radio.inbox_size)
+        self._mask = mask
+        wd.dropped_inbox += dropped
+        arrays = (s, tasks, inbox, mask, wd.t)
         team = terms["task_completed"] * self._w_done + terms["task_wait"] * self._w_wait
         if self.config.reward.shared or not terms["task_completed"]:
             r = team if self.config.reward.shared else terms["task_wait"] * self._w_wait / wd.n
@@ -485,8 +481,8 @@ def vector_env(num_envs: int = 1, preset: str = "thesis-1", config: TimedTasksCo
     dimension (:class:`alliance_marl.envs.vector.MultiAgentVectorEnv`). ``overrides``
     apply to every env, ``per_env[b]`` to env ``b`` on top of them. ``fast``,
     ``fast_parallel``: the compiled batch step (:mod:`alliance_marl.envs.core.timed_batched`)
-    as in :func:`alliance_marl.envs.orchard_v0.vector_env`; its scope is the fused
-    step's (no faults, no task expiry; loss, range and jitter included) with
+    as in :func:`alliance_marl.envs.orchard_v0.vector_env`; its scope is the episodes
+    without faults (any radio channel and task expiry) with
     ``invalid_action="ignore"``."""
     from alliance_marl.envs.vector import make_vector_env
 

@@ -118,18 +118,18 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
 Timed-task fast path (:mod:`alliance_marl.envs.core.timed_batched`)
     ``timed_tasks_v0.vector_env`` batches in scope advance all worlds in one compiled
     call too, with the same ``fast`` / ``fast_parallel`` options. Scope, per env: the
-    compiled kernels, no faults (loss, range and jitter included), infinite ``task_expiry``,
-    ``invalid_action="ignore"``, and one ``dt`` for the batch: the episodes that the
-    single env runs on its fused step (``TimedWorld.step_fused``). Per world the call
-    runs the action parse, the fused step's world kernel (``timed_advance``) and the
-    observation kernel written into the batch arrays, the rewards, termination and
-    truncation; no event needs Python. The world's scalars live in the batch rows
+    compiled kernels, no faults (loss, range, jitter and task expiry included),
+    ``invalid_action="ignore"``, and one ``dt`` for the batch (faults fire in Python,
+    before the world's step kernel). Per world the call runs the action parse, the
+    world kernel of ``TimedWorld.step`` (``timed_advance``) and the observation kernel
+    written into the batch arrays, the rewards, termination and truncation; no event
+    needs Python. The world's scalars live in the batch rows
     (``core.timed_batched.TimedFastWorld``) and its ``segments`` are read from the
     segment buffer when asked, so ``venv.envs[b].world`` and ``metrics()`` are current
     after every step; ``step_events`` and ``step_completers`` are the last Python
-    step's. Parity is tested as for the orchard, against the timed world's general
-    step (``TimedWorld.allow_fused = False``): plain and thesis work models, shared and
-    individual rewards, latency, serial and parallel.
+    step's. Parity is tested as for the orchard, against ``TimedWorld.step`` called from
+    Python (``allow_fast = False``): plain and thesis work models, shared and individual
+    rewards, latency, serial and parallel.
 """
 
 from __future__ import annotations

@@ -105,7 +105,7 @@ def _digest(h, obs: dict, rew: dict) -> None:
 _WORLD_STATE = (
     "t", "k", "n_published", "n_completed", "activations", "work_switches",
     "redundant_finishes", "invalid_actions", "dropped_inbox", "idle_steps", "deployed_steps",
-    "first_work_t", "next_beacon", "_next_due", "_tlist", "_pairs", "segments",
+    "first_work_t", "next_beacon", "_wf", "segments",
     "step_completers", "step_events", "known", "heard_done", "first_heard", "last_heard",
     "work_units", "b1_iters", "k0", "t_publish", "t_complete", "completions", "completer",
     "taken_t", "target", "last_task", "seg_start", "per_robot_completed")
@@ -135,25 +135,27 @@ def _world_state(w) -> dict:
                       latency=0.15, beacon_period=1.0), "alliance"),
     ("thesis-1", dict(n_robots=3, loss_model="gilbert_elliott", ge_p_good_to_bad=0.1,
                       ge_p_bad_to_good=0.2, ge_loss_bad=1.0), "alliance"),
+ ("thesis-1", dict(n_robots=3, task_expiry=2.0, loss_prob=0.4, beacon_period=4.0),
+     "alliance"),
 ], ids=["plain", "thesis-few-slots-truncated", "latency-beacons", "random-policy", "loss",
-        "range-loss-jitter", "gilbert-elliott"])
-def test_timed_fused_step_matches_python(preset, kw, policy):
-    """Without faults and task expiry the compiled env runs the fused world step (any
-    radio channel): as the compiled batch step with a batch of one (``env.fast_path``), or
-    ``TimedWorld.step_fused`` called from Python (``allow_fast = False``). Every step's
-    observations, rewards, flags and world state equal those of the general step,
-    ``TimedWorld.step``."""
+        "range-loss-jitter", "gilbert-elliott", "task-expiry"])
+def test_timed_batch_of_one_matches_the_world_step(preset, kw, policy):
+    """Without faults the compiled env runs its steps on the batch step with a batch of
+    one (``env.fast_path``, any radio channel, task expiry included). Every step's
+    observations, rewards, flags and world state equal those of ``TimedWorld.step``
+    called from Python (``allow_fast = False``), compiled and as Python."""
     from alliance_marl.policies.registry import make_policy
 
-    envs = [timed_tasks_v0.parallel_env(preset, **kw) for _ in range(3)]
-    envs[0].unwrapped.world.allow_fused = False
+    envs = [timed_tasks_v0.parallel_env(preset, **kw),
+            timed_tasks_v0.parallel_env(preset, **kw, kernels="python"),
+            timed_tasks_v0.parallel_env(preset, **kw)]
+    envs[0].unwrapped.allow_fast = False
     envs[1].unwrapped.allow_fast = False
     pols = [make_policy(policy, env) for env in envs]
     obs = []
     for env, pol in zip(envs, pols, strict=True):
         pol.reset(seed=4)
         obs.append(env.reset(seed=4)[0])
-    assert [e.unwrapped.world.fused for e in envs] == [False, True, True]
     assert [e.unwrapped.fast_path for e in envs] == [False, False, True]
     steps = 0
     while envs[0].agents:
@@ -177,19 +179,21 @@ def test_timed_fused_step_matches_python(preset, kw, policy):
         assert counts["messages_lost"] > 0 and counts["announcements_lost"] > 0
     if "comm_range" in kw:
         assert counts["messages_out_of_range"] > 0
+    if "task_expiry" in kw:  # tasks were forgotten, and heard of again
+        assert envs[0].unwrapped.metrics()["activations"] > envs[0].unwrapped.world.n_tasks
 
 
-@pytest.mark.parametrize("kw", [dict(task_expiry=3.0),
-                                dict(faults=[{"kind": "fail", "robot": 1, "at": 5.0}])])
-def test_timed_fused_step_needs_no_faults_and_no_task_expiry(kw):
+@pytest.mark.parametrize("kw", [dict(faults=[{"kind": "fail", "robot": 1, "at": 5.0}]),
+                                dict(mttf=50.0)])
+def test_timed_batch_step_needs_no_faults(kw):
     env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="numba", **kw)
     env.reset(seed=0)
-    assert not env.unwrapped.world.fused
+    assert not env.unwrapped.fast_path
     for ok in ({}, dict(loss_prob=0.1, comm_range=5.0, jitter=0.2),
-               dict(loss_model="gilbert_elliott")):
+               dict(loss_model="gilbert_elliott"), dict(task_expiry=3.0)):
         env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="numba", **ok)
         env.reset(seed=0)
-        assert env.unwrapped.world.fused, ok
+        assert env.unwrapped.fast_path, ok
 
 
 def test_kernels_option_is_validated():

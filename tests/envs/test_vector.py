@@ -17,9 +17,7 @@ def _single_run(mod, preset, overrides, seed, actions_fn, steps):
     """The single env stepped with ``actions_fn(t, obs_rows)``; resets (unseeded)
     when an episode ends, like the vector env's next-step autoreset."""
     env = mod.parallel_env(preset, **overrides)
-    env.allow_fast = False  # the reference: the orchard's Python step
-    if mod is timed_tasks_v0:
-        env.world.allow_fused = False  # ... and the timed world's general step
+    env.allow_fast = False  # the reference: the world's step called from Python
     obs, _ = env.reset(seed=seed)
     out = []
     pending_reset = False
@@ -177,7 +175,8 @@ def test_timed_fast_path_runs_in_scope_only():
     assert fp.compiled_steps > 20 * max(fp.python_steps, 1)
     assert all(type(e.world).__name__ == "TimedFastWorld" for e in venv.envs)
     assert timed_tasks_v0.vector_env(2, "thesis-1", loss_prob=0.3, comm_range=5.0).fast_path
-    for ov, why in (({"task_expiry": 30.0}, "task_expiry"), ({"kernels": "python"}, "python"),
+    assert timed_tasks_v0.vector_env(2, "thesis-1", task_expiry=30.0).fast_path
+    for ov, why in (({"mttf": 100.0}, "faults"), ({"kernels": "python"}, "python"),
                     ({"invalid_action": "warn"}, "invalid"),
                     ({"faults": ({"kind": "fail", "robot": 1, "at": 5.0},)}, "faults")):
         v = timed_tasks_v0.vector_env(2, "thesis-1", **ov)

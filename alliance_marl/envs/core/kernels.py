@@ -17,10 +17,9 @@
   writes them into given arrays, as the vector env's fast path does,
   :mod:`alliance_marl.envs.core.batched`);
 - the timed-task env's observation arrays (``TimedTasksEnv._observe``);
-- the whole timed-task step (world and observation arrays) as one kernel when the
-  episode has no faults and no task expiry (``TimedWorld.step_fused``; other episodes
-  run ``TimedWorld.step`` and the observation kernel); its radio sends and deliveries
-  are the radio's own functions (:mod:`alliance_marl.envs.core.radio`).
+- the whole timed-task step (world and observation arrays) as one kernel, after the
+  step's faults have fired in Python (``TimedWorld.step``); its radio sends and
+  deliveries are the radio's own functions (:mod:`alliance_marl.envs.core.radio`).
 
 **Running them uncompiled.** Each kernel is a plain Python function (the ``*_py``
 names) that numba compiles on first use and caches on disk (``cache=True``), so later
@@ -60,10 +59,13 @@ from alliance_marl.envs.core.obs_layout import (
 )
 from alliance_marl.envs.core.radio import (
     RI_ANN_DELIVERED,
+    RI_ANN_DOWN,
     RI_ERROR,
     RI_MSG_DELIVERED,
+    RI_MSG_DOWN,
     RI_TAIL,
     due_rows_py,
+    received_py,
     ring_send_py,
     sent_py,
 )
@@ -724,14 +726,13 @@ def timed_observe_into_py(s, tasks, inbox, mask, ids, status, speed, target, act
 _timed_observe = timed_observe_py
 _timed_observe_into = timed_observe_into_py
 
-# TimedWorld scalars in the fused step's ``wi`` (int64) and ``wf`` (float64) arrays
+# TimedWorld scalars in the step kernel's ``wi`` (int64) and ``wf`` (float64) arrays
 (WI_K, WI_NPUB, WI_NCOMP, WI_ACTIVATIONS, WI_SWITCHES, WI_REDUNDANT, WI_IDLE, WI_DEPLOYED,
- WI_NSEG, WI_NCOMPLETERS, WI_CHANGED, WI_INVALID, WI_DROPPED, WI_PYTHON, WI_ERROR) = range(15)
-N_WI = 15  # WI_INVALID .. WI_PYTHON: the batch step's (core.timed_batched); WI_ERROR: the
+ WI_NSEG, WI_NCOMPLETERS, WI_INVALID, WI_DROPPED, WI_PYTHON, WI_ERROR) = range(14)
+N_WI = 14  # WI_INVALID .. WI_PYTHON: the batch step's (core.timed_batched); WI_ERROR: the
 # radio's error bits (its ring full: never expected, the ring is sized for the episode)
 WF_T, WF_NEXT_BEACON, WF_NEXT_DUE, WF_FIRST_WORK, WF_COMPLETED, WF_WAIT = range(6)
 N_WF = 6
-CH_TARGETS = 1  # wi[WI_CHANGED]: the targets changed (the Python side refreshes its lists)
 _ANNOUNCE, _FINISHED, _TIMED = 2, 1, 2  # radio.ANNOUNCE, radio.FINISHED, radio.TIMED
 
 
@@ -761,11 +762,13 @@ def timed_send_py(radio, rngs, b, snd, task, kind, m, k, t, wi):
     wi[WI_ERROR] |= rwi[RI_ERROR]
 
 
-def timed_deliver_py(radio, known, heard_done, first_heard, last_heard, k, t):
-    """``TimedWorld._deliver`` (no faults: every radio works; no task expiry): the
-    deliveries due at step ``k`` (``Radio.collect``); announcements make tasks known
-    (not one heard finished), FINISHED makes them finished for good. Returns the inbox
-    deliveries, the robot messages ``(receivers (D,), messages (D, 6))``."""
+def timed_deliver_py(radio, can_radio, known, heard_done, first_heard, last_heard, k, t,
+                     expiry):
+    """Step 6 of ``TimedWorld.step``: the deliveries due at step ``k`` to the robots
+    whose radio works (``Radio.collect``); announcements make tasks known (not one
+    heard finished), FINISHED makes them finished for good; then a task not heard of
+    for more than ``expiry`` [s] is forgotten. Returns the inbox deliveries, the robot
+    messages ``(receivers (D,), messages (D, 6))``."""
     ring, chan, _ge, rwi, _node_xy, _robot_xy = radio
     pq, pq_due, pq_rx, _seq, due_rx = ring
     jittered = chan[4] > 0.0
@@ -778,7 +781,9 @@ def timed_deliver_py(radio, known, heard_done, first_heard, last_heard, k, t):
             continue
         j = int(pq[row, 3])
         for r in range(n):
-            if not pq_rx[row, r] or (jittered and due_rx[row, r] != k):
+            if jittered and due_rx[row, r] != k:
+                continue
+            if not received_py(pq_rx, can_radio, rwi, row, r, RI_ANN_DOWN):
                 continue
             n_ann += 1
             if not heard_done[r, j]:
@@ -798,7 +803,9 @@ def timed_deliver_py(radio, known, heard_done, first_heard, last_heard, k, t):
             continue
         j = int(pq[row, 3])
         for r in range(n):
-            if not pq_rx[row, r] or (jittered and due_rx[row, r] != k):
+            if jittered and due_rx[row, r] != k:
+                continue
+            if not received_py(pq_rx, can_radio, rwi, row, r, RI_MSG_DOWN):
                 continue
             if kind == _FINISHED:
                 heard_done[r, j] = True
@@ -809,6 +816,11 @@ def timed_deliver_py(radio, known, heard_done, first_heard, last_heard, k, t):
             d += 1
     rwi[RI_ANN_DELIVERED] += n_ann
     rwi[RI_MSG_DELIVERED] += d
+    if expiry < math.inf:
+        for r in range(n):
+            for j in range(known.shape[1]):
+                if known[r, j] and t - last_heard[r, j] > expiry:
+                    known[r, j] = False
     return rcv[:d], msgs[:d]
 
 
@@ -820,17 +832,16 @@ _timed_deliver = timed_deliver_py
 def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
                   b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
                   taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
-                  speed, req, need, status, active, seg, completers, radio, rngs, b, dt,
-                  thesis, b1_on, first, n_min, full_speed, beacon_period,
+                  speed, req, can_radio, status, active, seg, completers, radio, rngs, b,
+                  dt, thesis, b1_on, first, n_min, expiry, beacon_period,
                   t_period, b1_start, gaps, n_slots, inbox_size, n_deployed):
-    """``TimedWorld.step`` then ``TimedTasksEnv._observe`` as one call, for a world
-    without faults and without task expiry (``TimedWorld._fused``):
+    """``TimedWorld.step``'s kernel and ``TimedTasksEnv._observe`` as one call:
     :func:`timed_advance_py` then :func:`timed_observe_py`, whose arrays it returns."""
     rcv, msgs = _timed_advance(
         tid, wi, wf, known, heard_done, first_heard, last_heard, work_units, b1_iters, k0,
         publish_at, t_publish, t_complete, completions, completer, taken_t, target, last_task,
-        seg_start, next_tx, period, per_robot_done, speed, req, need, status, active, seg,
-        completers, radio, rngs, b, dt, thesis, b1_on, first, n_min, full_speed,
+        seg_start, next_tx, period, per_robot_done, speed, req, can_radio, status, active,
+        seg, completers, radio, rngs, b, dt, thesis, b1_on, first, n_min, expiry,
         beacon_period, t_period, b1_start, gaps, n_deployed)
     return _timed_observe(status, speed, target, active, known, wi[WI_NPUB], first_heard,
                           work_units, dt, wf[WF_T], wi[WI_K] + 1, thesis, k0, first, t_period,
@@ -840,20 +851,23 @@ def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_
 def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
                      b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
                      taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
-                     speed, req, need, status, active, seg, completers, radio, rngs, b, dt,
-                     thesis, b1_on, first, n_min, full_speed, beacon_period,
+                     speed, req, can_radio, status, active, seg, completers, radio, rngs, b,
+                     dt, thesis, b1_on, first, n_min, expiry, beacon_period,
                      t_period, b1_start, gaps, n_deployed):
-    """``TimedWorld.step`` for a world without faults and without task expiry (any radio
-    channel: range, loss and jitter run on the radio's own functions, drawing from world
-    ``b``'s generator in ``rngs``). ``wf[WF_T]`` and ``wi[WI_K]`` already hold the new
-    time and step. Segments go to ``seg`` rows ``(robot, task, t0, t1)``, completers to
+    """The world step of ``TimedWorld.step`` (steps 2 to 6 of :mod:`core.timed`; the
+    faults of step 1 have fired, and the robots' ``active``, ``can_radio``, ``speed``
+    and ``n_deployed`` are the step's). Any radio channel: range, loss and jitter run
+    on the radio's own functions, drawing from world ``b``'s generator in ``rngs``.
+    ``wf[WF_T]`` and ``wi[WI_K]`` already hold the new time and step; ``tid`` the
+    robots' chosen task ids, which this sets to -1 for robots that are not active.
+    Segments go to ``seg`` rows ``(robot, task, t0, t1)``, completers to
     ``completers``, the step's broadcasts to the world radio's ring (``radio``, one
     ``Radio.send`` call: :func:`timed_send_py`). Returns the inbox deliveries
-    ``(receivers (D,), messages (D, 6))`` (:func:`timed_deliver_py`)."""
+    ``(receivers (D,), messages (D, 6))`` (:func:`timed_deliver_py`; ``expiry``: the
+    radio's ``task_expiry``)."""
     n, n_tasks = known.shape
     t, k = wf[WF_T], wi[WI_K]
     eps = 1e-9
-    changed = 0
     wi[WI_NCOMPLETERS] = 0
     wf[WF_COMPLETED] = 0.0
     wf[WF_WAIT] = (wi[WI_NPUB] - wi[WI_NCOMP]) * dt
@@ -879,6 +893,8 @@ def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, wo
                 m += 1
     same = True
     for r in range(n):
+        if not active[r]:  # the targets of robots that cannot act are ignored
+            tid[r] = -1
         if tid[r] != target[r]:
             same = False
     if not same:  # _retarget
@@ -907,7 +923,6 @@ def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, wo
         for r in range(n):
             target[r] = tid[r]
         _timed_set_targets(target, next_tx, wf)
-        changed |= CH_TARGETS
     n_work = 0
     for r in range(n):
         if target[r] >= 0:
@@ -929,13 +944,9 @@ def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, wo
                     continue
                 n1 = b1_iters[r, j] + 1
                 b1_iters[r, j] = n1
-                if full_speed:
-                    work_units[r, j] = n1
-                    done[q] = n1 >= need[r]
-                else:
-                    u = work_units[r, j] + speed[r]
-                    work_units[r, j] = u
-                    done[q] = u >= req[r] and n1 > n_min
+                u = work_units[r, j] + speed[r]
+                work_units[r, j] = u
+                done[q] = u >= req[r] and n1 > n_min
             else:
                 u = work_units[r, j] + speed[r]
                 work_units[r, j] = u
@@ -947,14 +958,14 @@ def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, wo
             j = target[r]
             known[r, j] = False
             heard_done[r, j] = True
-            changed |= CH_TARGETS
             p = wi[WI_NSEG]
             seg[p, 0], seg[p, 1], seg[p, 2], seg[p, 3] = r, j, seg_start[r], t
             wi[WI_NSEG] = p + 1
             target[r] = -1
             _timed_set_targets(target, next_tx, wf)
-            o_snd[m], o_task[m], o_kind[m] = r, j, _FINISHED
-            m += 1
+            if can_radio[r]:
+                o_snd[m], o_task[m], o_kind[m] = r, j, _FINISHED
+                m += 1
             if completions[j] == 0:
                 completions[j] = 1
                 completer[j] = r
@@ -970,7 +981,7 @@ def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, wo
     wi[WI_IDLE] += n_deployed - n_work
     if t + eps >= wf[WF_NEXT_DUE]:  # ACTIVATED at each robot's period while it works
         for r in range(n):
-            if target[r] >= 0 and next_tx[r] <= t + eps:
+            if target[r] >= 0 and next_tx[r] <= t + eps and can_radio[r]:
                 next_tx[r] = t + period[r]
                 o_snd[m], o_task[m], o_kind[m] = r, target[r], 0
                 m += 1
@@ -978,11 +989,11 @@ def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, wo
         for r in range(n):
             if target[r] >= 0 and next_tx[r] < nd:
                 nd = next_tx[r]
-        wf[WF_NEXT_DUE] = nd if nd > t + eps else t + dt
+        wf[WF_NEXT_DUE] = nd if nd > t + eps else t + dt  # overdue: robots without radio
     _timed_send(radio, rngs, b, o_snd, o_task, o_kind, m, k, t, wi)
     # _deliver: Radio.collect, then announcements and FINISHED update the task lists
-    rcv, msgs = _timed_deliver(radio, known, heard_done, first_heard, last_heard, k, t)
-    wi[WI_CHANGED] = changed
+    rcv, msgs = _timed_deliver(radio, can_radio, known, heard_done, first_heard, last_heard,
+                               k, t, expiry)
     return rcv, msgs
 
 
@@ -1010,9 +1021,10 @@ def kernel(name: str, compiled: bool = True):
     if fn is None:
         import numba
 
-        global ring_send_py, sent_py, due_rows_py
+        global ring_send_py, sent_py, due_rows_py, received_py
         rd.compile_pieces()  # the radio's functions the timed step calls
         ring_send_py, sent_py, due_rows_py = rd.ring_send_py, rd.sent_py, rd.due_rows_py
+        received_py = rd.received_py
         for called in src.__code__.co_names:
             if called.startswith("_") and called[1:] + "_py" in g:
                 g[called] = kernel(called[1:])

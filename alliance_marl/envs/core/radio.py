@@ -261,15 +261,6 @@ class Radio:
         return not self.jittered and self.pq_due.item(head % len(self.pq)) != step
 
 
-def as_list(x, m: int) -> list:
-    """``x`` (array, sequence, or one scalar for all ``m``) as a list."""
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (list, tuple)):
-        return list(x)
-    return [x] * m
-
-
 def _ints(x, m: int) -> np.ndarray:
     """``x`` (array, sequence, or one scalar for all ``m``) as an int64 array."""
     if type(x) is np.ndarray and x.dtype == np.int64 and x.ndim == 1:

@@ -2,10 +2,8 @@
 work, no navigation.
 
 No gymnasium or pettingzoo here. State is struct-of-arrays over robots ``(R,)`` and
-(robot, task) pairs ``(R, N)``. The step has no loop over tasks: it reacts to events
-(publications, beacons, completions, faults, deliveries) with numpy, and updates the
-work of the robots that have a target (at most R pairs) with scalar element access,
-which costs less than numpy's per-call overhead for teams of up to tens of robots.
+(robot, task) pairs ``(R, N)``, stepped by one kernel (below); the faults of step 1
+fire in Python (:class:`Faults`, shared with the orchard) before it.
 
 Step ``k`` (sim time ``t = k * dt``) given each robot's target task id (``-1`` idle):
 
@@ -24,17 +22,20 @@ Step ``k`` (sim time ``t = k * dt``) given each robot's target task id (``-1`` i
 6. the radio delivers what is due: announcements make tasks known, FINISHED makes
    them forgotten (for good), robot messages go to the inbox.
 
-An episode without faults and without task expiry (any radio channel) runs steps 1
-to 6 and the env's observation arrays as one kernel call (:meth:`TimedWorld.step_fused`,
-source ``kernels.timed_step_py``: the world kernel ``timed_advance_py`` then the
-observation kernel), bit-identical to :meth:`TimedWorld.step`, which runs the other
-episodes. Both send into and deliver from the world radio's ring buffer with the
-radio's functions (the fused step inlines them, with the loss and jitter draws from
-the world's generator); on the fused step ``inbox_rcv`` and ``inbox_msgs`` are not
-kept. The compiled batch step of :mod:`alliance_marl.envs.core.timed_batched`
+One implementation: :meth:`TimedWorld.step` fires step 1's faults and applies their
+side effects, then runs steps 2 to 6 and the env's observation arrays as one kernel
+call (source ``kernels.timed_step_py``: the world kernel ``timed_advance_py``, then
+the observation kernel), for every episode and any radio channel; ``kernels="python"``
+runs the same functions uncompiled. The kernel sends into and delivers from the world
+radio's ring buffer with the radio's own functions (inlined, with the loss and jitter
+draws from the world's generator), and reads the robots' status arrays (``active``,
+``can_radio``, ``speed``), which step 1 refreshes in place. ``inbox_rcv`` and
+``inbox_msgs`` are the reset's (empty): the step's deliveries go straight into the
+observation. The compiled batch step of :mod:`alliance_marl.envs.core.timed_batched`
 calls the same two kernels per world; the vector env and, as a batch of one, the
-single env run those episodes on it (``step_fused`` stays for the env's step called
-from Python: ``allow_fast = False`` and the batch's fallback).
+single env run the episodes without faults on it (:meth:`TimedWorld.step` stays for
+the env's step called from Python: episodes with faults, ``allow_fast = False`` and
+the batch's fallback).
 
 Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
 ``slow`` fault factor; ``progress = work_units * dt`` [s]; the requirement is
@@ -62,7 +63,6 @@ Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -88,45 +88,27 @@ def publish_times(cfg: TimedTasksConfig, rng: np.random.Generator) -> np.ndarray
     return np.concatenate([[0.0], np.cumsum(gaps)])
 
 
-def _concat(out: list) -> tuple[list[int], list[int], list[int]]:
-    """``TimedWorld._out`` batches ``(senders, tasks, kind)`` as three flat lists."""
-    snd, task, kind = [], [], []
-    for s, j, kd in out:
-        snd.extend(rd.as_list(s, 0))
-        task.extend(rd.as_list(j, 0))
-        kind.extend([kd] * len(s))
-    return snd, task, kind
-
-
 class TimedWorld:
     """Core state and step of ``timed_tasks_v0``. Create once; call :meth:`reset`."""
-
-    allow_fused = True
-    """Whether episodes without faults and task expiry run :meth:`step_fused` (set it to
-    False on an instance to run :meth:`step` for every episode, as the tests do to check
-    the fused kernel against it)."""
 
     def __init__(self, cfg: TimedTasksConfig, compiled: bool = True) -> None:
         self.cfg = cfg
         self.compiled = compiled
         """Whether the kernels run compiled (``kernels="python"``: False)."""
         self._k_step = kernels.kernel("timed_step", compiled)
+        self._k_set_targets = kernels.kernel("timed_set_targets", compiled)
         n = cfg.n_robots
         self.n = n
         self.n_tasks = cfg.n_tasks
         self.thesis = cfg.work_model == "thesis"
         self.work_time = per_robot(cfg.work_time, n)
         self.req_units = self.work_time / cfg.dt - EPS  # work_units needed, per robot
-        # thesis model at full speed: B1 steps needed (work and > min iterations)
-        self._need_r = np.maximum(np.ceil(self.req_units), cfg.thesis_min_b1_iterations + 1)
         self.robot_xy = (np.asarray(cfg.robot_positions, dtype=np.float64)
                          if cfg.robot_positions is not None
                          else np.tile(np.asarray(cfg.board_position, dtype=np.float64), (n, 1)))
         self.node_xy = np.vstack([self.robot_xy, [cfg.board_position]])
         p = np.arange(cfg.thesis_period)
-        self._b1_on = ((p >= cfg.thesis_b1_start) & (p < cfg.thesis_b2_start)).tolist()
-        self._req_l = self.req_units.tolist()
-        self._need_l = [int(v) for v in self._need_r]
+        self._b1_on = (p >= cfg.thesis_b1_start) & (p < cfg.thesis_b2_start)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -157,12 +139,14 @@ class TimedWorld:
         self.work_units = np.zeros((n, nt))
         self.b1_iters = np.zeros((n, nt), dtype=np.int64)
         self.k0 = np.full((n, nt), -1, dtype=np.int64)
-        # robots (R,)
+        # robots (R,); the status arrays are refreshed in place (the kernel holds them)
         self.target = np.full(n, -1, dtype=np.int64)
         self.last_task = np.full(n, -1, dtype=np.int64)
         self.seg_start = np.full(n, np.nan)
-        self.next_tx = [0.0] * n  # next ACTIVATED broadcast time per robot [s]
-        self._period_l = self.period.tolist()
+        self.next_tx = np.zeros(n)  # next ACTIVATED broadcast time per robot [s]
+        self.active = np.ones(n, dtype=bool)
+        self.can_radio = np.ones(n, dtype=bool)
+        self.speed = np.ones(n)
         self.next_beacon = cfg.radio.beacon_period
         self.segments: list[tuple[int, int, float, float]] = []  # (robot, task, t0, t1)
         self.per_robot_completed = np.zeros(n, dtype=np.int64)
@@ -178,56 +162,50 @@ class TimedWorld:
         self.step_events = {"task_completed": 0.0, "task_wait": 0.0}
         self.step_completers: list[int] = []  # robots that completed a task this step
         self.fault_records_step: list = []
-        self.inbox_rcv, self.inbox_msgs = rd._EMPTY_R, rd._EMPTY_M
-        self._out: list[tuple[Sequence[int], Sequence[int], int]] = []  # to send
-        self._set_targets([-1] * n)
+        self.inbox_rcv, self.inbox_msgs = rd._EMPTY_R, rd._EMPTY_M  # at reset: none
         self._refresh_status()
-        self._publish(0.0)
-        self._fused = (self.allow_fused and not self.faults.any_fault
-                       and math.isinf(cfg.radio.task_expiry))
-        if self._fused:
-            self._fused_reset()
-        else:
-            self._flush()
-
-    def _fused_reset(self) -> None:
-        """State arrays of the fused step, and the reset's announcements into its ring
-        buffer (as :meth:`_flush` would send them)."""
-        cfg, n, nt = self.cfg, self.n, self.n_tasks
-        self.next_tx = np.zeros(n)
         self._wi, self._wf = self._new_rows()
-        self._wi[kernels.WI_NPUB] = self.n_published
         self._seg_done = 0  # segment rows already in self.segments
         self._wf[[kernels.WF_NEXT_BEACON, kernels.WF_NEXT_DUE, kernels.WF_FIRST_WORK]] = (
-            self.next_beacon, self._next_due, self.first_work_t)
+            self.next_beacon, math.inf, self.first_work_t)
         self._seg = np.zeros((4 * n + 16, 4))
         self._completers = np.zeros(n, dtype=np.int64)
         rad = self.radio  # room for the longest delay's sends (at most 2 N + 2 R a step)
         rad.reserve((rad.span + 1) * (2 * nt + 2 * n))
-        self._b1_on_a = np.array(self._b1_on, dtype=np.bool_)
-        self._need_a = np.array(self._need_l, dtype=np.int64)
-        self._flush()  # at reset: the tasks published at 0
+        self._publish_at_reset()
+        self._wi[kernels.WI_NPUB] = self.n_published
         self._radio_args = (rad.ring, rad.chan, rad.ge, rad.wi, self.node_xy, self.robot_xy)
-        f = self.faults
-        self._fused_args = (
+        self._args = (
             self.known, self.heard_done, self.first_heard, self.last_heard, self.work_units,
             self.b1_iters, self.k0, self.publish_at, self.t_publish, self.t_complete,
             self.completions, self.completer, self.taken_t, self.target, self.last_task,
             self.seg_start, self.next_tx, self.period, self.per_robot_completed, self.speed,
-            self.req_units, self._need_a, f.status,
-            np.array(self.active))  # writeable, as an unpickled copy's: one kernel type
-        self._fused_tail = (  # typed once, so every config reuses the same compiled kernel
-            float(cfg.dt), bool(self.thesis), self._b1_on_a, int(cfg.thesis_first_iteration),
-            int(cfg.thesis_min_b1_iterations), bool(self._full_speed),
+            self.req_units, self.can_radio, self.faults.status, self.active)
+        self._tail = (  # typed once, so every config reuses the same compiled kernel
+            float(cfg.dt), bool(self.thesis), self._b1_on, int(cfg.thesis_first_iteration),
+            int(cfg.thesis_min_b1_iterations), float(cfg.radio.task_expiry),
             float(cfg.radio.beacon_period), int(cfg.thesis_period),
             int(cfg.thesis_b1_start), bool(cfg.thesis_feedback_gaps))
 
+    def _publish_at_reset(self) -> None:
+        """The tasks published at time 0, announced by the task board (radio node
+        ``n_robots``) in one send."""
+        ids = np.arange(int(np.searchsorted(self.publish_at, EPS, side="right")))
+        if not len(ids):
+            return
+        self.t_publish[ids] = 0.0
+        self.n_published = len(ids)
+        radio, n = self.radio, len(ids)
+        pos = radio.needs_positions
+        radio.send(0, 0.0, np.full(n, self.n), self.node_xy[np.full(n, self.n)] if pos else None,
+                   ids, rd.TIMED, rd.ANNOUNCE, self.robot_xy if pos else None)
+
     def _new_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """Zeroed ``wi`` / ``wf`` rows of the fused step for a new episode."""
+        """Zeroed ``wi`` / ``wf`` rows of the step kernel for a new episode."""
         return np.zeros(kernels.N_WI, dtype=np.int64), np.zeros(kernels.N_WF)
 
     def _sync_segments(self) -> None:
-        """The fused steps' segment rows not yet in :attr:`segments`, appended."""
+        """The kernel's segment rows not yet in :attr:`segments`, appended."""
         n, d = int(self._wi[kernels.WI_NSEG]), self._seg_done
         if n > d:
             self._seg_done = n
@@ -238,284 +216,80 @@ class TimedWorld:
         return self.segments
 
     def segment_room(self) -> bool:
-        """Make room in the fused step's segment buffer for one step's segments (at most
+        """Make room in the kernel's segment buffer for one step's segments (at most
         two per robot); returns whether the buffer was replaced by a larger one."""
         if int(self._wi[kernels.WI_NSEG]) + 2 * self.n <= len(self._seg):
             return False
         self._seg = np.concatenate([self._seg, np.zeros_like(self._seg)])
         return True
 
-    def refresh_target_lists(self) -> None:
-        """The Python step's target lists from ``target``, which the fused step wrote."""
-        self._tlist = tl = self.target.tolist()
-        self._pairs = [(r, j) for r, j in enumerate(tl) if j >= 0]
-
-    def step_fused(self, tid: np.ndarray, n_slots: int, inbox_size: int):
-        """:meth:`step` and the env's observation arrays in one kernel call (only when
-        :attr:`fused`): ``tid`` int64 ``(R,)``. Returns ``(reward terms, (self, tasks,
-        inbox, action_mask, slot ids, inbox overflow))``."""
+    # ------------------------------------------------------------------ step
+    def step(self, tid: np.ndarray, n_slots: int, inbox_size: int):
+        """Advance ``dt`` and build the env's observation arrays: step 1 (faults) here,
+        steps 2 to 6 and the observation in one kernel call (``kernels.timed_step``).
+        ``tid`` int64 ``(R,)``: each robot's target task id or -1 for idle (the API
+        layer has already turned masked-out choices into -1; targets of robots that are
+        not active are ignored). Returns ``(reward terms, (self, tasks, inbox,
+        action_mask, slot ids, inbox overflow))``; the terms are ``task_completed``
+        (count) and ``task_wait`` (task-seconds of waiting during the step)."""
         dt = self.cfg.dt
         self.t = t = round(self.t + dt, 9)
         self.k = k = self.k + 1
         wi, wf = self._wi, self._wf
         wi[kernels.WI_K] = k
         wf[kernels.WF_T] = t
+        if self.faults.any_fault:
+            recs = self.fault_records_step = self.faults.step(t, self.n_completed)
+            if recs:
+                self._apply_faults(t, recs)
         self.segment_room()
         out = self._k_step(
-            tid, wi, wf, *self._fused_args, self._seg, self._completers, self._radio_args,
-            self.radio.rng_list(), 0, *self._fused_tail, n_slots, inbox_size, self.n_deployed)
+            tid, wi, wf, *self._args, self._seg, self._completers, self._radio_args,
+            self.radio.rng_list(), 0, *self._tail, n_slots, inbox_size, self.n_deployed)
         (_, self.n_published, self.n_completed, self.activations, self.work_switches,
-         self.redundant_finishes, self.idle_steps, self.deployed_steps, nseg, n_comp,
-         changed) = wi[:kernels.WI_INVALID].tolist()
+         self.redundant_finishes, self.idle_steps, self.deployed_steps, nseg,
+         n_comp) = wi[:kernels.WI_INVALID].tolist()
         if wi.item(kernels.WI_ERROR):
-            raise RuntimeError(f"timed fused step: error bits {wi.item(kernels.WI_ERROR)}")
-        (_, self.next_beacon, self._next_due, self.first_work_t, done,
-         wait) = wf.tolist()
+            raise RuntimeError(f"timed step: error bits {wi.item(kernels.WI_ERROR)}")
+        (_, self.next_beacon, _next_due, self.first_work_t, done, wait) = wf.tolist()
         ev = self.step_events = {"task_completed": done, "task_wait": wait}
         self.step_completers = self._completers[:n_comp].tolist() if n_comp else []
         if nseg > self._seg_done:
             self._sync_segments()
-        if changed & kernels.CH_TARGETS:
-            self.refresh_target_lists()
         return ev, out
-
-    @property
-    def fused(self) -> bool:
-        """Whether :meth:`step_fused` runs this episode: :attr:`allow_fused`, no faults and
-        no task expiry (any radio channel)."""
-        return self._fused
-
-    def _refresh_status(self) -> None:
-        f = self.faults
-        self.active = f.active
-        self.can_radio = f.can_radio
-        self._active_l = self.active.tolist()
-        self._radio_l = self.can_radio.tolist()
-        self.all_active = all(self._active_l)
-        self.all_failed = bool(f.failed.all())
-        self.n_deployed = int((f.status != 0).sum() - f.failed.sum())
-        self.speed = f.speed_factor.copy()
-        self._speed_l = self.speed.tolist()
-        self._full_speed = all(v == 1.0 for v in self._speed_l)
-
-    def _set_targets(self, new: list[int]) -> None:
-        """Install targets ``new`` (R ints, -1 idle) and the caches the step reads."""
-        self._tlist = new
-        self.target = np.array(new, dtype=np.int64)
-        self._pairs = [(r, j) for r, j in enumerate(new) if j >= 0]
-        ntx = self.next_tx
-        self._next_due = min((ntx[r] for r, _ in self._pairs), default=math.inf)
-
-    # ------------------------------------------------------------------ step
-    def step(self, tid: Sequence[int] | np.ndarray) -> dict[str, float]:
-        """Advance ``dt``. ``tid``: R ints (list or int array), each robot's target task
-        id or ``-1`` for idle; the API layer has already turned masked-out choices into
-        -1, and targets of robots that are not active are ignored. Returns this step's
-        reward terms: ``task_completed`` (count) and ``task_wait`` (task-seconds of
-        waiting during the step)."""
-        if self._fused:
-            raise RuntimeError("this episode runs TimedWorld.step_fused (no faults, no task "
-                               "expiry); set TimedWorld.allow_fused = False before reset() "
-                               "to run TimedWorld.step")
-        dt = self.cfg.dt
-        self.t = t = round(self.t + dt, 9)
-        self.k = k = self.k + 1
-        ev = {"task_completed": 0.0, "task_wait": 0.0}
-        self.step_events = ev
-        self.step_completers = []
-        # waiting during this step: published before it, not completed before it
-        ev["task_wait"] = (self.n_published - self.n_completed) * dt
-        recs = self.faults.step(t, self.n_completed) if self.faults.any_fault else []
-        self.fault_records_step = recs
-        if recs:
-            self._apply_faults(t, recs)
-        if self.n_published < self.n_tasks and self.publish_at[self.n_published] <= t + EPS:
-            self._publish(t)
-        if t + EPS >= self.next_beacon:
-            self._beacon(t)
-        tl = tid.tolist() if isinstance(tid, np.ndarray) else [int(j) for j in tid]
-        if not self.all_active:
-            act = self._active_l
-            tl = [j if act[r] else -1 for r, j in enumerate(tl)]
-        if tl != self._tlist:
-            self._retarget(t, k, tl)
-        n_work = len(self._pairs)
-        if n_work:
-            self._work(t, k)
-        self.deployed_steps += self.n_deployed
-        self.idle_steps += self.n_deployed - n_work
-        if t + EPS >= self._next_due:  # ACTIVATED at each robot's period while it works
-            ntx, radio_ok, per = self.next_tx, self._radio_l, self._period_l
-            due = [(r, j) for r, j in self._pairs if ntx[r] <= t + EPS and radio_ok[r]]
-            for r, _ in due:
-                ntx[r] = t + per[r]
-            if due:
-                self._out.append(([r for r, _ in due], [j for _, j in due], rd.ACTIVATED))
-            nd = min((ntx[r] for r, _ in self._pairs), default=math.inf)
-            self._next_due = nd if nd > t + EPS else t + dt  # overdue: robots without radio
-        self._flush()
-        self._deliver(t)
-        return ev
-
-    def _retarget(self, t: float, k: int, new: list[int]) -> None:
-        """Targets changed: segments, activation counters, thesis first activations."""
-        dt = self.cfg.dt
-        for r, (old, j) in enumerate(zip(self._tlist, new, strict=True)):
-            if old == j:
-                continue
-            if old >= 0:
-                self.segments.append((r, old, float(self.seg_start[r]), t - dt))
-            if j < 0:
-                continue
-            self.activations += 1
-            last = int(self.last_task[r])
-            if last >= 0 and last != j and self.completions[last] == 0:
-                self.work_switches += 1
-            self.last_task[r] = j
-            self.seg_start[r] = t - dt
-            if math.isnan(self.taken_t[j]):
-                self.taken_t[j] = t
-            if math.isnan(self.first_work_t):
-                self.first_work_t = t
-            if self.k0[r, j] < 0:  # first activation
-                self.k0[r, j] = k
-        self._set_targets(list(new))
-
-    def _work(self, t: float, k: int) -> None:
-        """Accumulate work for the (robot, target) pairs; finish tasks (in robot order)."""
-        wu, speed, req = self.work_units, self._speed_l, self._req_l
-        done: list[tuple[int, int]] = []
-        if self.thesis:
-            cfg = self.cfg
-            k0, b1, on, per = self.k0, self.b1_iters, self._b1_on, cfg.thesis_period
-            full, need, n_min = self._full_speed, self._need_l, cfg.thesis_min_b1_iterations
-            kc = k + cfg.thesis_first_iteration
-            for r, j in self._pairs:
-                if not on[(kc - k0.item(r, j)) % per]:
-                    continue
-                n1 = b1.item(r, j) + 1
-                b1[r, j] = n1
-                if full:  # work_units == b1_iters
-                    wu[r, j] = n1
-                    if n1 >= need[r]:
-                        done.append((r, j))
-                else:
-                    u = wu.item(r, j) + speed[r]
-                    wu[r, j] = u
-                    if u >= req[r] and n1 > n_min:
-                        done.append((r, j))
-        else:
-            for r, j in self._pairs:
-                u = wu.item(r, j) + speed[r]
-                wu[r, j] = u
-                if u >= req[r]:
-                    done.append((r, j))
-        for r, j in done:
-            self._finish(t, r, j)
-
-    def _finish(self, t: float, r: int, j: int) -> None:
-        self.known[r, j] = False
-        self.heard_done[r, j] = True
-        self.segments.append((r, j, float(self.seg_start[r]), t))
-        new = list(self._tlist)
-        new[r] = -1
-        self._set_targets(new)
-        if self._radio_l[r]:
-            self._out.append(([r], [j], rd.FINISHED))
-        if self.completions[j] == 0:
-            self.completions[j] = 1
-            self.completer[j] = r
-            self.t_complete[j] = t
-            self.n_completed += 1
-            self.per_robot_completed[r] += 1
-            self.step_completers.append(r)
-            self.step_events["task_completed"] += 1.0
-        else:
-            self.redundant_finishes += 1
-
-    # ------------------------------------------------------------------ tasks
-    def _publish(self, t: float) -> None:
-        i0 = self.n_published
-        i1 = int(np.searchsorted(self.publish_at, t + EPS, side="right"))
-        if i1 <= i0:
-            return
-        ids = np.arange(i0, i1)
-        self.t_publish[ids] = t
-        self.n_published = i1
-        self._out.append((np.full(len(ids), self.n), ids, rd.ANNOUNCE))
-
-    def _beacon(self, t: float) -> None:
-        self.next_beacon += self.cfg.radio.beacon_period
-        out = np.flatnonzero(self.completions[: self.n_published] == 0)
-        if len(out):
-            self._out.append((np.full(len(out), self.n), out, rd.ANNOUNCE))
 
     @property
     def finished(self) -> bool:
         """Every task published and completed, or every robot failed."""
         return self.n_completed >= self.n_tasks or self.all_failed
 
-    # ------------------------------------------------------------------ radio
-    def _flush(self) -> None:
-        out = self._out
-        if not out:
-            return
-        self._out = []
-        snd, task, kind = out[0] if len(out) == 1 else _concat(out)
-        radio = self.radio
-        xy = self.node_xy[snd] if radio.needs_positions else None
-        radio.send(self.k, self.t, snd, xy, task, rd.TIMED, kind,
-                   self.robot_xy if radio.needs_positions else None)
-
-    def _deliver(self, t: float) -> None:
-        rcv, msgs = self.radio.collect(self.k, self.can_radio if self.faults.any_fault else None)
-        self.inbox_rcv, self.inbox_msgs = rcv, msgs
-        if len(rcv) and np.count_nonzero(msgs[:, rd.F_KIND]):  # not all ACTIVATED (0)
-            kind = msgs[:, rd.F_KIND]
-            ann = kind == rd.ANNOUNCE
-            if np.count_nonzero(ann):
-                ar, aj = rcv[ann], msgs[ann, rd.F_TASK].astype(np.int64)
-                ok = ~self.heard_done[ar, aj]
-                ar, aj = ar[ok], aj[ok]
-                new = ~self.known[ar, aj]
-                if np.count_nonzero(new):
-                    nr, nj = ar[new], aj[new]
-                    self.known[nr, nj] = True
-                    fh = self.first_heard[nr, nj]
-                    self.first_heard[nr, nj] = np.where(np.isnan(fh), t, fh)
-                self.last_heard[ar, aj] = t
-                rest = ~ann
-                rcv, msgs = rcv[rest], msgs[rest]
-                self.inbox_rcv, self.inbox_msgs = rcv, msgs
-                kind = kind[rest]
-            fin = kind == rd.FINISHED
-            if np.count_nonzero(fin):
-                fr, fj = rcv[fin], msgs[fin, rd.F_TASK].astype(np.int64)
-                self.heard_done[fr, fj] = True
-                self.known[fr, fj] = False
-        exp = self.cfg.radio.task_expiry
-        if math.isfinite(exp):
-            stale = self.known & (t - self.last_heard > exp)
-            if stale.any():
-                self.known[stale] = False
-
     # ------------------------------------------------------------------ faults
+    def _refresh_status(self) -> None:
+        f = self.faults
+        self.active[:] = f.active
+        self.can_radio[:] = f.can_radio
+        self.speed[:] = f.speed_factor
+        self.all_failed = bool(f.failed.all())
+        self.n_deployed = int((f.status != 0).sum() - f.failed.sum())
+
     def _apply_faults(self, t: float, recs: list) -> None:
+        """Step 1's side effects: a failed or stalled robot drops its target (its
+        segment ends at the previous step); a failed robot's task is orphaned."""
         for rec in recs:
             r = rec.robot
             if rec.kind not in ("fail", "stall"):
                 continue
-            j = self._tlist[r]
+            j = int(self.target[r])
             if j >= 0:
-                self.segments.append((r, j, float(self.seg_start[r]), t - self.cfg.dt))
-                new = list(self._tlist)
-                new[r] = -1
-                self._set_targets(new)
+                self._sync_segments()
+                self._segment_list().append((r, j, float(self.seg_start[r]), t - self.cfg.dt))
+                self.target[r] = -1
+                self._k_set_targets(self.target, self.next_tx, self._wf)
             if rec.kind == "fail":
                 held = [j] if j >= 0 else []
                 self.fault_tasks[r] = (t, held)
                 if j >= 0:  # orphaned: taken up again when another robot targets it
-                    self.taken_t[j] = t if j in self._tlist else math.nan
+                    self.taken_t[j] = t if (self.target == j).any() else math.nan
         self._refresh_status()
 
     # ------------------------------------------------------------------ queries

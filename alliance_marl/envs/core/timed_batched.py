@@ -1,10 +1,10 @@
 """The timed-task vector env's fast path: every world of a batch advanced by one compiled
 call per step (:class:`TimedFastPath`; used by :mod:`alliance_marl.envs.vector`).
 
-A world in scope (:func:`out_of_scope`: compiled kernels, no faults (any radio channel), no
-task expiry, ``invalid_action="ignore"``) runs its episodes on the fused step
-(:meth:`TimedWorld.step_fused`). :func:`batch_step_py` does, for every world, what
-``TimedTasksEnv._advance`` does on that path, with the same kernels:
+A world in scope (:func:`out_of_scope`: compiled kernels, no faults (any radio channel
+and task expiry), ``invalid_action="ignore"``) has no Python part in its step
+(:meth:`TimedWorld.step` fires faults in Python). :func:`batch_step_py` does, for every
+world, what ``TimedTasksEnv._advance`` does, with the same kernels:
 
 - the action parse and mask check (:func:`parse_py`);
 - the world step, :func:`kernels.timed_advance_py`;
@@ -13,7 +13,7 @@ task expiry, ``invalid_action="ignore"``) runs its episodes on the fused step
 - the rewards (:func:`rewards_py`), termination and truncation.
 
 Before the call, a world whose segment buffer could overflow this step gets a larger
-one (as :meth:`TimedWorld.step_fused` grows it); a world whose clock passes the
+one (as :meth:`TimedWorld.step` grows it); a world whose clock passes the
 precomputed times is left untouched and stepped by the env's own Python code
 (:meth:`TimedFastPath.python_step`). The world becomes a
 :class:`TimedFastWorld`: its scalars (time, step, counters) are properties over its
@@ -29,8 +29,7 @@ The single env runs its episodes in scope as a batch of one
 (:meth:`TimedFastPath.step_one`; ``TimedTasksEnv.fast_path``), checking masked-out
 actions in Python first, so any ``invalid_action`` mode is in its scope
 (``out_of_scope(env, solo=True)``); ``tests/envs/test_single_fast.py`` and
-``tests/envs/test_kernels.py`` compare it with the fused step called from Python and
-with the general step.
+``tests/envs/test_kernels.py`` compare it with the world's step called from Python.
 """
 
 from __future__ import annotations
@@ -46,7 +45,6 @@ from alliance_marl.envs.core.kernels import (
     WF_COMPLETED,
     WF_FIRST_WORK,
     WF_NEXT_BEACON,
-    WF_NEXT_DUE,
     WF_T,
     WF_WAIT,
     WI_ACTIVATIONS,
@@ -70,7 +68,7 @@ from alliance_marl.envs.core.typed_lists import set_item, typed_list
 # a world's entry in the compiled step: a plain tuple, fields at these positions
 (E_WI, E_WF, E_ARGS, E_SEG, E_COMPLETERS, E_RADIO, E_TAIL, E_N_DEPLOYED, E_MASK, E_IDS,
  E_WEIGHTS, E_SHARED, E_N_TASKS, E_MAX_TIME) = range(14)
-# positions in TimedWorld._fused_args / _fused_tail
+# positions in TimedWorld._args / _tail
 A_KNOWN, A_FIRST_HEARD, A_WORK_UNITS, A_K0, A_TARGET, A_SPEED, A_STATUS, A_ACTIVE = (
     0, 2, 4, 6, 13, 19, 22, 23)
 T_DT, T_THESIS, T_FIRST, T_PERIOD, T_B1_START, T_GAPS = 0, 1, 3, 7, 8, 9
@@ -203,12 +201,9 @@ def out_of_scope(env, solo: bool = False) -> str | None:
     if getattr(env, "metadata", {}).get("name") != "timed_tasks_v0":
         return "not a timed-task env"
     cfg, wd = env.config, env.world
-    r = cfg.radio
     return batched.first_failed([
         (wd.compiled, "kernels is 'python'"),
-        (wd.allow_fused, "TimedWorld.allow_fused is False"),
         (not cfg.faults.events and math.isinf(cfg.faults.mttf), "faults"),
-        (math.isinf(r.task_expiry), "finite task_expiry"),
         (solo or cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
     ])
 
@@ -221,7 +216,7 @@ def batch_out_of_scope(envs) -> str | None:
 # ---------------------------------------------------------------- the world
 class TimedFastWorld(TimedWorld):
     """A :class:`TimedWorld` of a fast-path batch: its scalars are properties over its
-    rows of ``TimedFastPath.wi`` / ``wf`` (the fused step's own ``_wi`` / ``_wf``), so
+    rows of ``TimedFastPath.wi`` / ``wf`` (the step kernel's own ``_wi`` / ``_wf``), so
     the object is current after every step; ``segments`` takes in the new segment rows
     when read."""
 
@@ -237,7 +232,6 @@ class TimedFastWorld(TimedWorld):
     invalid_actions = scalar_property("invalid_actions", "_wi", WI_INVALID, int)
     dropped_inbox = scalar_property("dropped_inbox", "_wi", WI_DROPPED, int)
     next_beacon = scalar_property("next_beacon", "_wf", WF_NEXT_BEACON, float)
-    _next_due = scalar_property("_next_due", "_wf", WF_NEXT_DUE, float)
     first_work_t = scalar_property("first_work_t", "_wf", WF_FIRST_WORK, float)
     SCALARS = {"_wi": (("k", WI_K), ("n_published", WI_NPUB), ("n_completed", WI_NCOMP),
                        ("activations", WI_ACTIVATIONS), ("work_switches", WI_SWITCHES),
@@ -245,12 +239,12 @@ class TimedFastWorld(TimedWorld):
                        ("deployed_steps", WI_DEPLOYED), ("invalid_actions", WI_INVALID),
                        ("dropped_inbox", WI_DROPPED)),
                "_wf": (("t", WF_T), ("next_beacon", WF_NEXT_BEACON),
-                       ("_next_due", WF_NEXT_DUE), ("first_work_t", WF_FIRST_WORK))}
+                       ("first_work_t", WF_FIRST_WORK))}
     """The properties, by row and field."""
 
     @classmethod
     def adopt(cls, wd: TimedWorld, wi: np.ndarray, wf: np.ndarray) -> None:
-        """Make ``wd`` (just reset, on the fused step) a TimedFastWorld over the rows
+        """Make ``wd`` (just reset, without faults) a TimedFastWorld over the rows
         ``wi``, ``wf`` (values kept)."""
         wi[:], wf[:] = wd._wi, wd._wf
         values = {name: wd.__dict__.pop(name)
@@ -323,8 +317,8 @@ class TimedFastPath(batched.FastPathBase):
     def _entry(self, b: int) -> tuple:
         env = self.envs[b]
         wd = env.world
-        return (wd._wi, wd._wf, wd._fused_args, wd._seg, wd._completers, wd._radio_args,
-                wd._fused_tail, int(wd.n_deployed), env._mask, env._slot_ids,
+        return (wd._wi, wd._wf, wd._args, wd._seg, wd._completers, wd._radio_args,
+                wd._tail, int(wd.n_deployed), env._mask, env._slot_ids,
                 np.array([env._w_done, env._w_wait]), bool(env.config.reward.shared),
                 int(wd.n_tasks), float(env.config.max_time))
 
@@ -338,15 +332,15 @@ class TimedFastPath(batched.FastPathBase):
     def attach(self, b: int) -> None:
         """World ``b`` was just reset: its rows join the batch, its arrays the entry."""
         wd = self.envs[b].world
-        if not wd.fused:
-            raise RuntimeError(f"env {b}: this episode does not run the fused step")
+        if wd.faults.any_fault:
+            raise RuntimeError(f"env {b}: this episode has faults (out of the batch step's scope)")
         if not isinstance(wd, TimedFastWorld):
             TimedFastWorld.adopt(wd, self.wi[b], self.wf[b])
         self._set_entry(b)
 
     def to_python(self, b: int) -> None:
-        """Bring world ``b``'s target lists up to date (the Python step reads them)."""
-        self.envs[b].world.refresh_target_lists()
+        """Nothing to bring up to date: world ``b``'s scalars are properties over its
+        batch rows, and its step reads the arrays the compiled step writes."""
 
     def from_python(self, b: int) -> None:
         """After a Python step: keep the mask and slot table the compiled step holds as
@@ -392,7 +386,7 @@ class TimedFastPath(batched.FastPathBase):
         :meth:`python_step` (untouched)."""
         n = self.envs[0].world.n
         for b in np.flatnonzero(go & (self.wi[:, WI_NSEG] + 2 * n > self._seg_rows)).tolist():
-            if self.envs[b].world.segment_room():  # as step_fused makes it
+            if self.envs[b].world.segment_room():  # as TimedWorld.step makes it
                 self._set_entry(b)
         self._call(go, acts, out, rewards, term, trunc, invalid)
         py = go & (self.wi[:, WI_PYTHON] != 0)
