@@ -324,3 +324,30 @@ def test_random_faults_from_mttf_are_reproducible():
         rollout(env, _idle(env), 3000, seed=5)
         logs.append(env.unwrapped.metrics()["faults"])
     assert logs[0] == logs[1] and logs[0] >= 1
+
+
+def test_faults_next_is_the_first_step_with_something_to_do():
+    """``Faults.next_t`` / ``next_after``: every step before them returns nothing (and
+    draws nothing); the step at them fires."""
+    from alliance_marl.envs.config import FaultConfig
+    from alliance_marl.envs.core.faults import NO_AFTER, Faults
+
+    cfg = FaultConfig(events=({"kind": "stall", "robot": 0, "at": 2.0, "duration": 3.0},
+                              {"kind": "fail", "robot": 1, "after_tasks": 4}), mttf=50.0,
+                      mttr=5.0)
+    f = Faults(cfg, 3, np.random.default_rng(1))
+    assert f.next_t == min(2.0, float(f.next_random.min())) and f.next_after == 4
+    fired = []
+    for k in range(1, 2000):
+        t = round(k * 0.1, 9)
+        done = 4 if t > 10.0 else 0
+        due = not (t + 1e-9 < f.next_t and done < f.next_after)
+        state = f.rng.bit_generator.state
+        recs = f.step(t, done)
+        if not due:
+            assert recs == [] and f.rng.bit_generator.state == state, t
+        fired += recs
+    sched = [(r.kind, r.robot, r.time) for r in fired if r.source == "schedule"]
+    assert sched[:3] == [("stall", 0, 2.0), ("stall_end", 0, 5.0), ("fail", 1, 10.1)]
+    assert sum(r.source == "random" for r in fired) >= 2
+    assert Faults(FaultConfig(), 2, np.random.default_rng(0)).next_after == NO_AFTER

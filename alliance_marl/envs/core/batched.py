@@ -70,7 +70,6 @@ from alliance_marl.envs.core import world as world_mod
 from alliance_marl.envs.core.obs_layout import (
     PHASE_LOADING,
     PHASE_UNLOADING,
-    STATUS_STALLED,
     TARGET_BASE,
     TARGET_NONE,
     TARGET_TASK,
@@ -91,7 +90,6 @@ WI_MSG_DOWN, WI_ANN_DOWN = rd.RI_MSG_DOWN, rd.RI_ANN_DOWN
 N_WI = rd.N_RI + 11
 WF_T, WF_NEXT_BEACON, WF_NEXT_FULL, WF_MAX_TIME, WF_NEXT_FAULT = range(5)
 N_WF = 5
-NO_FAULT_AFTER = np.iinfo(np.int64).max  # wi[WI_FAULT_AFTER] with no after_tasks event
 ERR_RING_FULL, ERR_COMPLETION = rd.ERR_RING_FULL, 2  # wi[WI_ERROR]: a broken invariant
 _EPS = 1e-9
 
@@ -694,27 +692,16 @@ class FastPath(FastPathBase):
 
     def refresh_faults(self, b: int) -> None:
         """World ``b``'s robot flags (``Faults.active``, ``present``, deployed and not
-        failed, ``can_radio``) and its next fault: the earliest time at which
-        ``Faults.step`` has something to do (a scheduled event, a stall or radio fault
-        ending, a random failure) and the fewest completed tasks that trigger a
-        scheduled event. Only a Python step changes these."""
+        failed, ``can_radio``) and its next fault (``Faults.next_t``, the earliest time
+        at which ``Faults.step`` has something to do, and ``Faults.next_after``, the
+        fewest completed tasks that trigger a scheduled event). Only a Python step
+        changes these."""
         f, w = self.envs[b].world.faults, self._entries[b]
         fl = w.flags
         fl[F_ACTIVE], fl[F_PRESENT], fl[F_RADIO] = f.active, f.present, f.can_radio
         fl[F_DEP] = (f.present & ~f.failed) if f.any_fault else f.present
-        nxt, after = math.inf, NO_FAULT_AFTER
-        if f.any_fault:
-            for ev in f.pending:
-                if ev.at is not None:
-                    nxt = min(nxt, ev.at)
-                if ev.after_tasks is not None:
-                    after = min(after, ev.after_tasks)
-            stalled = f.status == STATUS_STALLED
-            for until in (f.stall_until[stalled], f.radio_until[~f.radio_ok], f.next_random):
-                if len(until):
-                    nxt = min(nxt, float(until.min()))
-        self.wf[b, WF_NEXT_FAULT] = nxt
-        self.wi[b, WI_FAULT_AFTER] = after
+        self.wf[b, WF_NEXT_FAULT] = f.next_t
+        self.wi[b, WI_FAULT_AFTER] = f.next_after
 
     def build_lists(self) -> None:
         """The compiled step's typed Lists: each world's arrays as a tuple, and each

@@ -5,6 +5,11 @@ radio health and speed factor. Each env step it fires the scheduled events whose
 trigger is met (sim time ``at``, or ``after_tasks`` completed tasks) and the random
 failures drawn from MTTF/MTTR, and returns what happened so the env can apply the
 side effects (stranded loads, reopened tasks, joiners placed at a base).
+
+:attr:`Faults.next_t` and :attr:`Faults.next_after` hold when :meth:`Faults.step` has
+something to do next (the earliest time, the fewest completed tasks); a step before
+both returns at once, and the orchard's compiled batch step reads them to know when a
+world needs its Python step.
 """
 
 from __future__ import annotations
@@ -21,6 +26,9 @@ from alliance_marl.envs.core.obs_layout import (
     STATUS_NOT_DEPLOYED,
     STATUS_STALLED,
 )
+
+NO_AFTER = np.iinfo(np.int64).max
+""":attr:`Faults.next_after` when no scheduled event waits for a task count."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +74,24 @@ class Faults:
         self._none = np.zeros(n_robots, dtype=bool)
         self._all.setflags(write=False)
         self._none.setflags(write=False)
+        self._schedule_next()
+
+    def _schedule_next(self) -> None:
+        """:attr:`next_t`, the earliest time at which :meth:`step` has something to do (a
+        scheduled event, a stall or radio fault ending, a random failure), and
+        :attr:`next_after`, the fewest completed tasks that trigger a scheduled event."""
+        nxt, after = math.inf, NO_AFTER
+        for ev in self.pending:
+            if ev.at is not None:
+                nxt = min(nxt, ev.at)
+            if ev.after_tasks is not None:
+                after = min(after, ev.after_tasks)
+        stalled = self.status == STATUS_STALLED
+        for until in (self.stall_until[stalled], self.radio_until[~self.radio_ok],
+                      self.next_random):
+            if len(until):
+                nxt = min(nxt, float(until.min()))
+        self.next_t, self.next_after = nxt, after
 
     # ------------------------------------------------------------------ queries
     @property
@@ -96,7 +122,7 @@ class Faults:
     # ------------------------------------------------------------------ stepping
     def step(self, t: float, tasks_completed: int) -> list[FaultRecord]:
         """Fire everything due at sim time ``t``; returns the records, in order."""
-        if not self.any_fault:
+        if not self.any_fault or (t + 1e-9 < self.next_t and tasks_completed < self.next_after):
             return []
         out: list[FaultRecord] = []
         # recoveries first
@@ -133,6 +159,7 @@ class Faults:
                 self.status[r] = STATUS_FAILED
                 out.append(FaultRecord(t, "fail", int(r), "random"))
         self.log.extend(out)
+        self._schedule_next()
         return out
 
     def _apply(self, ev: FaultEvent, t: float) -> FaultRecord | None:
