@@ -97,11 +97,12 @@ Speed
     (:mod:`alliance_marl.envs.core.kernels`, ``timed_step``), for every episode: the
     faults fire in Python first (:class:`alliance_marl.envs.core.faults.Faults`), then
     the kernel runs with the robots' status. ``kernels="python"`` runs the same
-    functions uncompiled, for debugging, with bit-identical trajectories. An episode
-    without faults (compiled kernels; any radio channel, task expiry included) runs on
-    the vector env's compiled batch step with a batch of one
-    (``env.unwrapped.fast_path``, :mod:`alliance_marl.envs.core.timed_batched`): the
-    action parse, world step, observation and rewards in one call. Masked-out actions
+    functions uncompiled, for debugging, with bit-identical trajectories. With compiled
+    kernels (any radio channel, task expiry and faults) the env runs on the vector env's
+    compiled batch step with a batch of one (``env.unwrapped.fast_path``,
+    :mod:`alliance_marl.envs.core.timed_batched`): the action parse, world step,
+    observation and rewards in one call; a step with a fault or team change due runs
+    the world's step from Python (the faults fire, then the same kernels). Masked-out actions
     are checked in Python first, so ``invalid_action="raise"`` raises before the step.
     ``allow_fast = False`` on the instance, before ``reset``, calls the world's step
     (``TimedWorld.step``) from Python instead; the tests check the two against each
@@ -481,9 +482,9 @@ def vector_env(num_envs: int = 1, preset: str = "thesis-1", config: TimedTasksCo
     dimension (:class:`alliance_marl.envs.vector.MultiAgentVectorEnv`). ``overrides``
     apply to every env, ``per_env[b]`` to env ``b`` on top of them. ``fast``,
     ``fast_parallel``: the compiled batch step (:mod:`alliance_marl.envs.core.timed_batched`)
-    as in :func:`alliance_marl.envs.orchard_v0.vector_env`; its scope is the episodes
-    without faults (any radio channel and task expiry) with
-    ``invalid_action="ignore"``."""
+    as in :func:`alliance_marl.envs.orchard_v0.vector_env`; its scope is compiled kernels
+    and ``invalid_action="ignore"`` (any radio channel, task expiry and faults: a step
+    with a fault or team change due runs that world's step from Python)."""
     from alliance_marl.envs.vector import make_vector_env
 
     return make_vector_env(sys.modules[__name__], num_envs, preset, config, per_env,

@@ -118,12 +118,13 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
 Timed-task fast path (:mod:`alliance_marl.envs.core.timed_batched`)
     ``timed_tasks_v0.vector_env`` batches in scope advance all worlds in one compiled
     call too, with the same ``fast`` / ``fast_parallel`` options. Scope, per env: the
-    compiled kernels, no faults (loss, range, jitter and task expiry included),
-    ``invalid_action="ignore"``, and one ``dt`` for the batch (faults fire in Python,
-    before the world's step kernel). Per world the call runs the action parse, the
-    world kernel of ``TimedWorld.step`` (``timed_advance``) and the observation kernel
-    written into the batch arrays, the rewards, termination and truncation; no event
-    needs Python. The world's scalars live in the batch rows
+    compiled kernels, ``invalid_action="ignore"`` and one ``dt`` for the batch (loss,
+    range, jitter, task expiry and faults included). Per world the call runs the action
+    parse, the world kernel of ``TimedWorld.step`` (``timed_advance``) and the
+    observation kernel written into the batch arrays, the rewards, termination and
+    truncation; a world with a fault or team change due (``Faults.next_t``,
+    ``next_after``) is left to the env's Python step for that step, where the faults
+    fire before the same kernels. The world's scalars live in the batch rows
     (``core.timed_batched.TimedFastWorld``) and its ``segments`` are read from the
     segment buffer when asked, so ``venv.envs[b].world`` and ``metrics()`` are current
     after every step; ``step_events`` and ``step_completers`` are the last Python

@@ -135,15 +135,24 @@ def _world_state(w) -> dict:
                       latency=0.15, beacon_period=1.0), "alliance"),
     ("thesis-1", dict(n_robots=3, loss_model="gilbert_elliott", ge_p_good_to_bad=0.1,
                       ge_p_bad_to_good=0.2, ge_loss_bad=1.0), "alliance"),
- ("thesis-1", dict(n_robots=3, task_expiry=2.0, loss_prob=0.4, beacon_period=4.0),
+    ("thesis-1", dict(n_robots=3, task_expiry=2.0, loss_prob=0.4, beacon_period=4.0),
      "alliance"),
+    ("thesis-1", dict(n_robots=3, work_model="thesis", loss_prob=0.2, faults=[
+        {"kind": "slow", "robot": 0, "at": 5.0, "factor": 0.5},
+        {"kind": "radio", "robot": 1, "at": 8.0, "duration": 20.0},
+        {"kind": "stall", "robot": 2, "at": 15.0, "duration": 10.0},
+        {"kind": "fail", "robot": 1, "at": 60.0}]), "alliance"),
+    ("thesis-1", dict(n_robots=4, mttf=40.0, mttr=8.0, jitter=0.3, faults=[
+        {"kind": "join", "robot": 3, "after_tasks": 5}]), "random"),
 ], ids=["plain", "thesis-few-slots-truncated", "latency-beacons", "random-policy", "loss",
-        "range-loss-jitter", "gilbert-elliott", "task-expiry"])
+        "range-loss-jitter", "gilbert-elliott", "task-expiry", "scheduled-faults",
+        "random-faults-join"])
 def test_timed_batch_of_one_matches_the_world_step(preset, kw, policy):
-    """Without faults the compiled env runs its steps on the batch step with a batch of
-    one (``env.fast_path``, any radio channel, task expiry included). Every step's
-    observations, rewards, flags and world state equal those of ``TimedWorld.step``
-    called from Python (``allow_fast = False``), compiled and as Python."""
+    """The compiled env runs its steps on the batch step with a batch of one
+    (``env.fast_path``: any radio channel, task expiry and faults, whose steps it hands
+    to the Python step). Every step's observations, rewards, flags and world state equal
+    those of ``TimedWorld.step`` called from Python (``allow_fast = False``), compiled
+    and as Python."""
     from alliance_marl.policies.registry import make_policy
 
     envs = [timed_tasks_v0.parallel_env(preset, **kw),
@@ -173,7 +182,12 @@ def test_timed_batch_of_one_matches_the_world_step(preset, kw, policy):
     assert not envs[1].agents and not envs[2].agents
     m = [repr(sorted(env.unwrapped.metrics().items())) for env in envs]
     assert m[0] == m[1] == m[2] and envs[0].unwrapped.world.n_completed > 0
-    assert envs[2].unwrapped._solo.compiled_steps == steps
+    solo, faults = envs[2].unwrapped._solo, envs[0].unwrapped.world.faults
+    assert solo.compiled_steps + solo.python_steps == steps
+    if faults.any_fault:  # the steps with a fault or team change, and only those, in Python
+        assert len(faults.log) >= 4 and 0 < solo.python_steps <= len(faults.log)
+    else:
+        assert solo.python_steps == 0
     counts = envs[0].unwrapped.world.radio.counts  # what is compared did happen
     if "loss_prob" in kw or "loss_model" in kw:
         assert counts["messages_lost"] > 0 and counts["announcements_lost"] > 0
@@ -183,14 +197,13 @@ def test_timed_batch_of_one_matches_the_world_step(preset, kw, policy):
         assert envs[0].unwrapped.metrics()["activations"] > envs[0].unwrapped.world.n_tasks
 
 
-@pytest.mark.parametrize("kw", [dict(faults=[{"kind": "fail", "robot": 1, "at": 5.0}]),
-                                dict(mttf=50.0)])
-def test_timed_batch_step_needs_no_faults(kw):
-    env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="numba", **kw)
+def test_timed_batch_step_scope():
+    env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="python")
     env.reset(seed=0)
     assert not env.unwrapped.fast_path
     for ok in ({}, dict(loss_prob=0.1, comm_range=5.0, jitter=0.2),
-               dict(loss_model="gilbert_elliott"), dict(task_expiry=3.0)):
+               dict(loss_model="gilbert_elliott"), dict(task_expiry=3.0), dict(mttf=50.0),
+               dict(faults=[{"kind": "fail", "robot": 1, "at": 5.0}])):
         env = timed_tasks_v0.parallel_env("thesis-1", n_robots=3, kernels="numba", **ok)
         env.reset(seed=0)
         assert env.unwrapped.fast_path, ok

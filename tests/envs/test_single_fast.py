@@ -136,13 +136,12 @@ def test_fast_path_runs_only_in_scope():
         env = orchard_v0.parallel_env("small", **kw)
         env.reset(seed=0)
         assert env.fast_path, kw
-    for kw in ({"mttf": 50.0}, {"kernels": "python"},
-               {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
-        env = timed_tasks_v0.parallel_env("thesis-1", **kw)
-        env.reset(seed=0)
-        assert not env.fast_path, kw
+    env = timed_tasks_v0.parallel_env("thesis-1", kernels="python")
+    env.reset(seed=0)
+    assert not env.fast_path
     for kw in ({"invalid_action": "warn"}, {"loss_prob": 0.2, "jitter": 0.2},
-               {"loss_model": "gilbert_elliott", "comm_range": 5.0}, {"task_expiry": 3.0}):
+               {"loss_model": "gilbert_elliott", "comm_range": 5.0}, {"task_expiry": 3.0},
+               {"mttf": 50.0}, {"faults": [{"kind": "fail", "robot": 0, "at": 3.0}]}):
         env = timed_tasks_v0.parallel_env("thesis-1", **kw)
         env.reset(seed=0)
         assert env.fast_path, kw

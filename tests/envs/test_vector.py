@@ -85,6 +85,12 @@ CASES = {  # name: (module, preset, overrides, B, vector-env options)
     "timed_tasks_v0-gilbert-elliott": ("timed_tasks_v0", "thesis-1", {
         "n_robots": 3, "n_tasks": 6, "loss_model": "gilbert_elliott", "ge_p_good_to_bad": 0.1,
         "ge_loss_bad": 1.0}, 3, {}),
+    "timed_tasks_v0-faults-expiry": ("timed_tasks_v0", "thesis-1", {  # faults: Python steps
+        "n_robots": 4, "n_tasks": 10, "loss_prob": 0.2, "task_expiry": 3.0, "mttf": 10.0,
+        "mttr": 4.0, "max_time": 30.0, "faults": [{"kind": "fail", "robot": 1, "at": 6.0},
+                                {"kind": "join", "robot": 3, "after_tasks": 2},
+                                {"kind": "slow", "robot": 0, "at": 2.0, "factor": 0.5}]}, 3,
+        {"fast_parallel": True}),
 }
 
 
@@ -175,10 +181,8 @@ def test_timed_fast_path_runs_in_scope_only():
     assert fp.compiled_steps > 20 * max(fp.python_steps, 1)
     assert all(type(e.world).__name__ == "TimedFastWorld" for e in venv.envs)
     assert timed_tasks_v0.vector_env(2, "thesis-1", loss_prob=0.3, comm_range=5.0).fast_path
-    assert timed_tasks_v0.vector_env(2, "thesis-1", task_expiry=30.0).fast_path
-    for ov, why in (({"mttf": 100.0}, "faults"), ({"kernels": "python"}, "python"),
-                    ({"invalid_action": "warn"}, "invalid"),
-                    ({"faults": ({"kind": "fail", "robot": 1, "at": 5.0},)}, "faults")):
+    assert timed_tasks_v0.vector_env(2, "thesis-1", task_expiry=30.0, mttf=100.0).fast_path
+    for ov, why in (({"kernels": "python"}, "python"), ({"invalid_action": "warn"}, "invalid")):
         v = timed_tasks_v0.vector_env(2, "thesis-1", **ov)
         assert not v.fast_path and why in v.fast_path_reason, (ov, v.fast_path_reason)
         with pytest.raises(ValueError, match="fast=True"):

@@ -65,9 +65,9 @@ def test_a_group_gives_the_rows_of_its_episodes_alone(env_id, preset, overrides,
 
 def test_a_group_has_one_env_config():
     jobs = (_jobs("timed_tasks_v0", "thesis-1", {}, ("alliance",), (0,))
-            + _jobs("timed_tasks_v0", "thesis-1", {"mttf": 100.0}, ("alliance",), (0,)))
+            + _jobs("timed_tasks_v0", "thesis-1", {"kernels": "python"}, ("alliance",), (0,)))
     assert env_key(jobs[0]) != env_key(jobs[1])
-    # timed-task faults are out of the batch step's scope: their jobs run alone
+    # uncompiled kernels are out of the batch step's scope: their jobs run alone
     assert group_key(jobs[0]) == env_key(jobs[0]) and group_key(jobs[1]) is None
     with pytest.raises(ValueError, match="2 env configs"):
         run_job_group(jobs)

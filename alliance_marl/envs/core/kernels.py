@@ -728,11 +728,12 @@ _timed_observe_into = timed_observe_into_py
 
 # TimedWorld scalars in the step kernel's ``wi`` (int64) and ``wf`` (float64) arrays
 (WI_K, WI_NPUB, WI_NCOMP, WI_ACTIVATIONS, WI_SWITCHES, WI_REDUNDANT, WI_IDLE, WI_DEPLOYED,
- WI_NSEG, WI_NCOMPLETERS, WI_INVALID, WI_DROPPED, WI_PYTHON, WI_ERROR) = range(14)
-N_WI = 14  # WI_INVALID .. WI_PYTHON: the batch step's (core.timed_batched); WI_ERROR: the
-# radio's error bits (its ring full: never expected, the ring is sized for the episode)
-WF_T, WF_NEXT_BEACON, WF_NEXT_DUE, WF_FIRST_WORK, WF_COMPLETED, WF_WAIT = range(6)
-N_WF = 6
+ WI_NSEG, WI_NCOMPLETERS, WI_INVALID, WI_DROPPED, WI_PYTHON, WI_ERROR, WI_FAULT_AFTER) = range(15)
+N_WI = 15  # WI_INVALID .. WI_PYTHON: the batch step's (core.timed_batched); WI_ERROR: the
+# radio's error bits (its ring full: never expected, the ring is sized for the episode);
+# WI_FAULT_AFTER and WF_NEXT_FAULT: Faults.next_after and next_t, for the batch step
+WF_T, WF_NEXT_BEACON, WF_NEXT_DUE, WF_FIRST_WORK, WF_COMPLETED, WF_WAIT, WF_NEXT_FAULT = range(7)
+N_WF = 7
 _ANNOUNCE, _FINISHED, _TIMED = 2, 1, 2  # radio.ANNOUNCE, radio.FINISHED, radio.TIMED
 
 

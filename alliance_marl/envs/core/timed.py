@@ -33,9 +33,9 @@ draws from the world's generator), and reads the robots' status arrays (``active
 ``inbox_msgs`` are the reset's (empty): the step's deliveries go straight into the
 observation. The compiled batch step of :mod:`alliance_marl.envs.core.timed_batched`
 calls the same two kernels per world; the vector env and, as a batch of one, the
-single env run the episodes without faults on it (:meth:`TimedWorld.step` stays for
-the env's step called from Python: episodes with faults, ``allow_fast = False`` and
-the batch's fallback).
+single env run on it, and hand it the steps with a fault or team change due
+(:meth:`TimedWorld.step` from Python: those steps, ``allow_fast = False``,
+``kernels="python"`` and the batch's fallback).
 
 Work models (``work_units[r, j]`` counts steps of work, scaled by the robot's
 ``slow`` fault factor; ``progress = work_units * dt`` [s]; the requirement is
@@ -174,6 +174,7 @@ class TimedWorld:
         rad.reserve((rad.span + 1) * (2 * nt + 2 * n))
         self._publish_at_reset()
         self._wi[kernels.WI_NPUB] = self.n_published
+        self._next_fault()
         self._radio_args = (rad.ring, rad.chan, rad.ge, rad.wi, self.node_xy, self.robot_xy)
         self._args = (
             self.known, self.heard_done, self.first_heard, self.last_heard, self.work_units,
@@ -242,6 +243,7 @@ class TimedWorld:
             recs = self.fault_records_step = self.faults.step(t, self.n_completed)
             if recs:
                 self._apply_faults(t, recs)
+            self._next_fault()
         self.segment_room()
         out = self._k_step(
             tid, wi, wf, *self._args, self._seg, self._completers, self._radio_args,
@@ -251,7 +253,7 @@ class TimedWorld:
          n_comp) = wi[:kernels.WI_INVALID].tolist()
         if wi.item(kernels.WI_ERROR):
             raise RuntimeError(f"timed step: error bits {wi.item(kernels.WI_ERROR)}")
-        (_, self.next_beacon, _next_due, self.first_work_t, done, wait) = wf.tolist()
+        (_, self.next_beacon, _next_due, self.first_work_t, done, wait, _) = wf.tolist()
         ev = self.step_events = {"task_completed": done, "task_wait": wait}
         self.step_completers = self._completers[:n_comp].tolist() if n_comp else []
         if nseg > self._seg_done:
@@ -264,6 +266,12 @@ class TimedWorld:
         return self.n_completed >= self.n_tasks or self.all_failed
 
     # ------------------------------------------------------------------ faults
+    def _next_fault(self) -> None:
+        """When the faults have something to do next (``Faults.next_t``, ``next_after``),
+        in the step rows: the batch step leaves such a step to the Python step."""
+        self._wf[kernels.WF_NEXT_FAULT] = self.faults.next_t
+        self._wi[kernels.WI_FAULT_AFTER] = self.faults.next_after
+
     def _refresh_status(self) -> None:
         f = self.faults
         self.active[:] = f.active

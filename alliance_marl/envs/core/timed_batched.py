@@ -1,10 +1,9 @@
 """The timed-task vector env's fast path: every world of a batch advanced by one compiled
 call per step (:class:`TimedFastPath`; used by :mod:`alliance_marl.envs.vector`).
 
-A world in scope (:func:`out_of_scope`: compiled kernels, no faults (any radio channel
-and task expiry), ``invalid_action="ignore"``) has no Python part in its step
-(:meth:`TimedWorld.step` fires faults in Python). :func:`batch_step_py` does, for every
-world, what ``TimedTasksEnv._advance`` does, with the same kernels:
+A world in scope (:func:`out_of_scope`: compiled kernels and ``invalid_action="ignore"``;
+any radio channel, task expiry and faults) runs :func:`batch_step_py`, which does, for
+every world, what ``TimedTasksEnv._advance`` does, with the same kernels:
 
 - the action parse and mask check (:func:`parse_py`);
 - the world step, :func:`kernels.timed_advance_py`;
@@ -13,9 +12,11 @@ world, what ``TimedTasksEnv._advance`` does, with the same kernels:
 - the rewards (:func:`rewards_py`), termination and truncation.
 
 Before the call, a world whose segment buffer could overflow this step gets a larger
-one (as :meth:`TimedWorld.step` grows it); a world whose clock passes the
-precomputed times is left untouched and stepped by the env's own Python code
-(:meth:`TimedFastPath.python_step`). The world becomes a
+one (as :meth:`TimedWorld.step` grows it). A world with a fault or team change due
+this step (``Faults.next_t``, ``Faults.next_after``: the faults fire in Python) or
+whose clock passes the precomputed times is left untouched and stepped by the env's
+own Python code (:meth:`TimedFastPath.python_step`, which runs the same kernels after
+the faults; the world's entry is rebuilt when its team size changed). The world becomes a
 :class:`TimedFastWorld`: its scalars (time, step, counters) are properties over its
 ``wi`` / ``wf`` rows of the batch, so it is current after every step, and
 ``segments`` reads the new segment rows when asked. ``step_events``,
@@ -34,7 +35,6 @@ actions in Python first, so any ``invalid_action`` mode is in its scope
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -45,12 +45,14 @@ from alliance_marl.envs.core.kernels import (
     WF_COMPLETED,
     WF_FIRST_WORK,
     WF_NEXT_BEACON,
+    WF_NEXT_FAULT,
     WF_T,
     WF_WAIT,
     WI_ACTIVATIONS,
     WI_DEPLOYED,
     WI_DROPPED,
     WI_ERROR,
+    WI_FAULT_AFTER,
     WI_IDLE,
     WI_INVALID,
     WI_K,
@@ -116,7 +118,9 @@ def rewards_py(wi, wf, completers, weights, shared, out):
 def world_step_py(worlds, rngs, b, acts, times, o_self, o_tasks, o_inbox, o_mask, rewards,
                   invalid):
     """World ``b``'s step; returns ``(terminated, truncated, time, error)``, or leaves the world
-    untouched (``wi[WI_PYTHON]`` = 1) when the Python step has to run it. The world's
+    untouched (``wi[WI_PYTHON]`` = 1) when the Python step has to run it: a fault or team
+    change is due (``Faults.next_t`` / ``next_after``, kept in the rows by
+    ``TimedWorld.step``), or the clock passes the precomputed times. The world's
     tuple is read here, once: numba counts a reference for every array a function
     receives, and passing the tuple would count all of them once more."""
     w = worlds[b]
@@ -124,7 +128,8 @@ def world_step_py(worlds, rngs, b, acts, times, o_self, o_tasks, o_inbox, o_mask
     target = args[A_TARGET]
     n = target.shape[0]
     k = wi[WI_K] + 1
-    if k >= times.shape[0] or wi[WI_NSEG] + 2 * n > w[E_SEG].shape[0]:
+    if k >= times.shape[0] or wi[WI_NSEG] + 2 * n > w[E_SEG].shape[0] \
+            or not times[k] + _EPS < wf[WF_NEXT_FAULT] or wi[WI_NCOMP] >= wi[WI_FAULT_AFTER]:
         wi[WI_PYTHON] = 1
         return False, False, wf[WF_T], False
     wi[WI_PYTHON] = 0
@@ -203,7 +208,6 @@ def out_of_scope(env, solo: bool = False) -> str | None:
     cfg, wd = env.config, env.world
     return batched.first_failed([
         (wd.compiled, "kernels is 'python'"),
-        (not cfg.faults.events and math.isinf(cfg.faults.mttf), "faults"),
         (solo or cfg.invalid_action == "ignore", "invalid_action is not 'ignore'"),
     ])
 
@@ -244,7 +248,7 @@ class TimedFastWorld(TimedWorld):
 
     @classmethod
     def adopt(cls, wd: TimedWorld, wi: np.ndarray, wf: np.ndarray) -> None:
-        """Make ``wd`` (just reset, without faults) a TimedFastWorld over the rows
+        """Make ``wd`` (just reset) a TimedFastWorld over the rows
         ``wi``, ``wf`` (values kept)."""
         wi[:], wf[:] = wd._wi, wd._wf
         values = {name: wd.__dict__.pop(name)
@@ -332,8 +336,6 @@ class TimedFastPath(batched.FastPathBase):
     def attach(self, b: int) -> None:
         """World ``b`` was just reset: its rows join the batch, its arrays the entry."""
         wd = self.envs[b].world
-        if wd.faults.any_fault:
-            raise RuntimeError(f"env {b}: this episode has faults (out of the batch step's scope)")
         if not isinstance(wd, TimedFastWorld):
             TimedFastWorld.adopt(wd, self.wi[b], self.wf[b])
         self._set_entry(b)
@@ -344,7 +346,7 @@ class TimedFastPath(batched.FastPathBase):
 
     def from_python(self, b: int) -> None:
         """After a Python step: keep the mask and slot table the compiled step holds as
-        the env's, and take in a grown segment buffer."""
+        the env's, and take in a grown segment buffer and a changed team size."""
         env = self.envs[b]
         w = self._entries[b]
         for pos, attr in ((E_MASK, "_mask"), (E_IDS, "_slot_ids")):
@@ -352,8 +354,8 @@ class TimedFastPath(batched.FastPathBase):
             if now is not keep:
                 keep[...] = now
                 setattr(env, attr, keep)
-        if env.world._seg is not w[E_SEG]:
-            self._set_entry(b)
+        if env.world._seg is not w[E_SEG] or env.world.n_deployed != w[E_N_DEPLOYED]:
+            self._set_entry(b)  # a grown segment buffer; a fault changed the team
 
     def step_one(self, acts: np.ndarray, out: tuple, rewards: np.ndarray, term: np.ndarray,
                  trunc: np.ndarray, invalid: np.ndarray) -> bool:
