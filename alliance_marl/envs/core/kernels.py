@@ -735,6 +735,10 @@ N_WI = 15  # WI_INVALID .. WI_PYTHON: the batch step's (core.timed_batched); WI_
 WF_T, WF_NEXT_BEACON, WF_NEXT_DUE, WF_FIRST_WORK, WF_COMPLETED, WF_WAIT, WF_NEXT_FAULT = range(7)
 N_WF = 7
 _ANNOUNCE, _FINISHED, _TIMED = 2, 1, 2  # radio.ANNOUNCE, radio.FINISHED, radio.TIMED
+# positions in the step kernel's ``arrays`` and ``tail`` tuples (TimedWorld._args, _tail)
+A_KNOWN, A_FIRST_HEARD, A_WORK_UNITS, A_K0, A_TARGET, A_SPEED, A_STATUS, A_ACTIVE = (
+    0, 2, 4, 6, 13, 19, 22, 23)
+T_DT, T_THESIS, T_FIRST, T_PERIOD, T_B1_START, T_GAPS = 0, 1, 3, 7, 8, 9
 
 
 def timed_set_targets_py(target, next_tx, wf):
@@ -830,31 +834,20 @@ _timed_send = timed_send_py
 _timed_deliver = timed_deliver_py
 
 
-def timed_step_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
-                  b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
-                  taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
-                  speed, req, can_radio, status, active, seg, completers, radio, rngs, b,
-                  dt, thesis, b1_on, first, n_min, expiry, beacon_period,
-                  t_period, b1_start, gaps, n_slots, inbox_size, n_deployed):
+def timed_step_py(tid, wi, wf, arrays, seg, completers, radio, rngs, b, tail, n_slots,
+                  inbox_size, n_deployed):
     """``TimedWorld.step``'s kernel and ``TimedTasksEnv._observe`` as one call:
     :func:`timed_advance_py` then :func:`timed_observe_py`, whose arrays it returns."""
-    rcv, msgs = _timed_advance(
-        tid, wi, wf, known, heard_done, first_heard, last_heard, work_units, b1_iters, k0,
-        publish_at, t_publish, t_complete, completions, completer, taken_t, target, last_task,
-        seg_start, next_tx, period, per_robot_done, speed, req, can_radio, status, active,
-        seg, completers, radio, rngs, b, dt, thesis, b1_on, first, n_min, expiry,
-        beacon_period, t_period, b1_start, gaps, n_deployed)
-    return _timed_observe(status, speed, target, active, known, wi[WI_NPUB], first_heard,
-                          work_units, dt, wf[WF_T], wi[WI_K] + 1, thesis, k0, first, t_period,
-                          b1_start, gaps, n_slots, rcv, msgs, inbox_size)
+    rcv, msgs = _timed_advance(tid, wi, wf, arrays, seg, completers, radio, rngs, b, tail,
+                               n_deployed)
+    return _timed_observe(
+        arrays[A_STATUS], arrays[A_SPEED], arrays[A_TARGET], arrays[A_ACTIVE],
+        arrays[A_KNOWN], wi[WI_NPUB], arrays[A_FIRST_HEARD], arrays[A_WORK_UNITS], tail[T_DT],
+        wf[WF_T], wi[WI_K] + 1, tail[T_THESIS], arrays[A_K0], tail[T_FIRST], tail[T_PERIOD],
+        tail[T_B1_START], tail[T_GAPS], n_slots, rcv, msgs, inbox_size)
 
 
-def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, work_units,
-                     b1_iters, k0, publish_at, t_publish, t_complete, completions, completer,
-                     taken_t, target, last_task, seg_start, next_tx, period, per_robot_done,
-                     speed, req, can_radio, status, active, seg, completers, radio, rngs, b,
-                     dt, thesis, b1_on, first, n_min, expiry, beacon_period,
-                     t_period, b1_start, gaps, n_deployed):
+def timed_advance_py(tid, wi, wf, arrays, seg, completers, radio, rngs, b, tail, n_deployed):
     """The world step of ``TimedWorld.step`` (steps 2 to 6 of :mod:`core.timed`; the
     faults of step 1 have fired, and the robots' ``active``, ``can_radio``, ``speed``
     and ``n_deployed`` are the step's). Any radio channel: range, loss and jitter run
@@ -865,7 +858,14 @@ def timed_advance_py(tid, wi, wf, known, heard_done, first_heard, last_heard, wo
     ``completers``, the step's broadcasts to the world radio's ring (``radio``, one
     ``Radio.send`` call: :func:`timed_send_py`). Returns the inbox deliveries
     ``(receivers (D,), messages (D, 6))`` (:func:`timed_deliver_py`; ``expiry``: the
-    radio's ``task_expiry``)."""
+    radio's ``task_expiry``). ``arrays`` and ``tail``: ``TimedWorld._args`` and
+    ``_tail``, tuples (passing them whole, rather than their items one by one, saves
+    numba about 50 reference counts a step)."""
+    (known, heard_done, first_heard, last_heard, work_units, b1_iters, k0, publish_at,
+     t_publish, t_complete, completions, completer, taken_t, target, last_task, seg_start,
+     next_tx, period, per_robot_done, speed, req, can_radio, status, active) = arrays
+    (dt, thesis, b1_on, first, n_min, expiry, beacon_period, t_period, b1_start,
+     gaps) = tail
     n, n_tasks = known.shape
     t, k = wf[WF_T], wi[WI_K]
     eps = 1e-9

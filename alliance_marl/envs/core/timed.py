@@ -176,7 +176,7 @@ class TimedWorld:
         self._wi[kernels.WI_NPUB] = self.n_published
         self._next_fault()
         self._radio_args = (rad.ring, rad.chan, rad.ge, rad.wi, self.node_xy, self.robot_xy)
-        self._args = (
+        self._args = (  # the step kernel's arrays (kernels.A_* name some positions)
             self.known, self.heard_done, self.first_heard, self.last_heard, self.work_units,
             self.b1_iters, self.k0, self.publish_at, self.t_publish, self.t_complete,
             self.completions, self.completer, self.taken_t, self.target, self.last_task,
@@ -246,8 +246,8 @@ class TimedWorld:
             self._next_fault()
         self.segment_room()
         out = self._k_step(
-            tid, wi, wf, *self._args, self._seg, self._completers, self._radio_args,
-            self.radio.rng_list(), 0, *self._tail, n_slots, inbox_size, self.n_deployed)
+            tid, wi, wf, self._args, self._seg, self._completers, self._radio_args,
+            self.radio.rng_list(), 0, self._tail, n_slots, inbox_size, self.n_deployed)
         (_, self.n_published, self.n_completed, self.activations, self.work_switches,
          self.redundant_finishes, self.idle_steps, self.deployed_steps, nseg,
          n_comp) = wi[:kernels.WI_INVALID].tolist()

@@ -42,6 +42,20 @@ import numpy as np
 from alliance_marl.envs.core import batched, kernels
 from alliance_marl.envs.core.batched import clone_function, scalar_property
 from alliance_marl.envs.core.kernels import (
+    A_ACTIVE,
+    A_FIRST_HEARD,
+    A_K0,
+    A_KNOWN,
+    A_SPEED,
+    A_STATUS,
+    A_TARGET,
+    A_WORK_UNITS,
+    T_B1_START,
+    T_DT,
+    T_FIRST,
+    T_GAPS,
+    T_PERIOD,
+    T_THESIS,
     WF_COMPLETED,
     WF_FIRST_WORK,
     WF_NEXT_BEACON,
@@ -70,10 +84,6 @@ from alliance_marl.envs.core.typed_lists import set_item, typed_list
 # a world's entry in the compiled step: a plain tuple, fields at these positions
 (E_WI, E_WF, E_ARGS, E_SEG, E_COMPLETERS, E_RADIO, E_TAIL, E_N_DEPLOYED, E_MASK, E_IDS,
  E_WEIGHTS, E_SHARED, E_N_TASKS, E_MAX_TIME) = range(14)
-# positions in TimedWorld._args / _tail
-A_KNOWN, A_FIRST_HEARD, A_WORK_UNITS, A_K0, A_TARGET, A_SPEED, A_STATUS, A_ACTIVE = (
-    0, 2, 4, 6, 13, 19, 22, 23)
-T_DT, T_THESIS, T_FIRST, T_PERIOD, T_B1_START, T_GAPS = 0, 1, 3, 7, 8, 9
 _EPS = 1e-9
 _advance = kernels.timed_advance_py
 _observe_into = kernels.timed_observe_into_py
@@ -139,8 +149,8 @@ def world_step_py(worlds, rngs, b, acts, times, o_self, o_tasks, o_inbox, o_mask
     t = times[k]
     wi[WI_K] = k
     wf[WF_T] = t
-    rcv, msgs = _advance(tid, wi, wf, *args, w[E_SEG], w[E_COMPLETERS], w[E_RADIO], rngs, b,
-                         *tail, w[E_N_DEPLOYED])
+    rcv, msgs = _advance(tid, wi, wf, args, w[E_SEG], w[E_COMPLETERS], w[E_RADIO], rngs, b,
+                         tail, w[E_N_DEPLOYED])
     wi[WI_DROPPED] += _observe_into(
         o_self[b], o_tasks[b], o_inbox[b], mask, ids, args[A_STATUS], args[A_SPEED], target,
         args[A_ACTIVE], args[A_KNOWN], wi[WI_NPUB], args[A_FIRST_HEARD], args[A_WORK_UNITS],
