@@ -61,6 +61,7 @@ from alliance_marl.envs.core.radio import (
     RI_ANN_DELIVERED,
     RI_ANN_DOWN,
     RI_ERROR,
+    RI_HEAD,
     RI_MSG_DELIVERED,
     RI_MSG_DOWN,
     RI_TAIL,
@@ -755,8 +756,6 @@ def timed_send_py(radio, rngs, b, snd, task, kind, m, k, t, wi):
     ``Radio.send`` call, by the radio's own functions (range, loss and jitter draws from
     world ``b``'s generator in ``rngs``). ``radio``: ``TimedWorld._radio_args``,
     ``(ring, chan, ge, radio row, node positions, robot positions)``."""
-    if m == 0:
-        return
     ring, chan, ge, rwi, node_xy, robot_xy = radio
     first = rwi[RI_TAIL]
     for i in range(m):
@@ -991,11 +990,14 @@ def timed_advance_py(tid, wi, wf, arrays, seg, completers, radio, rngs, b, tail,
             if target[r] >= 0 and next_tx[r] < nd:
                 nd = next_tx[r]
         wf[WF_NEXT_DUE] = nd if nd > t + eps else t + dt  # overdue: robots without radio
-    _timed_send(radio, rngs, b, o_snd, o_task, o_kind, m, k, t, wi)
+    if m > 0:  # (the send and the delivery are skipped when they have nothing to do)
+        _timed_send(radio, rngs, b, o_snd, o_task, o_kind, m, k, t, wi)
     # _deliver: Radio.collect, then announcements and FINISHED update the task lists
-    rcv, msgs = _timed_deliver(radio, can_radio, known, heard_done, first_heard, last_heard,
-                               k, t, expiry)
-    return rcv, msgs
+    rwi = radio[3]
+    if rwi[RI_HEAD] == rwi[RI_TAIL] and expiry == math.inf:  # nothing in flight
+        return np.empty(0, dtype=np.int64), np.empty((0, 6))
+    return _timed_deliver(radio, can_radio, known, heard_done, first_heard, last_heard, k, t,
+                          expiry)
 
 
 _timed_advance = timed_advance_py
@@ -1005,6 +1007,11 @@ def use_compiled(cfg) -> bool:
     """Whether ``cfg.kernels`` runs the kernels compiled (``"numba"`` or ``"auto"``) or
     as the Python functions (``"python"``)."""
     return getattr(cfg, "kernels", "numba") != "python"
+
+
+_INLINED = ("timed_send", "timed_deliver")
+"""Kernels compiled into the kernels that call them (numba's ``inline="always"``): a
+compiled call counts a reference for each array it takes, at every call."""
 
 
 def kernel(name: str, compiled: bool = True):
@@ -1029,6 +1036,7 @@ def kernel(name: str, compiled: bool = True):
         for called in src.__code__.co_names:
             if called.startswith("_") and called[1:] + "_py" in g:
                 g[called] = kernel(called[1:])
-        fn = numba.njit(cache=True, fastmath=False, nogil=True)(src)
+        opts = {"inline": "always"} if name in _INLINED else {}
+        fn = numba.njit(cache=True, fastmath=False, nogil=True, **opts)(src)
         _compiled[name] = fn
     return fn
