@@ -20,4 +20,13 @@ Why the configs stay outside the core
     private checks ``timed_config`` shares with ``config``, for no change in what
     depends on what. ``tests/test_layers.py`` checks that the core imports nothing
     else from the API layer.
+
+numba's cache
+    Importing the core first brings numba's on-disk cache in step with the compiled
+    sources (:mod:`alliance_marl.envs.core.jit_cache`): after an edit to any of them,
+    every cached compiled function built from them is compiled again on first use.
 """
+
+from alliance_marl.envs.core.jit_cache import refresh_once as _refresh_jit_cache
+
+_refresh_jit_cache()
