@@ -23,7 +23,9 @@
 
 **Running them uncompiled.** Each kernel is a plain Python function (the ``*_py``
 names) that numba compiles on first use and caches on disk (``cache=True``), so later
-processes load it in milliseconds. The ``kernels`` field of ``OrchardConfig`` and
+processes load it in milliseconds; after an edit to any compiled source, the cached
+code built from them is dropped on import (:mod:`alliance_marl.envs.core.jit_cache`).
+The ``kernels`` field of ``OrchardConfig`` and
 ``TimedTasksConfig`` picks how an env runs them: ``"numba"`` (the default; ``"auto"``
 means the same) or ``"python"``, which calls the Python functions themselves, so a
 debugger or a ``print`` works inside them. A kernel that calls another one calls it
