@@ -132,6 +132,10 @@ def _lock(fd: int) -> None:
 
 
 def refresh_once() -> None:
-    """:func:`refresh`, unless ``ALLIANCE_MARL_JIT_CACHE_CHECK`` is ``0``."""
+    """:func:`refresh`, unless ``ALLIANCE_MARL_JIT_CACHE_CHECK`` is ``0``; a file that
+    cannot be read (a source removed meanwhile) leaves the cache as it is."""
     if os.environ.get("ALLIANCE_MARL_JIT_CACHE_CHECK", "1") != "0":
-        refresh()
+        try:
+            refresh()
+        except OSError:
+            pass
