@@ -98,8 +98,9 @@ Fast path (:mod:`alliance_marl.envs.core.batched`)
     sends into the same ring buffer with the same compiled functions
     (:mod:`alliance_marl.envs.core.radio`), so messages keep their order. The clock
     ``t = round(t + dt, 9)`` is precomputed with Python's ``round``. The scalars the
-    compiled steps advance (time, step, counters) live in the batch, and each world
-    object reads them there (``core.batched.FastWorld``), so ``venv.envs[b]`` and its
+    compiled steps advance (time, step, counters) live in the batch: each world's own
+    ``wi`` / ``wf`` rows (``OrchardWorld.t`` and the like read them) are views of its
+    batch rows, so ``venv.envs[b]`` and its
     ``metrics()`` are current after every step; the per-step records of a world
     (``step_events``, ``per_robot_events``, ``fault_records``) are only current after its
     Python steps.

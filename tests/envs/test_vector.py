@@ -152,6 +152,9 @@ def test_fast_path_runs_in_scope_only():
     # each world's radio counts in its batch row and sends into the ring the step reads
     assert all(np.shares_memory(e.world.radio.wi, fp.wi[b])
                and fp._entries[b].ring[0] is e.world.radio.pq for b, e in enumerate(venv.envs))
+    # ... and each world's scalar rows are its batch rows
+    assert all(e.world.wi.base is fp.wi and np.shares_memory(e.world.wi, fp.wi[b])
+               and np.shares_memory(e.world.wf, fp.wf[b]) for b, e in enumerate(venv.envs))
     for ov, why in (({"action_mode": "velocity"}, "action_mode"), ({"kernels": "python"},
                                                                    "python"),
                     ({"schedule": [[5.0, 3.0, 3.0, 10]]}, "schedule"),
@@ -187,6 +190,31 @@ def test_timed_fast_path_runs_in_scope_only():
         assert not v.fast_path and why in v.fast_path_reason, (ov, v.fast_path_reason)
         with pytest.raises(ValueError, match="fast=True"):
             timed_tasks_v0.vector_env(2, "thesis-1", fast=True, **ov)
+
+
+def test_orchard_batch_world_is_current_after_every_step():
+    """A batch world's scalars (kept in its batch rows) are the single env's after each
+    step, over compiled and Python steps, with a lossy radio."""
+    kw = {"max_time": 120.0, "loss_prob": 0.2}
+    venv = orchard_v0.vector_env(2, "small", **kw)
+    env = orchard_v0.parallel_env("small", kernels="python", **kw)
+    obs, _ = venv.reset(seed=3)
+    env.reset(seed=3)
+    rng = np.random.default_rng(2)
+    wd, ref = venv.envs[0].world, env.world
+    for _ in range(1200):
+        a = venv.sample_masked(obs, rng)
+        obs, *_ = venv.step(a)
+        env.step({ag: int(a[0, i]) for i, ag in enumerate(env.possible_agents)})
+        if not env.agents:
+            break
+        for name in ("t", "k", "next_beacon", "invalid_actions", "dropped_inbox", "_eow_sent"):
+            assert getattr(wd, name) == getattr(ref, name), name
+        assert wd.radio.counts == ref.radio.counts
+        assert np.array_equal(wd.next_tx, ref.next_tx)
+    fp = venv._fast
+    assert fp.compiled_steps > 0 and fp.python_steps > 0
+    assert ref.radio.counts["messages_lost"] > 0 and ref.tasks.n > 0
 
 
 def test_timed_batch_world_is_current_after_every_step():

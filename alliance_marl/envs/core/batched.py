@@ -16,18 +16,18 @@ order (inlined into :func:`step_world_py`):
   amount; or a loading / unloading timer runs out: the completion draws the picker's
   next fill time);
 - :func:`parse_actions_py`: ``OrchardEnv._advance``'s action parse and mask check;
-- :func:`announce_py`: the rest of ``OrchardWorld._publish`` (beacons, the end-of-work
-  announcement), which draws nothing;
-- :func:`broadcast_py`: ``OrchardWorld._broadcast`` (ACTIVATED at each robot's period);
+- the world's own step pieces (:mod:`alliance_marl.envs.core.world`, the functions the
+  Python step calls too): :func:`~alliance_marl.envs.core.world.announce_py`, the
+  beacons and the end-of-work announcement of ``OrchardWorld._publish``;
+  :func:`~alliance_marl.envs.core.world.broadcast_py`, ``OrchardWorld._broadcast``
+  (ACTIVATED at each robot's period); and
+  :func:`~alliance_marl.envs.core.world.deliver_py`, ``OrchardWorld._deliver``;
 - the radio (:mod:`alliance_marl.envs.core.radio`): each world's ``Radio`` keeps its
   messages in flight in a ring buffer, and the step inlines the radio module's own
   functions on its arrays (:func:`~alliance_marl.envs.core.radio.ring_send_py` per
   broadcast, :func:`~alliance_marl.envs.core.radio.sent_py` after each send call, the
   rows due by :func:`~alliance_marl.envs.core.radio.due_rows_py`), the functions that
   ``Radio.send`` and ``Radio.collect`` call when the world's Python step runs;
-  :func:`deliver_py` is ``Radio.collect`` then ``OrchardWorld._deliver`` /
-  ``_deliver_news`` (announcements make tasks known, FINISHED about a collection
-  forgets them, ``task_expiry`` forgets stale ones);
 - the end of :func:`step_world_py`: ``OrchardEnv._observe_arrays`` (GPS / compass
   noise, :func:`sense_py`; rays and the observation kernel) written straight into the
   batch arrays; :func:`rewards_py`: the reward sums.
@@ -53,8 +53,9 @@ counters, head and tail live in the world's ``wi`` row: ``Radio.bind``), so mess
 keep their order whichever side sends them; a Python step whose sends grow the ring
 hands the new arrays to the compiled steps (:meth:`FastPath.from_python`). The world's
 scalars that the compiled steps advance (time, step, counters) live in the ``wi`` /
-``wf`` rows of the batch; the world becomes a :class:`FastWorld`, whose attributes of
-those names are properties over the rows, so it is current after every step.
+``wf`` rows of the batch: the world's own ``wi`` / ``wf`` rows (``OrchardWorld``'s
+attributes of those names are properties over them) become views of them, so the world
+is current after every step.
 """
 
 from __future__ import annotations
@@ -74,24 +75,32 @@ from alliance_marl.envs.core.obs_layout import (
     TARGET_NONE,
     TARGET_TASK,
 )
-from alliance_marl.envs.core.radio import ring_send_py, sent_py
-from alliance_marl.envs.core.tasks import WAITING as TASK_WAITING
 from alliance_marl.envs.core.typed_lists import set_item, typed_list
-from alliance_marl.envs.core.world import END_OF_WORK, OrchardWorld, deliver_py
+from alliance_marl.envs.core.world import (  # the world's rows (OrchardWorld.wi / wf)
+    _EPS,
+    N_WF,
+    N_WI,
+    WF_MAX_TIME,
+    WF_NEXT_BEACON,
+    WF_NEXT_FAULT,
+    WF_NEXT_FULL,
+    WF_T,
+    WI_EOW_SENT,
+    WI_FAULT_AFTER,
+    WI_HITS,
+    WI_INVALID,
+    WI_DROPPED,
+    WI_K,
+    WI_NCOMP,
+    WI_NPUB,
+    WI_NSTARTS,
+    WI_PYTHON,
+    WI_WORK_DONE,
+    scalar_property,
+)
 
-# world scalars in ``wi`` (int64) and ``wf`` (float64), one row per world; ``wi``
-# starts with the world radio's row (``radio.RI_*``: counters, ring head and tail, error)
-WI_MSG_SENT, WI_MSG_DELIVERED, WI_ANN_SENT, WI_ANN_DELIVERED = (
-    rd.RI_MSG_SENT, rd.RI_MSG_DELIVERED, rd.RI_ANN_SENT, rd.RI_ANN_DELIVERED)
-WI_HEAD, WI_TAIL, WI_ERROR = rd.RI_HEAD, rd.RI_TAIL, rd.RI_ERROR
-WI_MSG_DOWN, WI_ANN_DOWN = rd.RI_MSG_DOWN, rd.RI_ANN_DOWN
-(WI_K, WI_NPUB, WI_NCOMP, WI_INVALID, WI_DROPPED, WI_WORK_DONE, WI_EOW_SENT, WI_NSTARTS,
- WI_PYTHON, WI_HITS, WI_FAULT_AFTER) = range(rd.N_RI, rd.N_RI + 11)
-N_WI = rd.N_RI + 11
-WF_T, WF_NEXT_BEACON, WF_NEXT_FULL, WF_MAX_TIME, WF_NEXT_FAULT = range(5)
-N_WF = 5
+WI_ERROR = rd.RI_ERROR
 ERR_RING_FULL, ERR_COMPLETION = rd.ERR_RING_FULL, 2  # wi[WI_ERROR]: a broken invariant
-_EPS = 1e-9
 
 
 class WorldArrays(NamedTuple):
@@ -214,56 +223,9 @@ def python_due_py(wi, wf, phase, active, busy_left, dt, t):
     return False
 
 
-def announce_py(ring, chan, ge, wi, wf, pose, tasks, base_xy, beacon_period, rngs, b, k,
-                t):
-    """The rest of ``OrchardWorld._publish`` (no basket full this step): every
-    ``beacon_period`` the waiting tasks are announced again (and the end of work once
-    it is done); the end of work is announced as soon as it is done. ``tasks``: the
-    task table's ``(state, source, pickup)``."""
-    n = pose.shape[0]
-    if t + _EPS >= wf[WF_NEXT_BEACON]:
-        wf[WF_NEXT_BEACON] += beacon_period
-        state, source, pickup = tasks
-        first = wi[WI_TAIL]
-        for j in range(wi[WI_NPUB]):
-            if state[j] == TASK_WAITING:
-                ring_send_py(ring, chan, wi, pose, rngs, b, k, t, n + max(source[j], 0), j,
-                             rd.COLLECTION, rd.ANNOUNCE, pickup[j, 0], pickup[j, 1])
-        sent_py(ring, chan, ge, wi, rngs, b, k, first)
-        if wi[WI_WORK_DONE]:
-            eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t)
-    elif wi[WI_WORK_DONE] and not wi[WI_EOW_SENT]:
-        eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t)
-
-
-def eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t):
-    """The end-of-work announcement (from the first base)."""
-    first = wi[WI_TAIL]
-    ring_send_py(ring, chan, wi, pose, rngs, b, k, t, pose.shape[0], END_OF_WORK,
-                 rd.COLLECTION, rd.ANNOUNCE, base_xy[0, 0], base_xy[0, 1])
-    sent_py(ring, chan, ge, wi, rngs, b, k, first)
-    wi[WI_EOW_SENT] = 1
-
-
 def normal_py(rngs, b, scale):
     """One ``Generator.normal(0.0, scale)`` draw of world ``b`` (a call, not inlined)."""
     return rngs[b].normal(0.0, scale)
-
-
-def broadcast_py(ring, chan, ge, wi, pose, robots, radio, rngs, b, k, t):
-    """``OrchardWorld._broadcast``: robots with a target send ACTIVATED at their period.
-    ``robots``: ``(target_kind, target_id, next_tx, period)``; ``radio``: whose radio
-    works."""
-    lim = t + _EPS
-    tkind, tid, next_tx, period = robots
-    first = wi[WI_TAIL]
-    for r in range(tkind.shape[0]):
-        if tkind[r] != TARGET_NONE and next_tx[r] <= lim and radio[r]:
-            next_tx[r] = t + period[r]
-            typ = rd.RETURN if tkind[r] == TARGET_BASE else rd.COLLECTION
-            ring_send_py(ring, chan, wi, pose, rngs, b, k, t, r, tid[r], typ, rd.ACTIVATED,
-                         pose[r, 0], pose[r, 1])
-    sent_py(ring, chan, ge, wi, rngs, b, k, first)
 
 
 def sense_py(pose, sensed, gps, compass, rngs, b):
@@ -317,7 +279,7 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
     wi[WI_K] = k
     wf[WF_T] = t
     ring, chan, ge = w[W_RING], w[W_CHAN], w[W_GE]
-    announce_py(ring, chan, ge, wi, wf, pose, (w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]),
+    world_mod.announce_py(ring, chan, ge, wi, wf, pose, (w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]),
                 w[W_BASE_XY], w[W_BEACON_PERIOD], rngs, b, k, t)
     n = phase.shape[0]
     kind = np.empty(n, dtype=np.int64)
@@ -338,13 +300,13 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
         wi[WI_ERROR] |= ERR_COMPLETION
     picker_wait = (wi[WI_NPUB] - wi[WI_NCOMP]) * dt
     target_kind, target_id = w[W_TARGET_KIND], w[W_TARGET_ID]
-    broadcast_py(ring, chan, ge, wi, pose, (target_kind, target_id, w[W_NEXT_TX], w[W_PERIOD]),
+    world_mod.broadcast_py(ring, chan, ge, wi, pose, (target_kind, target_id, w[W_NEXT_TX], w[W_PERIOD]),
                  flags[F_RADIO], rngs, b, k, t)
     known, work_over, first_heard, pickup = w[W_KNOWN], w[W_WORK_OVER], w[W_FIRST_HEARD], \
         w[W_PICKUP]
-    rcv, msgs = deliver_py(ring, wi, (known, w[W_HEARD_DONE], work_over, first_heard,
-                                      w[W_LAST_HEARD]), flags[F_RADIO], w[W_EXPIRY],
-                            chan[4] > 0.0, k, t)
+    rcv, msgs = world_mod.deliver_py(
+        ring, wi, (known, w[W_HEARD_DONE], work_over, first_heard, w[W_LAST_HEARD]),
+        flags[F_RADIO], w[W_EXPIRY], chan[4] > 0.0, k, t)
     # ---- OrchardEnv._observe_arrays: sensed pose, rays, the observation kernel, written
     # into env b's rows of the batch arrays and the arrays the next step reads
     sensed, prox_keep = w[W_SENSED], w[W_PROX]
@@ -422,9 +384,7 @@ def batch_step(parallel: bool = False):
     import numba
 
     global _world_drive, _observe_into, _proximity, _prange
-    global parse_actions_py, python_due_py, ring_send_py, eow_send_py, announce_py
-    global sent_py, after_step_py, due_rows_py
-    global broadcast_py, received_py, deliver_py, normal_py
+    global parse_actions_py, python_due_py, after_step_py, normal_py
     global sense_py, rewards_py, step_world_py
     if not _built:
         after_step_py = numba.njit(cache=True, nogil=True)(after_step_py)
@@ -432,19 +392,12 @@ def batch_step(parallel: bool = False):
         kernels.kernel("observe")  # compiles the kernels observe_into calls
         _observe_into = kernels.kernel("observe_into")
         _proximity = kernels.kernel("proximity")
-        rd.compile_pieces()  # the radio's send and delivery pieces, inlined
-        world_mod.deliver_kernel()  # ... and deliver_py's (the world module's names)
-        ring_send_py, sent_py, received_py, due_rows_py = (
-            rd.ring_send_py, rd.sent_py, rd.received_py, rd.due_rows_py)
+        world_mod.compile_pieces()  # the world's and the radio's step pieces, inlined
         # inlined into the batch step (each piece's arguments still count references)
         jit = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
         parse_actions_py = jit(parse_actions_py)
         python_due_py = jit(python_due_py)
         normal_py = numba.njit(cache=True, fastmath=False, nogil=True)(normal_py)
-        eow_send_py = jit(eow_send_py)
-        announce_py = jit(announce_py)
-        broadcast_py = jit(broadcast_py)
-        deliver_py = jit(deliver_py)
         sense_py = jit(sense_py)
         rewards_py = jit(rewards_py)
         step_world_py = jit(step_world_py)
@@ -537,40 +490,6 @@ class FastPathBase:
 _STEP_FIELDS = [WI_NSTARTS, WI_PYTHON, WI_ERROR]  # zeroed when a world resets
 
 
-def scalar_property(name: str, row: str, i: int, kind: type) -> property:
-    def get(self):
-        return kind(getattr(self, row)[i])
-
-    def put(self, value) -> None:
-        getattr(self, row)[i] = value
-
-    return property(get, put, doc=f"``{name}``, kept in the fast path's batch row")
-
-
-class FastWorld(OrchardWorld):
-    """An :class:`OrchardWorld` of a fast-path batch: the scalars that the compiled
-    step advances (time, step, counters, the next beacon, whether the end of work was
-    announced) are properties over its rows of ``FastPath.wi`` / ``wf``, so the world
-    object is current after every step, whichever side ran it."""
-
-    t = scalar_property("t", "_fast_wf", WF_T, float)
-    next_beacon = scalar_property("next_beacon", "_fast_wf", WF_NEXT_BEACON, float)
-    k = scalar_property("k", "_fast_wi", WI_K, int)
-    invalid_actions = scalar_property("invalid_actions", "_fast_wi", WI_INVALID, int)
-    dropped_inbox = scalar_property("dropped_inbox", "_fast_wi", WI_DROPPED, int)
-    _eow_sent = scalar_property("_eow_sent", "_fast_wi", WI_EOW_SENT, bool)
-    SCALARS = ("t", "next_beacon", "k", "invalid_actions", "dropped_inbox", "_eow_sent")
-
-    @classmethod
-    def adopt(cls, wd: OrchardWorld, wi: np.ndarray, wf: np.ndarray) -> None:
-        """Make ``wd`` a FastWorld over the rows ``wi``, ``wf`` (values kept)."""
-        values = {name: wd.__dict__.pop(name) for name in cls.SCALARS}
-        wd.__class__ = cls
-        wd._fast_wi, wd._fast_wf = wi, wf
-        for name, v in values.items():
-            setattr(wd, name, v)
-
-
 class FastPath(FastPathBase):
     """The compiled batch step of a vector env's worlds (module docstring)."""
 
@@ -604,28 +523,30 @@ class FastPath(FastPathBase):
         :attr:`wi` / :attr:`wf` again (a copy turns each view into its own array); the
         values are the worlds'. Call once every world of the copy is restored."""
         for b, env in enumerate(self.envs):
-            wd = env.world
-            if not isinstance(wd, FastWorld):
-                continue
-            self.wi[b], self.wf[b] = wd._fast_wi, wd._fast_wf
-            wd._fast_wi, wd._fast_wf = self.wi[b], self.wf[b]
             w = self._entries[b]
             if w is not None:
+                self._bind_rows(b)
                 self._entries[b] = w._replace(wi=self.wi[b], wf=self.wf[b])
-                wd.radio.wi = wd._fast_wi
         self._list = None
+
+    def _bind_rows(self, b: int) -> None:
+        """World ``b``'s ``wi`` / ``wf`` rows (and its radio's) become views of its rows
+        of :attr:`wi` / :attr:`wf`, values kept."""
+        wd = self.envs[b].world
+        if wd.wi.base is not self.wi:
+            self.wi[b], self.wf[b] = wd.wi, wd.wf
+            wd.wi, wd.wf = self.wi[b], self.wf[b]
+        wd.radio.wi = wd.wi
 
     # -------------------------------------------------------------- per world
     def attach(self, b: int) -> None:
         """World ``b`` was just reset: adopt its arrays and give it the ring radio."""
         env = self.envs[b]
         wd, be, cfg = env.world, env.world.backend, env.config
-        if not isinstance(wd, FastWorld):  # its scalars move into the batch rows
-            FastWorld.adopt(wd, self.wi[b], self.wf[b])
+        self._bind_rows(b)  # its scalars (and its radio's) live in the batch rows
         self.wi[b, _STEP_FIELDS] = 0
         rad = wd.radio
         rad.reserve(self.cap)
-        rad.bind(wd._fast_wi)  # its counters, head and tail: the world's batch row
         w = WorldArrays(
             drive=wd._drive_args, pose=be.pose, picker_xy=be.picker_xy, sensed=env._pose,
             prox=env._prox, mask=env._mask, slots=env._slots, no_twist=wd._no_twist,
@@ -660,7 +581,7 @@ class FastPath(FastPathBase):
 
     def to_python(self, b: int) -> None:
         """Bring world ``b``'s Python objects up to date (its own scalars live in the
-        batch rows, :class:`FastWorld`; the pickers' clock is set here)."""
+        batch rows, :meth:`_bind_rows`; the pickers' clock is set here)."""
         wd = self.envs[b].world
         wd.pickers.t = wd.t
 

@@ -20,10 +20,18 @@ State lives in numpy arrays over robots ``(R,)`` and (robot, task) pairs. Steps 
 to 6 are the kernels of :mod:`alliance_marl.envs.core.kernels` (targets, commands,
 motion, arrivals, timers, phases: one call with the kinematic backend, two around the
 pybullet step); the radio's sends and deliveries are the compiled functions of
-:mod:`alliance_marl.envs.core.radio`; the rest of the step (faults, publications,
-completions, which robots broadcast, what a delivery makes known) is Python, with
-scalar element access, which costs less than numpy's per-call overhead for teams of up
-to tens of robots.
+:mod:`alliance_marl.envs.core.radio`. Steps 2 (the beacons and the end of work), 7 and 8
+are this module's step pieces, :func:`announce_py`, :func:`broadcast_py` and
+:func:`deliver_py`: the same functions run in the Python step (one compiled call each,
+:func:`piece`) and inlined in the vector env's batch step
+(:mod:`alliance_marl.envs.core.batched`); with ``kernels="python"`` they run as plain
+Python. The rest of the step (faults, publications, completions) is Python, with scalar
+element access, which costs less than numpy's per-call overhead for teams of up to tens
+of robots.
+
+The scalars the step advances (time, step, counters, the next beacon) live in two rows,
+``OrchardWorld.wi`` and ``wf`` (``WI_*`` / ``WF_*`` positions), which the compiled
+pieces read and write in place.
 """
 
 from __future__ import annotations
@@ -54,6 +62,65 @@ from alliance_marl.envs.core.radio import due_rows_py, received_py
 from alliance_marl.envs.core.tasks import WAITING, Pickers, TaskTable
 
 END_OF_WORK = -1  # task id of the "every basket collected" announcement
+
+# The world's scalars, in two rows (``OrchardWorld.wi``, int64, and ``wf``, float64;
+# one row per world of the vector env's batch, :mod:`alliance_marl.envs.core.batched`).
+# ``wi`` starts with the world radio's row (``radio.RI_*``: counters, ring head and
+# tail, error bits).
+(WI_K, WI_NPUB, WI_NCOMP, WI_INVALID, WI_DROPPED, WI_WORK_DONE, WI_EOW_SENT, WI_NSTARTS,
+ WI_PYTHON, WI_HITS, WI_FAULT_AFTER) = range(rd.N_RI, rd.N_RI + 11)
+N_WI = rd.N_RI + 11
+WF_T, WF_NEXT_BEACON, WF_NEXT_FULL, WF_MAX_TIME, WF_NEXT_FAULT = range(5)
+N_WF = 5
+_EPS = 1e-9
+
+
+def announce_py(ring, chan, ge, wi, wf, pose, tasks, base_xy, beacon_period, rngs, b, k,
+                t):
+    """Step 2's announcements after the step's publications (``wi[WI_NPUB]`` tasks
+    published, ``wi[WI_WORK_DONE]`` whether the work is done): every ``beacon_period``
+    the waiting tasks are announced again (and the end of work once it is done); the end
+    of work is announced as soon as it is done. ``tasks``: the task table's ``(state,
+    source, pickup)``; ``rngs[b]`` the world's generator (the radio's draws)."""
+    n = pose.shape[0]
+    if t + _EPS >= wf[WF_NEXT_BEACON]:
+        wf[WF_NEXT_BEACON] += beacon_period
+        state, source, pickup = tasks
+        first = wi[rd.RI_TAIL]
+        for j in range(wi[WI_NPUB]):
+            if state[j] == WAITING:
+                rd.ring_send_py(ring, chan, wi, pose, rngs, b, k, t, n + max(source[j], 0),
+                                j, rd.COLLECTION, rd.ANNOUNCE, pickup[j, 0], pickup[j, 1])
+        rd.sent_py(ring, chan, ge, wi, rngs, b, k, first)
+        if wi[WI_WORK_DONE]:
+            eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t)
+    elif wi[WI_WORK_DONE] and not wi[WI_EOW_SENT]:
+        eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t)
+
+
+def eow_send_py(ring, chan, ge, wi, pose, base_xy, rngs, b, k, t):
+    """The end-of-work announcement (from the first base)."""
+    first = wi[rd.RI_TAIL]
+    rd.ring_send_py(ring, chan, wi, pose, rngs, b, k, t, pose.shape[0], END_OF_WORK,
+                    rd.COLLECTION, rd.ANNOUNCE, base_xy[0, 0], base_xy[0, 1])
+    rd.sent_py(ring, chan, ge, wi, rngs, b, k, first)
+    wi[WI_EOW_SENT] = 1
+
+
+def broadcast_py(ring, chan, ge, wi, pose, robots, radio, rngs, b, k, t):
+    """Step 7: robots with a target send ACTIVATED at their period ρ_i, in robot order,
+    one send call. ``robots``: ``(target_kind, target_id, next_tx, period)``;
+    ``radio``: whose radio works."""
+    lim = t + _EPS
+    tkind, tid, next_tx, period = robots
+    first = wi[rd.RI_TAIL]
+    for r in range(tkind.shape[0]):
+        if tkind[r] != TARGET_NONE and next_tx[r] <= lim and radio[r]:
+            next_tx[r] = t + period[r]
+            typ = rd.RETURN if tkind[r] == TARGET_BASE else rd.COLLECTION
+            rd.ring_send_py(ring, chan, wi, pose, rngs, b, k, t, r, tid[r], typ,
+                            rd.ACTIVATED, pose[r, 0], pose[r, 1])
+    rd.sent_py(ring, chan, ge, wi, rngs, b, k, first)
 
 
 def deliver_py(ring, wi, news, radio, expiry, jittered, k, t):
@@ -124,26 +191,68 @@ def deliver_py(ring, wi, news, radio, expiry, jittered, k, t):
     return rcv[:d], msgs[:d]
 
 
-_deliver_compiled: list = []
+def scalar_property(name: str, row: str, i: int, kind: type) -> property:
+    """An attribute ``name`` kept in ``getattr(self, row)[i]`` (a world's scalar in its
+    ``wi`` / ``wf`` row), read as ``kind``."""
+
+    def get(self):
+        return kind(getattr(self, row)[i])
+
+    def put(self, value) -> None:
+        getattr(self, row)[i] = value
+
+    return property(get, put, doc=f"``{name}``, kept in the world's ``{row}`` row")
 
 
-def deliver_kernel(compiled: bool = True):
-    """:func:`deliver_py` compiled (or loaded from numba's cache) on first call, its
-    radio pieces compiled first; ``compiled=False``: the Python function."""
+_PIECES = ("eow_send_py", "announce_py", "broadcast_py", "deliver_py")
+_python = {name: globals()[name] for name in _PIECES}
+_compiled: dict[str, object] = {}
+
+
+def compile_pieces() -> None:
+    """Point this module's step pieces (:data:`_PIECES`) at their compiled versions,
+    inlined into what calls them (the orchard's batch step calls them through this
+    module); the radio's pieces are compiled first. Compiled, or loaded from numba's
+    cache, once."""
     global received_py, due_rows_py
-    if not compiled:
-        return deliver_py
-    if not _deliver_compiled:
-        import numba
+    if _compiled:
+        return
+    import numba
 
-        rd.compile_pieces()
-        received_py, due_rows_py = rd.received_py, rd.due_rows_py
-        _deliver_compiled.append(numba.njit(cache=True, fastmath=False, nogil=True)(deliver_py))
-    return _deliver_compiled[0]
+    rd.compile_pieces()
+    received_py, due_rows_py = rd.received_py, rd.due_rows_py
+    g = globals()
+    jit = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+    for name in _PIECES:
+        g[name] = _compiled[name] = jit(_python[name])
+
+
+def piece(name: str, compiled: bool = True):
+    """The step piece ``name`` (``"announce"``, ``"broadcast"``, ``"deliver"``):
+    compiled, or the plain Python function (``compiled=False``, ``kernels="python"``)."""
+    key = f"{name}_py"
+    if not compiled:
+        return _python[key]
+    compile_pieces()
+    return _compiled[key]
 
 
 class OrchardWorld:
-    """Core simulation state and step. Create once per env; call :meth:`reset`."""
+    """Core simulation state and step. Create once per env; call :meth:`reset`.
+
+    The scalars that the step advances live in two rows, :attr:`wi` (int64, ``WI_*``;
+    it starts with the radio's ``RI_*`` row: :meth:`Radio.bind <alliance_marl.envs.core.
+    radio.Radio.bind>`) and :attr:`wf` (float64, ``WF_*``); the attributes below are
+    properties over them. The vector env's fast path makes these rows views of its
+    batch arrays (``FastPath.attach``), so the world object is current whichever side
+    ran its step."""
+
+    t = scalar_property("t", "wf", WF_T, float)
+    next_beacon = scalar_property("next_beacon", "wf", WF_NEXT_BEACON, float)
+    k = scalar_property("k", "wi", WI_K, int)
+    invalid_actions = scalar_property("invalid_actions", "wi", WI_INVALID, int)
+    dropped_inbox = scalar_property("dropped_inbox", "wi", WI_DROPPED, int)
+    _eow_sent = scalar_property("_eow_sent", "wi", WI_EOW_SENT, bool)
 
     def __init__(self, cfg: OrchardConfig) -> None:
         self.cfg = cfg
@@ -170,7 +279,11 @@ class OrchardWorld:
         self._k_drive = kernels.kernel("world_drive" if self._fused else "drive_begin", compiled)
         self._k_end = None if self._fused else kernels.kernel("drive_end", compiled)
         self._k_finish = kernels.kernel("drive_finish", compiled)
-        self._k_deliver = deliver_kernel(compiled)
+        self._k_announce = piece("announce", compiled)
+        self._k_broadcast = piece("broadcast", compiled)
+        self._k_deliver = piece("deliver", compiled)
+        self.wi = np.zeros(N_WI, dtype=np.int64)
+        self.wf = np.zeros(N_WF)
         self._no_twist = np.zeros((n, 2))
         self._free = np.zeros(n, dtype=bool)
         self._phase_before = np.zeros(n, dtype=np.int64)
@@ -181,8 +294,8 @@ class OrchardWorld:
     def reset(self, rng: np.random.Generator) -> None:
         cfg, n = self.cfg, self.n
         self.rng = rng
-        self.t = 0.0
-        self.k = 0
+        self.wi[:] = 0  # in place: the fast path's batch rows stay bound
+        self.wf[:] = 0.0
         self.tasks = TaskTable(self.n_tasks_total)
         self.pickers = Pickers(cfg, self.layout, rng)
         self.schedule = sorted(cfg.schedule, key=lambda s: s[0])
@@ -190,6 +303,7 @@ class OrchardWorld:
         n_sources = max(1, self.pickers.n)
         self.radio = rd.Radio(cfg.radio, n, n_sources, cfg.dt, rng,
                               compiled=kernels.use_compiled(cfg))
+        self.radio.bind(self.wi)
         self.faults = Faults(cfg.faults, n, rng)
         if cfg.broadcast_period is None:
             self.period = rng.uniform(cfg.broadcast_period_min, cfg.broadcast_period_max, n)
@@ -219,14 +333,12 @@ class OrchardWorld:
         self.collisions = np.zeros((3, n), dtype=np.int64)  # tree, robot, picker
         self.idle_time = np.zeros(n)
         self.deployed_time = np.zeros(n)
-        self.invalid_actions = 0
-        self.dropped_inbox = 0
         self.inbox_rcv, self.inbox_msgs = rd._EMPTY_R, rd._EMPTY_M
         self.fault_tasks: dict[int, tuple[float, list[int]]] = {}
         self.taken: dict[int, float] = {}
         self.step_events: dict[str, float] = {}
         self.fault_records: list = []
-        self._eow_sent = False
+        self._robots = (self.target_kind, self.target_id, self.next_tx, self.period)
         self._news = (self.known, self.heard_done, self.work_over, self.first_heard,
                       self.last_heard)  # what deliveries change (deliver_py)
         # the drive kernels' arguments that are the same all episode
@@ -407,21 +519,18 @@ class OrchardWorld:
             ids = tasks.publish(t, np.array([[x, y]]), np.array([a]), np.array([-1]))
             self._announce(t, np.array([r]), np.array([[x, y]]), ids)
             self.sched_i += 1
-        if t + 1e-9 >= self.next_beacon:
-            self.next_beacon += self.cfg.radio.beacon_period
-            out = np.flatnonzero(tasks.state[: tasks.n] == WAITING)
-            if len(out):
-                src = tasks.source[out]
-                self._announce(t, r + np.maximum(src, 0), tasks.pickup[out], out)
-            if self.work_done:
-                self._announce(t, np.array([r]), self.layout.base_xy[:1],
-                               np.array([END_OF_WORK]))
-        elif self.work_done and not self._eow_sent:
-            self._announce(t, np.array([r]), self.layout.base_xy[:1], np.array([END_OF_WORK]))
+        wi = self.wi
+        done = self.work_done
+        if t + _EPS < self.wf.item(WF_NEXT_BEACON) and (wi.item(WI_EOW_SENT) or not done):
+            return  # neither a beacon nor the end of work (announce_py does nothing)
+        wi[WI_NPUB], wi[WI_WORK_DONE] = tasks.n, done
+        rad = self.radio
+        rad.reserve(wi.item(rd.RI_TAIL) - wi.item(rd.RI_HEAD) + tasks.n + 1)
+        self._k_announce(rad.ring, rad.chan, rad.ge, wi, self.wf, self.backend.pose,
+                         (tasks.state, tasks.source, tasks.pickup), self.layout.base_xy,
+                         self.cfg.radio.beacon_period, rad.rng_list(), 0, self.k, t)
 
     def _announce(self, t: float, src: np.ndarray, xy: np.ndarray, ids: np.ndarray) -> None:
-        if len(ids) and ids[0] == END_OF_WORK:
-            self._eow_sent = True
         self.radio.send(self.k, t, src, xy, ids, rd.COLLECTION, rd.ANNOUNCE,
                         self.backend.pose[:, :2])
 
@@ -438,22 +547,12 @@ class OrchardWorld:
                             np.array([task]), ttype, kind, self.backend.pose[:, :2])
 
     def _broadcast(self, t: float) -> None:
-        lim, ntx = t + 1e-9, self.next_tx
-        radio = self.faults.can_radio.tolist() if self.faults.any_fault else None
-        kinds = self.target_kind.tolist()
-        who = [r for r, kd in enumerate(kinds)
-               if kd != TARGET_NONE and ntx.item(r) <= lim and (radio is None or radio[r])]
-        if not who:
-            return
-        per, ids = self.period, self.target_id
-        for r in who:
-            ntx[r] = t + per.item(r)
-        ttype = [rd.RETURN if kinds[r] == TARGET_BASE else rd.COLLECTION for r in who]
-        pos = self.radio.needs_positions
-        pose = self.backend.pose
-        self.radio.send(self.k, t, who, pose[who, :2] if pos else None,
-                        [ids.item(r) for r in who], ttype, rd.ACTIVATED,
-                        pose[:, :2] if pos else None)
+        """Step 7 (:func:`broadcast_py`)."""
+        rad, wi = self.radio, self.wi
+        rad.reserve(wi.item(rd.RI_TAIL) - wi.item(rd.RI_HEAD) + self.n)
+        ok = self.faults.can_radio if self.faults.any_fault else rad._ones
+        self._k_broadcast(rad.ring, rad.chan, rad.ge, wi, self.backend.pose,
+                          self._robots, ok, rad.rng_list(), 0, self.k, t)
 
     def _deliver(self, t: float) -> None:
         rad = self.radio
