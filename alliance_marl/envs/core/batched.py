@@ -20,8 +20,8 @@ order (inlined into :func:`step_world_py`):
   Python step calls too): :func:`~alliance_marl.envs.core.world.announce_py`, the
   beacons and the end-of-work announcement of ``OrchardWorld._publish``;
   :func:`~alliance_marl.envs.core.world.broadcast_py`, ``OrchardWorld._broadcast``
-  (ACTIVATED at each robot's period); and
-  :func:`~alliance_marl.envs.core.world.deliver_py`, ``OrchardWorld._deliver``;
+  (ACTIVATED at each robot's period); and the radio's
+  :func:`~alliance_marl.envs.core.radio.deliver_py`, ``OrchardWorld._deliver``;
 - the radio (:mod:`alliance_marl.envs.core.radio`): each world's ``Radio`` keeps its
   messages in flight in a ring buffer, and the step inlines the radio module's own
   functions on its arrays (:func:`~alliance_marl.envs.core.radio.ring_send_py` per
@@ -81,22 +81,19 @@ from alliance_marl.envs.core.world import (  # the world's rows (OrchardWorld.wi
     N_WF,
     N_WI,
     WF_MAX_TIME,
-    WF_NEXT_BEACON,
     WF_NEXT_FAULT,
     WF_NEXT_FULL,
     WF_T,
-    WI_EOW_SENT,
+    WI_DROPPED,
     WI_FAULT_AFTER,
     WI_HITS,
     WI_INVALID,
-    WI_DROPPED,
     WI_K,
     WI_NCOMP,
     WI_NPUB,
     WI_NSTARTS,
     WI_PYTHON,
     WI_WORK_DONE,
-    scalar_property,
 )
 
 WI_ERROR = rd.RI_ERROR
@@ -279,8 +276,9 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
     wi[WI_K] = k
     wf[WF_T] = t
     ring, chan, ge = w[W_RING], w[W_CHAN], w[W_GE]
-    world_mod.announce_py(ring, chan, ge, wi, wf, pose, (w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]),
-                w[W_BASE_XY], w[W_BEACON_PERIOD], rngs, b, k, t)
+    world_mod.announce_py(ring, chan, ge, wi, wf, pose,
+                          (w[W_TASK_STATE], w[W_SOURCE], w[W_PICKUP]), w[W_BASE_XY],
+                          w[W_BEACON_PERIOD], rngs, b, k, t)
     n = phase.shape[0]
     kind = np.empty(n, dtype=np.int64)
     tid = np.empty(n, dtype=np.int64)
@@ -300,13 +298,14 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
         wi[WI_ERROR] |= ERR_COMPLETION
     picker_wait = (wi[WI_NPUB] - wi[WI_NCOMP]) * dt
     target_kind, target_id = w[W_TARGET_KIND], w[W_TARGET_ID]
-    world_mod.broadcast_py(ring, chan, ge, wi, pose, (target_kind, target_id, w[W_NEXT_TX], w[W_PERIOD]),
-                 flags[F_RADIO], rngs, b, k, t)
+    world_mod.broadcast_py(ring, chan, ge, wi, pose,
+                           (target_kind, target_id, w[W_NEXT_TX], w[W_PERIOD]),
+                           flags[F_RADIO], rngs, b, k, t)
     known, work_over, first_heard, pickup = w[W_KNOWN], w[W_WORK_OVER], w[W_FIRST_HEARD], \
         w[W_PICKUP]
-    rcv, msgs = world_mod.deliver_py(
+    rcv, msgs = rd.deliver_py(
         ring, wi, (known, w[W_HEARD_DONE], work_over, first_heard, w[W_LAST_HEARD]),
-        flags[F_RADIO], w[W_EXPIRY], chan[4] > 0.0, k, t)
+        flags[F_RADIO], w[W_EXPIRY], False, chan[4] > 0.0, k, t)
     # ---- OrchardEnv._observe_arrays: sensed pose, rays, the observation kernel, written
     # into env b's rows of the batch arrays and the arrays the next step reads
     sensed, prox_keep = w[W_SENSED], w[W_PROX]
@@ -522,8 +521,7 @@ class FastPath(FastPathBase):
         """After a copy (pickle, deepcopy): make the worlds' batch rows views of
         :attr:`wi` / :attr:`wf` again (a copy turns each view into its own array); the
         values are the worlds'. Call once every world of the copy is restored."""
-        for b, env in enumerate(self.envs):
-            w = self._entries[b]
+        for b, w in enumerate(self._entries):
             if w is not None:
                 self._bind_rows(b)
                 self._entries[b] = w._replace(wi=self.wi[b], wf=self.wf[b])

@@ -60,15 +60,9 @@ from alliance_marl.envs.core.obs_layout import (
     TARGET_TASK,
 )
 from alliance_marl.envs.core.radio import (
-    RI_ANN_DELIVERED,
-    RI_ANN_DOWN,
     RI_ERROR,
     RI_HEAD,
-    RI_MSG_DELIVERED,
-    RI_MSG_DOWN,
     RI_TAIL,
-    due_rows_py,
-    received_py,
     ring_send_py,
     sent_py,
 )
@@ -768,71 +762,8 @@ def timed_send_py(radio, rngs, b, snd, task, kind, m, k, t, wi):
     wi[WI_ERROR] |= rwi[RI_ERROR]
 
 
-def timed_deliver_py(radio, can_radio, known, heard_done, first_heard, last_heard, k, t,
-                     expiry):
-    """Step 6 of ``TimedWorld.step``: the deliveries due at step ``k`` to the robots
-    whose radio works (``Radio.collect``); announcements make tasks known (not one
-    heard finished), FINISHED makes them finished for good; then a task not heard of
-    for more than ``expiry`` [s] is forgotten. Returns the inbox deliveries, the robot
-    messages ``(receivers (D,), messages (D, 6))``."""
-    ring, chan, _ge, rwi, _node_xy, _robot_xy = radio
-    pq, pq_due, pq_rx, _seq, due_rx = ring
-    jittered = chan[4] > 0.0
-    n, cap = pq_rx.shape[1], pq.shape[0]
-    head, hi = due_rows_py(pq_due, rwi, jittered, k)
-    n_ann = 0
-    for h in range(head, hi):
-        row = h % cap
-        if pq[row, 5] != _ANNOUNCE:
-            continue
-        j = int(pq[row, 3])
-        for r in range(n):
-            if jittered and due_rx[row, r] != k:
-                continue
-            if not received_py(pq_rx, can_radio, rwi, row, r, RI_ANN_DOWN):
-                continue
-            n_ann += 1
-            if not heard_done[r, j]:
-                if not known[r, j]:
-                    known[r, j] = True
-                    if first_heard[r, j] != first_heard[r, j]:
-                        first_heard[r, j] = t
-                last_heard[r, j] = t
-    size = (hi - head) * n
-    rcv = np.empty(size, dtype=np.int64)
-    msgs = np.empty((size, 6))
-    d = 0
-    for h in range(head, hi):
-        row = h % cap
-        kind = pq[row, 5]
-        if kind == _ANNOUNCE:
-            continue
-        j = int(pq[row, 3])
-        for r in range(n):
-            if jittered and due_rx[row, r] != k:
-                continue
-            if not received_py(pq_rx, can_radio, rwi, row, r, RI_MSG_DOWN):
-                continue
-            if kind == _FINISHED:
-                heard_done[r, j] = True
-                known[r, j] = False
-            rcv[d] = r
-            for f in range(6):
-                msgs[d, f] = pq[row, f]
-            d += 1
-    rwi[RI_ANN_DELIVERED] += n_ann
-    rwi[RI_MSG_DELIVERED] += d
-    if expiry < math.inf:
-        for r in range(n):
-            for j in range(known.shape[1]):
-                if known[r, j] and t - last_heard[r, j] > expiry:
-                    known[r, j] = False
-    return rcv[:d], msgs[:d]
-
-
 _timed_set_targets = timed_set_targets_py
 _timed_send = timed_send_py
-_timed_deliver = timed_deliver_py
 
 
 def timed_step_py(tid, wi, wf, arrays, seg, completers, radio, rngs, b, tail, n_slots,
@@ -858,8 +789,9 @@ def timed_advance_py(tid, wi, wf, arrays, seg, completers, radio, rngs, b, tail,
     Segments go to ``seg`` rows ``(robot, task, t0, t1)``, completers to
     ``completers``, the step's broadcasts to the world radio's ring (``radio``, one
     ``Radio.send`` call: :func:`timed_send_py`). Returns the inbox deliveries
-    ``(receivers (D,), messages (D, 6))`` (:func:`timed_deliver_py`; ``expiry``: the
-    radio's ``task_expiry``). ``arrays`` and ``tail``: ``TimedWorld._args`` and
+    ``(receivers (D,), messages (D, 6))`` (the radio's
+    :func:`~alliance_marl.envs.core.radio.deliver_py`, inlined; ``expiry``: the radio's
+    ``task_expiry``, applied at every step). ``arrays`` and ``tail``: ``TimedWorld._args`` and
     ``_tail``, tuples (passing them whole, rather than their items one by one, saves
     numba about 50 reference counts a step)."""
     (known, heard_done, first_heard, last_heard, work_units, b1_iters, k0, publish_at,
@@ -998,8 +930,8 @@ def timed_advance_py(tid, wi, wf, arrays, seg, completers, radio, rngs, b, tail,
     rwi = radio[3]
     if rwi[RI_HEAD] == rwi[RI_TAIL] and expiry == math.inf:  # nothing in flight
         return np.empty(0, dtype=np.int64), np.empty((0, 6))
-    return _timed_deliver(radio, can_radio, known, heard_done, first_heard, last_heard, k, t,
-                          expiry)
+    news = (known, heard_done, np.zeros(n, dtype=np.bool_), first_heard, last_heard)
+    return rd.deliver_py(radio[0], rwi, news, can_radio, expiry, True, radio[1][4] > 0.0, k, t)
 
 
 _timed_advance = timed_advance_py
@@ -1011,7 +943,7 @@ def use_compiled(cfg) -> bool:
     return getattr(cfg, "kernels", "numba") != "python"
 
 
-_INLINED = ("timed_send", "timed_deliver")
+_INLINED = ("timed_send",)
 """Kernels compiled into the kernels that call them (numba's ``inline="always"``): a
 compiled call counts a reference for each array it takes, at every call."""
 
@@ -1031,10 +963,9 @@ def kernel(name: str, compiled: bool = True):
     if fn is None:
         import numba
 
-        global ring_send_py, sent_py, due_rows_py, received_py
+        global ring_send_py, sent_py
         rd.compile_pieces()  # the radio's functions the timed step calls
-        ring_send_py, sent_py, due_rows_py = rd.ring_send_py, rd.sent_py, rd.due_rows_py
-        received_py = rd.received_py
+        ring_send_py, sent_py = rd.ring_send_py, rd.sent_py
         for called in src.__code__.co_names:
             if called.startswith("_") and called[1:] + "_py" in g:
                 g[called] = kernel(called[1:])

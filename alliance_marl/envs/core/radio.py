@@ -32,10 +32,13 @@ with jitter, each (row, robot) pair its own step, ``pq_due_rx``). The functions 
 send and deliver are the ``*_py`` functions below: :func:`ring_send_py` (one row:
 its sequence number, range and Bernoulli loss), :func:`sent_py` after each send call
 (Gilbert–Elliott loss, :func:`ge_loss_py`, then the jitter, :func:`jitter_py`) and
-:func:`collect_py`. :meth:`Radio.send` and :meth:`Radio.collect` call them compiled
+:func:`collect_py`; :func:`deliver_py` is both envs' delivery step, :func:`collect_py`
+and what the deliveries make known to each robot (announcements, FINISHED, task
+expiry). :meth:`Radio.send` and :meth:`Radio.collect` call them compiled
 (or, with ``compiled=False``, the ``kernels="python"`` of the envs, as plain Python);
-the orchard's compiled batch step (:mod:`alliance_marl.envs.core.batched`) inlines the
-same functions on the same arrays, so a world's messages keep their order whichever
+the orchard's compiled batch step (:mod:`alliance_marl.envs.core.batched`) and the
+timed tasks' world kernel (``kernels.timed_advance_py``) inline the same functions on
+the same arrays, so a world's messages keep their order whichever
 side sends them.
 
 Draws come from the world's ``numpy.random.Generator`` (handed to the compiled code
@@ -64,6 +67,8 @@ ANNOUNCE = 2
 COLLECTION = 0
 RETURN = 1
 TIMED = 2
+
+END_OF_WORK = -1  # task id of the orchard's "every basket collected" announcement
 
 # message field columns
 F_SEQ, F_TIME, F_SENDER, F_TASK, F_TYPE, F_KIND = range(6)
@@ -462,6 +467,55 @@ def collect_py(ring, wi, radio, jittered, k):
     return rcv[:d], msgs[:d]
 
 
+def deliver_py(ring, wi, news, radio, expiry, every_step, jittered, k, t):
+    """Both envs' delivery step at step ``k``: the deliveries due (:func:`collect_py`)
+    and what they make known; returns the inbox deliveries ``(receivers (D,), msgs
+    (D, N_FIELDS))``, the robot messages in send order, each to its receivers in robot
+    order (announcements are not put in the inbox).
+
+    ``news``: the robots' task knowledge ``(known, heard_done, work_over, first_heard,
+    last_heard)``, (R, tasks) arrays but ``work_over`` (R,). First every announcement
+    delivered: of :data:`END_OF_WORK`, ``work_over``; of a task not heard finished, it
+    becomes known (``last_heard`` now, ``first_heard`` the first time). Then every
+    FINISHED of a task (not of a return to base) makes it finished for the receiver:
+    not known, ``heard_done`` for good. Then, with a finite ``expiry`` [s], a known task
+    not heard of for longer is forgotten: at every step (``every_step``, the timed
+    tasks) or only at a step with deliveries (the orchard)."""
+    known, heard_done, work_over, first_heard, last_heard = news
+    rcv, msgs = collect_py(ring, wi, radio, jittered, k)
+    n_all = rcv.shape[0]
+    for i in range(n_all):  # announcements: heard before this step's FINISHED
+        if msgs[i, F_KIND] != ANNOUNCE:
+            continue
+        r, j = rcv[i], int(msgs[i, F_TASK])
+        if j == END_OF_WORK:
+            work_over[r] = True
+        elif not heard_done[r, j]:
+            known[r, j] = True
+            last_heard[r, j] = t
+            if math.isnan(first_heard[r, j]):
+                first_heard[r, j] = t
+    d = 0
+    for i in range(n_all):  # robot messages, kept in place, in order
+        if msgs[i, F_KIND] == ANNOUNCE:
+            continue
+        r = rcv[i]
+        if msgs[i, F_KIND] == FINISHED and msgs[i, F_TYPE] != RETURN:
+            j = int(msgs[i, F_TASK])
+            known[r, j] = False
+            heard_done[r, j] = True
+        rcv[d] = r
+        for f in range(N_FIELDS):
+            msgs[d, f] = msgs[i, f]
+        d += 1
+    if expiry < math.inf and (every_step or n_all > 0):  # stale tasks are forgotten
+        for r in range(known.shape[0]):
+            for q in range(known.shape[1]):
+                if known[r, q] and t - last_heard[r, q] > expiry:
+                    known[r, q] = False
+    return rcv[:d], msgs[:d]
+
+
 def send_py(ring, chan, ge, wi, pose, rngs, k, t, sender, task, ttype, kind, sxy):
     """:meth:`Radio.send`: one send call of ``len(sender)`` messages (world 0 of
     ``rngs``)."""
@@ -473,9 +527,10 @@ def send_py(ring, chan, ge, wi, pose, rngs, k, t, sender, task, ttype, kind, sxy
 
 
 _PIECES = ("ring_send_py", "sent_py", "ge_loss_py", "jitter_py", "uniform_py",
-           "received_py", "due_rows_py")
+           "received_py", "due_rows_py", "collect_py", "deliver_py")
 _CALLED = ("ge_loss_py", "uniform_py")  # rare or drawing: calls, not inlined
 _compiled: dict[str, Any] = {}
+_python_pieces = {name: globals()[name] for name in _PIECES}  # kernels="python"
 
 
 def compile_pieces() -> None:

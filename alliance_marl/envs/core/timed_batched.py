@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from alliance_marl.envs.core import batched, kernels
-from alliance_marl.envs.core.batched import clone_function, scalar_property
+from alliance_marl.envs.core.batched import clone_function
 from alliance_marl.envs.core.kernels import (
     A_ACTIVE,
     A_FIRST_HEARD,
@@ -80,6 +80,7 @@ from alliance_marl.envs.core.kernels import (
 )
 from alliance_marl.envs.core.timed import TimedWorld
 from alliance_marl.envs.core.typed_lists import set_item, typed_list
+from alliance_marl.envs.core.world import scalar_property
 
 # a world's entry in the compiled step: a plain tuple, fields at these positions
 (E_WI, E_WF, E_ARGS, E_SEG, E_COMPLETERS, E_RADIO, E_TAIL, E_N_DEPLOYED, E_MASK, E_IDS,

@@ -20,9 +20,10 @@ State lives in numpy arrays over robots ``(R,)`` and (robot, task) pairs. Steps 
 to 6 are the kernels of :mod:`alliance_marl.envs.core.kernels` (targets, commands,
 motion, arrivals, timers, phases: one call with the kinematic backend, two around the
 pybullet step); the radio's sends and deliveries are the compiled functions of
-:mod:`alliance_marl.envs.core.radio`. Steps 2 (the beacons and the end of work), 7 and 8
-are this module's step pieces, :func:`announce_py`, :func:`broadcast_py` and
-:func:`deliver_py`: the same functions run in the Python step (one compiled call each,
+:mod:`alliance_marl.envs.core.radio`. Steps 2 (the beacons and the end of work) and 7
+are this module's step pieces, :func:`announce_py` and :func:`broadcast_py`, and step 8
+is the radio's :func:`~alliance_marl.envs.core.radio.deliver_py` (the timed tasks' too):
+the same functions run in the Python step (one compiled call each,
 :func:`piece`) and inlined in the vector env's batch step
 (:mod:`alliance_marl.envs.core.batched`); with ``kernels="python"`` they run as plain
 Python. The rest of the step (faults, publications, completions) is Python, with scalar
@@ -58,10 +59,9 @@ from alliance_marl.envs.core.obs_layout import (
     TARGET_NONE,
     TARGET_TASK,
 )
-from alliance_marl.envs.core.radio import due_rows_py, received_py
 from alliance_marl.envs.core.tasks import WAITING, Pickers, TaskTable
 
-END_OF_WORK = -1  # task id of the "every basket collected" announcement
+END_OF_WORK = rd.END_OF_WORK  # task id of the "every basket collected" announcement
 
 # The world's scalars, in two rows (``OrchardWorld.wi``, int64, and ``wf``, float64;
 # one row per world of the vector env's batch, :mod:`alliance_marl.envs.core.batched`).
@@ -123,74 +123,6 @@ def broadcast_py(ring, chan, ge, wi, pose, robots, radio, rngs, b, k, t):
     rd.sent_py(ring, chan, ge, wi, rngs, b, k, first)
 
 
-def deliver_py(ring, wi, news, radio, expiry, jittered, k, t):
-    """Step 8 of the world's step (module docstring) at step ``k``: the radio's
-    deliveries due (``Radio.collect``) and what they make known; returns the inbox
-    deliveries ``(receivers (D,), msgs (D, 6))`` (the robot messages, message-major,
-    each to the robots its row reaches). A robot
-    whose radio does not work now receives nothing (``*_receiver_down``). ``news``:
-    ``(known, heard_done, work_over, first_heard, last_heard)``. Without jitter the rows
-    due are the first ones of the ring; with jitter (``jittered``) every row in flight
-    is read for its (row, robot) pairs due now, in ring order (``Radio.collect``: the
-    send calls in order, each message-major), and the ring frees the rows at its head
-    whose last delivery is done."""
-    pq, pq_due, pq_rx, _seq, due_rx = ring
-    known, heard_done, work_over, first_heard, last_heard = news
-    n = known.shape[0]
-    cap = pq.shape[0]
-    head, hi = due_rows_py(pq_due, wi, jittered, k)
-    n_ann = 0
-    for h in range(head, hi):  # announcements: heard before this step's FINISHED
-        row = h % cap
-        if pq[row, 5] != rd.ANNOUNCE:
-            continue
-        j = int(pq[row, 3])
-        for r in range(n):
-            if jittered and due_rx[row, r] != k:
-                continue
-            if not received_py(pq_rx, radio, wi, row, r, rd.RI_ANN_DOWN):
-                continue
-            n_ann += 1
-            if j == END_OF_WORK:
-                work_over[r] = True
-            elif not heard_done[r, j]:
-                known[r, j] = True
-                last_heard[r, j] = t
-                if math.isnan(first_heard[r, j]):
-                    first_heard[r, j] = t
-    size = (hi - head) * n
-    rcv = np.empty(size, dtype=np.int64)
-    msgs = np.empty((size, rd.N_FIELDS))
-    d = 0
-    for h in range(head, hi):
-        row = h % cap
-        kind = pq[row, 5]
-        if kind == rd.ANNOUNCE:
-            continue
-        fin = kind == rd.FINISHED and pq[row, 4] == rd.COLLECTION
-        j = int(pq[row, 3])
-        for r in range(n):
-            if jittered and due_rx[row, r] != k:
-                continue
-            if not received_py(pq_rx, radio, wi, row, r, rd.RI_MSG_DOWN):
-                continue
-            if fin:
-                known[r, j] = False
-                heard_done[r, j] = True
-            rcv[d] = r
-            for f in range(rd.N_FIELDS):
-                msgs[d, f] = pq[row, f]
-            d += 1
-    wi[rd.RI_ANN_DELIVERED] += n_ann
-    wi[rd.RI_MSG_DELIVERED] += d
-    if n_ann + d > 0 and expiry < math.inf:  # stale tasks are forgotten
-        for r in range(n):
-            for q in range(known.shape[1]):
-                if known[r, q] and t - last_heard[r, q] > expiry:
-                    known[r, q] = False
-    return rcv[:d], msgs[:d]
-
-
 def scalar_property(name: str, row: str, i: int, kind: type) -> property:
     """An attribute ``name`` kept in ``getattr(self, row)[i]`` (a world's scalar in its
     ``wi`` / ``wf`` row), read as ``kind``."""
@@ -204,7 +136,7 @@ def scalar_property(name: str, row: str, i: int, kind: type) -> property:
     return property(get, put, doc=f"``{name}``, kept in the world's ``{row}`` row")
 
 
-_PIECES = ("eow_send_py", "announce_py", "broadcast_py", "deliver_py")
+_PIECES = ("eow_send_py", "announce_py", "broadcast_py")
 _python = {name: globals()[name] for name in _PIECES}
 _compiled: dict[str, object] = {}
 
@@ -214,13 +146,11 @@ def compile_pieces() -> None:
     inlined into what calls them (the orchard's batch step calls them through this
     module); the radio's pieces are compiled first. Compiled, or loaded from numba's
     cache, once."""
-    global received_py, due_rows_py
     if _compiled:
         return
     import numba
 
     rd.compile_pieces()
-    received_py, due_rows_py = rd.received_py, rd.due_rows_py
     g = globals()
     jit = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
     for name in _PIECES:
@@ -228,9 +158,15 @@ def compile_pieces() -> None:
 
 
 def piece(name: str, compiled: bool = True):
-    """The step piece ``name`` (``"announce"``, ``"broadcast"``, ``"deliver"``):
-    compiled, or the plain Python function (``compiled=False``, ``kernels="python"``)."""
+    """The step piece ``name`` (``"announce"``, ``"broadcast"``, or the radio's
+    ``"deliver"``): compiled, or the plain Python function (``compiled=False``,
+    ``kernels="python"``)."""
     key = f"{name}_py"
+    if name == "deliver":
+        if not compiled:
+            return rd._python_pieces[key]
+        rd.compile_pieces()
+        return getattr(rd, key)
     if not compiled:
         return _python[key]
     compile_pieces()
@@ -561,8 +497,8 @@ class OrchardWorld:
             return
         ok = self.faults.can_radio if self.faults.any_fault else rad._ones
         self.inbox_rcv, self.inbox_msgs = self._k_deliver(
-            rad.ring, rad.wi, self._news, ok, self.cfg.radio.task_expiry, rad.jittered,
-            self.k, t)
+            rad.ring, rad.wi, self._news, ok, self.cfg.radio.task_expiry, False,
+            rad.jittered, self.k, t)
 
     # ------------------------------------------------------------------ faults
     def _fault_step(self, t: float) -> None:
