@@ -125,8 +125,8 @@ Timed-task fast path (:mod:`alliance_marl.envs.core.timed_batched`)
     observation kernel written into the batch arrays, the rewards, termination and
     truncation; a world with a fault or team change due (``Faults.next_t``,
     ``next_after``) is left to the env's Python step for that step, where the faults
-    fire before the same kernels. The world's scalars live in the batch rows
-    (``core.timed_batched.TimedFastWorld``) and its ``segments`` are read from the
+    fire before the same kernels. The world's scalars live in the batch rows (its
+    own ``_wi`` / ``_wf`` rows are views of them) and its ``segments`` are read from the
     segment buffer when asked, so ``venv.envs[b].world`` and ``metrics()`` are current
     after every step; ``step_events`` and ``step_completers`` are the last Python
     step's. Parity is tested as for the orchard, against ``TimedWorld.step`` called from

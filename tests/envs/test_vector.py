@@ -182,7 +182,9 @@ def test_timed_fast_path_runs_in_scope_only():
         obs, *_ = venv.step(venv.sample_masked(obs, rng))
     fp = venv._fast
     assert fp.compiled_steps > 20 * max(fp.python_steps, 1)
-    assert all(type(e.world).__name__ == "TimedFastWorld" for e in venv.envs)
+    # each world's scalar rows are its batch rows
+    assert all(e.world._wi.base is fp.wi and np.shares_memory(e.world._wi, fp.wi[b])
+               and np.shares_memory(e.world._wf, fp.wf[b]) for b, e in enumerate(venv.envs))
     assert timed_tasks_v0.vector_env(2, "thesis-1", loss_prob=0.3, comm_range=5.0).fast_path
     assert timed_tasks_v0.vector_env(2, "thesis-1", task_expiry=30.0, mttf=100.0).fast_path
     for ov, why in (({"kernels": "python"}, "python"), ({"invalid_action": "warn"}, "invalid")):

@@ -75,6 +75,7 @@ from alliance_marl.envs.core.obs_layout import (
     TARGET_NONE,
     TARGET_TASK,
 )
+from alliance_marl.envs.core.rows import bind_rows
 from alliance_marl.envs.core.typed_lists import set_item, typed_list
 from alliance_marl.envs.core.world import (  # the world's rows (OrchardWorld.wi / wf)
     _EPS,
@@ -531,9 +532,7 @@ class FastPath(FastPathBase):
         """World ``b``'s ``wi`` / ``wf`` rows (and its radio's) become views of its rows
         of :attr:`wi` / :attr:`wf`, values kept."""
         wd = self.envs[b].world
-        if wd.wi.base is not self.wi:
-            self.wi[b], self.wf[b] = wd.wi, wd.wf
-            wd.wi, wd.wf = self.wi[b], self.wf[b]
+        bind_rows(wd, "wi", "wf", self.wi, self.wf, b)
         wd.radio.wi = wd.wi
 
     # -------------------------------------------------------------- per world

@@ -70,7 +70,23 @@ from alliance_marl.envs.config import per_robot
 from alliance_marl.envs.core import kernels
 from alliance_marl.envs.core import radio as rd
 from alliance_marl.envs.core.faults import Faults
+from alliance_marl.envs.core.kernels import (
+    WF_FIRST_WORK,
+    WF_NEXT_BEACON,
+    WF_T,
+    WI_ACTIVATIONS,
+    WI_DEPLOYED,
+    WI_DROPPED,
+    WI_IDLE,
+    WI_INVALID,
+    WI_K,
+    WI_NCOMP,
+    WI_NPUB,
+    WI_REDUNDANT,
+    WI_SWITCHES,
+)
 from alliance_marl.envs.core.metrics import episode_metrics, recovery_times
+from alliance_marl.envs.core.rows import scalar_property
 from alliance_marl.envs.timed_config import TimedTasksConfig
 
 EPS = 1e-9
@@ -89,7 +105,27 @@ def publish_times(cfg: TimedTasksConfig, rng: np.random.Generator) -> np.ndarray
 
 
 class TimedWorld:
-    """Core state and step of ``timed_tasks_v0``. Create once; call :meth:`reset`."""
+    """Core state and step of ``timed_tasks_v0``. Create once; call :meth:`reset`.
+
+    The scalars the step kernel advances live in its two rows, ``_wi`` (int64,
+    ``kernels.WI_*``) and ``_wf`` (float64, ``kernels.WF_*``); the attributes below are
+    properties over them, and :attr:`segments` takes in the kernel's new segment rows
+    when read. The vector env's fast path makes the rows views of its batch rows
+    (``TimedFastPath.attach``), so the world is current whichever side ran its step."""
+
+    t = scalar_property("t", "_wf", WF_T, float)
+    k = scalar_property("k", "_wi", WI_K, int)
+    n_published = scalar_property("n_published", "_wi", WI_NPUB, int)
+    n_completed = scalar_property("n_completed", "_wi", WI_NCOMP, int)
+    activations = scalar_property("activations", "_wi", WI_ACTIVATIONS, int)
+    work_switches = scalar_property("work_switches", "_wi", WI_SWITCHES, int)
+    redundant_finishes = scalar_property("redundant_finishes", "_wi", WI_REDUNDANT, int)
+    idle_steps = scalar_property("idle_steps", "_wi", WI_IDLE, int)
+    deployed_steps = scalar_property("deployed_steps", "_wi", WI_DEPLOYED, int)
+    invalid_actions = scalar_property("invalid_actions", "_wi", WI_INVALID, int)
+    dropped_inbox = scalar_property("dropped_inbox", "_wi", WI_DROPPED, int)
+    next_beacon = scalar_property("next_beacon", "_wf", WF_NEXT_BEACON, float)
+    first_work_t = scalar_property("first_work_t", "_wf", WF_FIRST_WORK, float)
 
     def __init__(self, cfg: TimedTasksConfig, compiled: bool = True) -> None:
         self.cfg = cfg
@@ -97,6 +133,8 @@ class TimedWorld:
         """Whether the kernels run compiled (``kernels="python"``: False)."""
         self._k_step = kernels.kernel("timed_step", compiled)
         self._k_set_targets = kernels.kernel("timed_set_targets", compiled)
+        self._wi = np.zeros(kernels.N_WI, dtype=np.int64)
+        self._wf = np.zeros(kernels.N_WF)
         n = cfg.n_robots
         self.n = n
         self.n_tasks = cfg.n_tasks
@@ -114,8 +152,9 @@ class TimedWorld:
     def reset(self, rng: np.random.Generator) -> None:
         cfg, n, nt = self.cfg, self.n, self.n_tasks
         self.rng = rng
-        self.t = 0.0
-        self.k = 0
+        self._wi[:] = 0  # in place: the fast path's batch rows stay bound
+        self._wf[:] = 0.0
+        self._wf[kernels.WF_NEXT_DUE] = math.inf
         if cfg.broadcast_period is None:
             self.period = rng.uniform(cfg.broadcast_period_min, cfg.broadcast_period_max, n)
         else:
@@ -124,8 +163,6 @@ class TimedWorld:
         self.radio = rd.Radio(cfg.radio, n, 1, cfg.dt, rng, compiled=self.compiled)
         self.faults = Faults(cfg.faults, n, rng)
         # tasks (N,)
-        self.n_published = 0
-        self.n_completed = 0
         self.t_publish = np.full(nt, np.nan)
         self.t_complete = np.full(nt, np.nan)
         self.completions = np.zeros(nt, dtype=np.int64)
@@ -148,15 +185,9 @@ class TimedWorld:
         self.can_radio = np.ones(n, dtype=bool)
         self.speed = np.ones(n)
         self.next_beacon = cfg.radio.beacon_period
-        self.segments: list[tuple[int, int, float, float]] = []  # (robot, task, t0, t1)
+        self._segs: list[tuple[int, int, float, float]] = []  # (robot, task, t0, t1)
+        self._seg_done = 0  # segment rows already in self._segs
         self.per_robot_completed = np.zeros(n, dtype=np.int64)
-        self.activations = 0
-        self.work_switches = 0
-        self.redundant_finishes = 0
-        self.invalid_actions = 0
-        self.dropped_inbox = 0
-        self.idle_steps = 0
-        self.deployed_steps = 0
         self.first_work_t = math.nan
         self.fault_tasks: dict[int, tuple[float, list[int]]] = {}
         self.step_events = {"task_completed": 0.0, "task_wait": 0.0}
@@ -164,16 +195,11 @@ class TimedWorld:
         self.fault_records_step: list = []
         self.inbox_rcv, self.inbox_msgs = rd._EMPTY_R, rd._EMPTY_M  # at reset: none
         self._refresh_status()
-        self._wi, self._wf = self._new_rows()
-        self._seg_done = 0  # segment rows already in self.segments
-        self._wf[[kernels.WF_NEXT_BEACON, kernels.WF_NEXT_DUE, kernels.WF_FIRST_WORK]] = (
-            self.next_beacon, math.inf, self.first_work_t)
         self._seg = np.zeros((4 * n + 16, 4))
         self._completers = np.zeros(n, dtype=np.int64)
         rad = self.radio  # room for the longest delay's sends (at most 2 N + 2 R a step)
         rad.reserve((rad.span + 1) * (2 * nt + 2 * n))
         self._publish_at_reset()
-        self._wi[kernels.WI_NPUB] = self.n_published
         self._next_fault()
         self._radio_args = (rad.ring, rad.chan, rad.ge, rad.wi, self.node_xy, self.robot_xy)
         self._args = (  # the step kernel's arrays (kernels.A_* name some positions)
@@ -201,20 +227,24 @@ class TimedWorld:
         radio.send(0, 0.0, np.full(n, self.n), self.node_xy[np.full(n, self.n)] if pos else None,
                    ids, rd.TIMED, rd.ANNOUNCE, self.robot_xy if pos else None)
 
-    def _new_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """Zeroed ``wi`` / ``wf`` rows of the step kernel for a new episode."""
-        return np.zeros(kernels.N_WI, dtype=np.int64), np.zeros(kernels.N_WF)
+    @property
+    def segments(self) -> list[tuple[int, int, float, float]]:
+        """The work segments ``(robot, task, t0, t1)`` so far."""
+        self._sync_segments()
+        return self._segs
+
+    @segments.setter
+    def segments(self, value: list) -> None:
+        self._segs = list(value)
+        self._seg_done = int(self._wi[kernels.WI_NSEG])
 
     def _sync_segments(self) -> None:
         """The kernel's segment rows not yet in :attr:`segments`, appended."""
         n, d = int(self._wi[kernels.WI_NSEG]), self._seg_done
         if n > d:
             self._seg_done = n
-            self._segment_list().extend(
+            self._segs.extend(
                 (int(r), int(j), t0, t1) for r, j, t0, t1 in self._seg[d:n].tolist())
-
-    def _segment_list(self) -> list:
-        return self.segments
 
     def segment_room(self) -> bool:
         """Make room in the kernel's segment buffer for one step's segments (at most
@@ -234,11 +264,9 @@ class TimedWorld:
         action_mask, slot ids, inbox overflow))``; the terms are ``task_completed``
         (count) and ``task_wait`` (task-seconds of waiting during the step)."""
         dt = self.cfg.dt
-        self.t = t = round(self.t + dt, 9)
-        self.k = k = self.k + 1
         wi, wf = self._wi, self._wf
-        wi[kernels.WI_K] = k
-        wf[kernels.WF_T] = t
+        wf[WF_T] = t = round(wf.item(WF_T) + dt, 9)
+        wi[WI_K] += 1
         if self.faults.any_fault:
             recs = self.fault_records_step = self.faults.step(t, self.n_completed)
             if recs:
@@ -248,16 +276,12 @@ class TimedWorld:
         out = self._k_step(
             tid, wi, wf, self._args, self._seg, self._completers, self._radio_args,
             self.radio.rng_list(), 0, self._tail, n_slots, inbox_size, self.n_deployed)
-        (_, self.n_published, self.n_completed, self.activations, self.work_switches,
-         self.redundant_finishes, self.idle_steps, self.deployed_steps, nseg,
-         n_comp) = wi[:kernels.WI_INVALID].tolist()
         if wi.item(kernels.WI_ERROR):
             raise RuntimeError(f"timed step: error bits {wi.item(kernels.WI_ERROR)}")
-        (_, self.next_beacon, _next_due, self.first_work_t, done, wait, _) = wf.tolist()
-        ev = self.step_events = {"task_completed": done, "task_wait": wait}
+        ev = self.step_events = {"task_completed": wf.item(kernels.WF_COMPLETED),
+                                 "task_wait": wf.item(kernels.WF_WAIT)}
+        n_comp = wi.item(kernels.WI_NCOMPLETERS)
         self.step_completers = self._completers[:n_comp].tolist() if n_comp else []
-        if nseg > self._seg_done:
-            self._sync_segments()
         return ev, out
 
     @property
@@ -289,8 +313,7 @@ class TimedWorld:
                 continue
             j = int(self.target[r])
             if j >= 0:
-                self._sync_segments()
-                self._segment_list().append((r, j, float(self.seg_start[r]), t - self.cfg.dt))
+                self.segments.append((r, j, float(self.seg_start[r]), t - self.cfg.dt))
                 self.target[r] = -1
                 self._k_set_targets(self.target, self.next_tx, self._wf)
             if rec.kind == "fail":

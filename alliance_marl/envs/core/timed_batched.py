@@ -16,10 +16,10 @@ one (as :meth:`TimedWorld.step` grows it). A world with a fault or team change d
 this step (``Faults.next_t``, ``Faults.next_after``: the faults fire in Python) or
 whose clock passes the precomputed times is left untouched and stepped by the env's
 own Python code (:meth:`TimedFastPath.python_step`, which runs the same kernels after
-the faults; the world's entry is rebuilt when its team size changed). The world becomes a
-:class:`TimedFastWorld`: its scalars (time, step, counters) are properties over its
-``wi`` / ``wf`` rows of the batch, so it is current after every step, and
-``segments`` reads the new segment rows when asked. ``step_events``,
+the faults; the world's entry is rebuilt when its team size changed). The world's own
+``_wi`` / ``_wf`` rows (``TimedWorld``'s scalars are properties over them) become views
+of its batch rows, so it is current after every step, and ``segments`` reads the new
+segment rows when asked. ``step_events``,
 ``step_completers`` and ``inbox_rcv`` / ``inbox_msgs`` are the last Python step's.
 
 Every float operation is the single env's, in the same order, so env ``b`` of a batch
@@ -57,17 +57,12 @@ from alliance_marl.envs.core.kernels import (
     T_PERIOD,
     T_THESIS,
     WF_COMPLETED,
-    WF_FIRST_WORK,
-    WF_NEXT_BEACON,
     WF_NEXT_FAULT,
     WF_T,
     WF_WAIT,
-    WI_ACTIVATIONS,
-    WI_DEPLOYED,
     WI_DROPPED,
     WI_ERROR,
     WI_FAULT_AFTER,
-    WI_IDLE,
     WI_INVALID,
     WI_K,
     WI_NCOMP,
@@ -75,12 +70,9 @@ from alliance_marl.envs.core.kernels import (
     WI_NPUB,
     WI_NSEG,
     WI_PYTHON,
-    WI_REDUNDANT,
-    WI_SWITCHES,
 )
-from alliance_marl.envs.core.timed import TimedWorld
+from alliance_marl.envs.core.rows import bind_rows
 from alliance_marl.envs.core.typed_lists import set_item, typed_list
-from alliance_marl.envs.core.world import scalar_property
 
 # a world's entry in the compiled step: a plain tuple, fields at these positions
 (E_WI, E_WF, E_ARGS, E_SEG, E_COMPLETERS, E_RADIO, E_TAIL, E_N_DEPLOYED, E_MASK, E_IDS,
@@ -228,74 +220,6 @@ def batch_out_of_scope(envs) -> str | None:
     return batched.batch_out_of_scope(envs, out_of_scope)
 
 
-# ---------------------------------------------------------------- the world
-class TimedFastWorld(TimedWorld):
-    """A :class:`TimedWorld` of a fast-path batch: its scalars are properties over its
-    rows of ``TimedFastPath.wi`` / ``wf`` (the step kernel's own ``_wi`` / ``_wf``), so
-    the object is current after every step; ``segments`` takes in the new segment rows
-    when read."""
-
-    t = scalar_property("t", "_wf", WF_T, float)
-    k = scalar_property("k", "_wi", WI_K, int)
-    n_published = scalar_property("n_published", "_wi", WI_NPUB, int)
-    n_completed = scalar_property("n_completed", "_wi", WI_NCOMP, int)
-    activations = scalar_property("activations", "_wi", WI_ACTIVATIONS, int)
-    work_switches = scalar_property("work_switches", "_wi", WI_SWITCHES, int)
-    redundant_finishes = scalar_property("redundant_finishes", "_wi", WI_REDUNDANT, int)
-    idle_steps = scalar_property("idle_steps", "_wi", WI_IDLE, int)
-    deployed_steps = scalar_property("deployed_steps", "_wi", WI_DEPLOYED, int)
-    invalid_actions = scalar_property("invalid_actions", "_wi", WI_INVALID, int)
-    dropped_inbox = scalar_property("dropped_inbox", "_wi", WI_DROPPED, int)
-    next_beacon = scalar_property("next_beacon", "_wf", WF_NEXT_BEACON, float)
-    first_work_t = scalar_property("first_work_t", "_wf", WF_FIRST_WORK, float)
-    SCALARS = {"_wi": (("k", WI_K), ("n_published", WI_NPUB), ("n_completed", WI_NCOMP),
-                       ("activations", WI_ACTIVATIONS), ("work_switches", WI_SWITCHES),
-                       ("redundant_finishes", WI_REDUNDANT), ("idle_steps", WI_IDLE),
-                       ("deployed_steps", WI_DEPLOYED), ("invalid_actions", WI_INVALID),
-                       ("dropped_inbox", WI_DROPPED)),
-               "_wf": (("t", WF_T), ("next_beacon", WF_NEXT_BEACON),
-                       ("first_work_t", WF_FIRST_WORK))}
-    """The properties, by row and field."""
-
-    @classmethod
-    def adopt(cls, wd: TimedWorld, wi: np.ndarray, wf: np.ndarray) -> None:
-        """Make ``wd`` (just reset) a TimedFastWorld over the rows
-        ``wi``, ``wf`` (values kept)."""
-        wi[:], wf[:] = wd._wi, wd._wf
-        values = {name: wd.__dict__.pop(name)
-                  for fields in cls.SCALARS.values() for name, _ in fields}
-        segments = wd.__dict__.pop("segments")
-        wd.__class__ = cls
-        wd._wi, wd._wf = wi, wf
-        for name, v in values.items():
-            setattr(wd, name, v)
-        wd._segs = segments
-
-    def _new_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """The batch rows, with every field that is not a property zeroed (the
-        properties were set by ``reset``)."""
-        for row_name, fields in self.SCALARS.items():
-            row = getattr(self, row_name)
-            kept = [i for _, i in fields]
-            values = row[kept].copy()
-            row[:] = 0
-            row[kept] = values
-        return self._wi, self._wf
-
-    @property
-    def segments(self) -> list:
-        self._sync_segments()
-        return self._segs
-
-    @segments.setter
-    def segments(self, value: list) -> None:
-        self._segs = list(value)
-        self._seg_done = int(self._wi[WI_NSEG])
-
-    def _segment_list(self) -> list:
-        return self._segs
-
-
 # ---------------------------------------------------------------- the fast path
 class TimedFastPath(batched.FastPathBase):
     """The compiled batch step of a timed-task vector env's worlds (module docstring);
@@ -321,11 +245,9 @@ class TimedFastPath(batched.FastPathBase):
     def rebind(self) -> None:
         """After a copy (pickle, deepcopy): make the worlds' rows views of :attr:`wi` /
         :attr:`wf` again; the values are the worlds'."""
-        for b, env in enumerate(self.envs):
-            wd = env.world
-            if isinstance(wd, TimedFastWorld):
-                self.wi[b], self.wf[b] = wd._wi, wd._wf
-                wd._wi, wd._wf = self.wi[b], self.wf[b]
+        for b, w in enumerate(self._entries):
+            if w is not None:
+                bind_rows(self.envs[b].world, "_wi", "_wf", self.wi, self.wf, b)
                 self._set_entry(b)
         self._list = None
 
@@ -346,9 +268,7 @@ class TimedFastPath(batched.FastPathBase):
 
     def attach(self, b: int) -> None:
         """World ``b`` was just reset: its rows join the batch, its arrays the entry."""
-        wd = self.envs[b].world
-        if not isinstance(wd, TimedFastWorld):
-            TimedFastWorld.adopt(wd, self.wi[b], self.wf[b])
+        bind_rows(self.envs[b].world, "_wi", "_wf", self.wi, self.wf, b)
         self._set_entry(b)
 
     def to_python(self, b: int) -> None:

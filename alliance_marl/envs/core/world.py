@@ -59,6 +59,7 @@ from alliance_marl.envs.core.obs_layout import (
     TARGET_NONE,
     TARGET_TASK,
 )
+from alliance_marl.envs.core.rows import scalar_property
 from alliance_marl.envs.core.tasks import WAITING, Pickers, TaskTable
 
 END_OF_WORK = rd.END_OF_WORK  # task id of the "every basket collected" announcement
@@ -121,19 +122,6 @@ def broadcast_py(ring, chan, ge, wi, pose, robots, radio, rngs, b, k, t):
             rd.ring_send_py(ring, chan, wi, pose, rngs, b, k, t, r, tid[r], typ,
                             rd.ACTIVATED, pose[r, 0], pose[r, 1])
     rd.sent_py(ring, chan, ge, wi, rngs, b, k, first)
-
-
-def scalar_property(name: str, row: str, i: int, kind: type) -> property:
-    """An attribute ``name`` kept in ``getattr(self, row)[i]`` (a world's scalar in its
-    ``wi`` / ``wf`` row), read as ``kind``."""
-
-    def get(self):
-        return kind(getattr(self, row)[i])
-
-    def put(self, value) -> None:
-        getattr(self, row)[i] = value
-
-    return property(get, put, doc=f"``{name}``, kept in the world's ``{row}`` row")
 
 
 _PIECES = ("eow_send_py", "announce_py", "broadcast_py")
