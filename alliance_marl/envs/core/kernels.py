@@ -796,7 +796,8 @@ def timed_advance_py(tid, wi, wf, arrays, seg, completers, radio, rngs, b, tail,
     numba about 50 reference counts a step)."""
     (known, heard_done, first_heard, last_heard, work_units, b1_iters, k0, publish_at,
      t_publish, t_complete, completions, completer, taken_t, target, last_task, seg_start,
-     next_tx, period, per_robot_done, speed, req, can_radio, status, active) = arrays
+     next_tx, period, per_robot_done, speed, req, can_radio, status, active,
+     work_over) = arrays
     (dt, thesis, b1_on, first, n_min, expiry, beacon_period, t_period, b1_start,
      gaps) = tail
     n, n_tasks = known.shape
@@ -930,7 +931,7 @@ def timed_advance_py(tid, wi, wf, arrays, seg, completers, radio, rngs, b, tail,
     rwi = radio[3]
     if rwi[RI_HEAD] == rwi[RI_TAIL] and expiry == math.inf:  # nothing in flight
         return np.empty(0, dtype=np.int64), np.empty((0, 6))
-    news = (known, heard_done, np.zeros(n, dtype=np.bool_), first_heard, last_heard)
+    news = (known, heard_done, work_over, first_heard, last_heard)
     return rd.deliver_py(radio[0], rwi, news, can_radio, expiry, True, radio[1][4] > 0.0, k, t)
 
 

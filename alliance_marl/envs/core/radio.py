@@ -439,6 +439,15 @@ def due_rows_py(pq_due, wi, jittered, k):
     return head, hi
 
 
+def due_now_py(pq_due, wi, jittered, k):
+    """Whether a delivery may be due at step ``k``: a message in flight and, without
+    jitter, the ring's first row due now (:meth:`Radio.nothing_due`'s check)."""
+    head = wi[RI_HEAD]
+    if head == wi[RI_TAIL]:
+        return False
+    return jittered or pq_due[head % pq_due.shape[0]] == k
+
+
 def collect_py(ring, wi, radio, jittered, k):
     """:meth:`Radio.collect`: the (row, robot) deliveries due at step ``k``, in ring
     order (send order), each row's robots in order; ``radio``: whose radio works."""
@@ -468,10 +477,12 @@ def collect_py(ring, wi, radio, jittered, k):
 
 
 def deliver_py(ring, wi, news, radio, expiry, every_step, jittered, k, t):
-    """Both envs' delivery step at step ``k``: the deliveries due (:func:`collect_py`)
-    and what they make known; returns the inbox deliveries ``(receivers (D,), msgs
-    (D, N_FIELDS))``, the robot messages in send order, each to its receivers in robot
-    order (announcements are not put in the inbox).
+    """Both envs' delivery step at step ``k``: the deliveries due (the ring rows of
+    :func:`due_rows_py`, each to the robots :func:`received_py` lets receive it, as
+    :func:`collect_py` reads them) and what they make known. Returns the inbox
+    deliveries ``(receivers (D,), msgs (D, N_FIELDS))``: the robot messages in send
+    order, each to its receivers in robot order (announcements are not put in the
+    inbox).
 
     ``news``: the robots' task knowledge ``(known, heard_done, work_over, first_heard,
     last_heard)``, (R, tasks) arrays but ``work_over`` (R,). First every announcement
@@ -482,34 +493,57 @@ def deliver_py(ring, wi, news, radio, expiry, every_step, jittered, k, t):
     not heard of for longer is forgotten: at every step (``every_step``, the timed
     tasks) or only at a step with deliveries (the orchard)."""
     known, heard_done, work_over, first_heard, last_heard = news
-    rcv, msgs = collect_py(ring, wi, radio, jittered, k)
-    n_all = rcv.shape[0]
-    for i in range(n_all):  # announcements: heard before this step's FINISHED
-        if msgs[i, F_KIND] != ANNOUNCE:
+    pq, pq_due, pq_rx, _seq, due_rx = ring
+    if not (every_step and expiry < math.inf) and not due_now_py(pq_due, wi, jittered, k):
+        return np.empty(0, dtype=np.int64), np.empty((0, N_FIELDS))  # (most steps)
+    n, cap = pq_rx.shape[1], pq.shape[0]
+    head, hi = due_rows_py(pq_due, wi, jittered, k)
+    n_ann = 0
+    for h in range(head, hi):  # announcements: heard before this step's FINISHED
+        row = h % cap
+        if pq[row, F_KIND] != ANNOUNCE:
             continue
-        r, j = rcv[i], int(msgs[i, F_TASK])
-        if j == END_OF_WORK:
-            work_over[r] = True
-        elif not heard_done[r, j]:
-            known[r, j] = True
-            last_heard[r, j] = t
-            if math.isnan(first_heard[r, j]):
-                first_heard[r, j] = t
+        j = int(pq[row, F_TASK])
+        for r in range(n):
+            if jittered and due_rx[row, r] != k:
+                continue
+            if not received_py(pq_rx, radio, wi, row, r, RI_ANN_DOWN):
+                continue
+            n_ann += 1
+            if j == END_OF_WORK:
+                work_over[r] = True
+            elif not heard_done[r, j]:
+                known[r, j] = True
+                last_heard[r, j] = t
+                if math.isnan(first_heard[r, j]):
+                    first_heard[r, j] = t
+    size = (hi - head) * n
+    rcv = np.empty(size, dtype=np.int64)
+    msgs = np.empty((size, N_FIELDS))
     d = 0
-    for i in range(n_all):  # robot messages, kept in place, in order
-        if msgs[i, F_KIND] == ANNOUNCE:
+    for h in range(head, hi):  # robot messages, into the inbox
+        row = h % cap
+        kind = pq[row, F_KIND]
+        if kind == ANNOUNCE:
             continue
-        r = rcv[i]
-        if msgs[i, F_KIND] == FINISHED and msgs[i, F_TYPE] != RETURN:
-            j = int(msgs[i, F_TASK])
-            known[r, j] = False
-            heard_done[r, j] = True
-        rcv[d] = r
-        for f in range(N_FIELDS):
-            msgs[d, f] = msgs[i, f]
-        d += 1
-    if expiry < math.inf and (every_step or n_all > 0):  # stale tasks are forgotten
-        for r in range(known.shape[0]):
+        fin = kind == FINISHED and pq[row, F_TYPE] != RETURN
+        j = int(pq[row, F_TASK])
+        for r in range(n):
+            if jittered and due_rx[row, r] != k:
+                continue
+            if not received_py(pq_rx, radio, wi, row, r, RI_MSG_DOWN):
+                continue
+            if fin:
+                known[r, j] = False
+                heard_done[r, j] = True
+            rcv[d] = r
+            for f in range(N_FIELDS):
+                msgs[d, f] = pq[row, f]
+            d += 1
+    wi[RI_ANN_DELIVERED] += n_ann
+    wi[RI_MSG_DELIVERED] += d
+    if expiry < math.inf and (every_step or n_ann + d > 0):  # stale tasks are forgotten
+        for r in range(n):
             for q in range(known.shape[1]):
                 if known[r, q] and t - last_heard[r, q] > expiry:
                     known[r, q] = False
@@ -527,7 +561,7 @@ def send_py(ring, chan, ge, wi, pose, rngs, k, t, sender, task, ttype, kind, sxy
 
 
 _PIECES = ("ring_send_py", "sent_py", "ge_loss_py", "jitter_py", "uniform_py",
-           "received_py", "due_rows_py", "collect_py", "deliver_py")
+           "received_py", "due_rows_py", "due_now_py", "deliver_py")
 _CALLED = ("ge_loss_py", "uniform_py")  # rare or drawing: calls, not inlined
 _compiled: dict[str, Any] = {}
 _python_pieces = {name: globals()[name] for name in _PIECES}  # kernels="python"

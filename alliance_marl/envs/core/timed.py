@@ -184,6 +184,9 @@ class TimedWorld:
         self.active = np.ones(n, dtype=bool)
         self.can_radio = np.ones(n, dtype=bool)
         self.speed = np.ones(n)
+        # the delivery step's end-of-work flags (radio.deliver_py; the orchard's): the
+        # task board never announces the end of work, so they stay False
+        self._no_end_of_work = np.zeros(n, dtype=bool)
         self.next_beacon = cfg.radio.beacon_period
         self._segs: list[tuple[int, int, float, float]] = []  # (robot, task, t0, t1)
         self._seg_done = 0  # segment rows already in self._segs
@@ -207,7 +210,8 @@ class TimedWorld:
             self.b1_iters, self.k0, self.publish_at, self.t_publish, self.t_complete,
             self.completions, self.completer, self.taken_t, self.target, self.last_task,
             self.seg_start, self.next_tx, self.period, self.per_robot_completed, self.speed,
-            self.req_units, self.can_radio, self.faults.status, self.active)
+            self.req_units, self.can_radio, self.faults.status, self.active,
+            self._no_end_of_work)
         self._tail = (  # typed once, so every config reuses the same compiled kernel
             float(cfg.dt), bool(self.thesis), self._b1_on, int(cfg.thesis_first_iteration),
             int(cfg.thesis_min_b1_iterations), float(cfg.radio.task_expiry),
