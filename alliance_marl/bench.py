@@ -131,29 +131,45 @@ def alliance_table(robots: list[int], steps: int, seed: int, repeat: int = 3,
                    kernels: str = "auto", policies: tuple[str, ...] = ("alliance",),
                    overrides: dict[str, Any] | None = None) -> None:
     """ALLIANCE in the loop on the timed tasks (thesis-2) and the default orchard
-    (``overrides``: config overrides of the orchard rows)."""
+    (``overrides``: config overrides of every row; an env whose config has no such
+    field prints its rows as n/a)."""
     from alliance_marl.envs import orchard_v0, timed_tasks_v0
 
+    ov = overrides or {}
     print(f"ALLIANCE in the loop, {steps} steps, best of {repeat}, kernels: "
-          f"{_kernels_in_use(kernels)}")
+          f"{_kernels_in_use(kernels)}" + (f"; overrides {ov}" if ov else ""))
     print(f"{'env':>28} {'policy':>14} {'robots':>6} {'real-time x':>12} "
           f"{'policy us/robot/step':>21}")
-    cases = [("timed thesis-2 (100 tasks)", lambda n: timed_tasks_v0.parallel_env(
-        "thesis-2", n_robots=n, schedule="start_gaps", kernels=kernels))]
-    cases.append(("orchard default", lambda n: orchard_v0.parallel_env(
-        "default", **{"n_robots": n, "kernels": kernels, **(overrides or {})})))
-    for name, make in cases:
+    timed_kw = {"schedule": "start_gaps", "kernels": kernels, **ov}
+    cases = [("timed thesis-2 (100 tasks)", timed_tasks_v0, "thesis-2", timed_kw),
+             ("orchard default", orchard_v0, "default", {"kernels": kernels, **ov})]
+    for name, mod, preset, kw in cases:
+        why = _config_error(mod, preset, kw)
+        if why:
+            print(f"{name:>28} {'':>14} {'':>6} {'n/a':>12} {'':>21}  (--set: {why[:60]})")
+            continue
         for n in robots:
             for pol in policies:
                 try:
-                    runs = [time_alliance(make(n), steps, seed, kernels, pol)
-                            for _ in range(repeat)]
+                    runs = [time_alliance(mod.parallel_env(preset, n_robots=n, **kw), steps,
+                                          seed, kernels, pol) for _ in range(repeat)]
                 except ValueError as exc:  # e.g. no shipped artefact for this env
                     print(f"{name:>28} {pol:>14} {n:>6} {'n/a':>12} {'':>21}  "
                           f"({str(exc).splitlines()[0][:60]})")
                     continue
                 rtf, us = max(runs, key=lambda r: r[0])
                 print(f"{name:>28} {pol:>14} {n:>6} {rtf:>12,.0f} {us:>21,.1f}")
+
+
+def _config_error(mod, preset: str, overrides: dict[str, Any]) -> str | None:
+    """Why ``mod.make_config(preset, **overrides)`` fails (the first line), or None."""
+    from alliance_marl.envs.config import ConfigError
+
+    try:
+        mod.make_config(preset, **overrides)
+    except ConfigError as exc:
+        return str(exc).splitlines()[0]
+    return None
 
 
 def _kernels_in_use(choice: str = "auto") -> str:
@@ -390,8 +406,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --vector: also each B with the fast path off, same run")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="config override of the envs timed, repeatable (e.g. --set "
-                   "loss_prob=0.3); with --alliance alone, of its orchard rows; not "
-                   "used by --vmas and --mappo")
+                   "loss_prob=0.3); with --alliance alone, of both envs' rows (an env "
+                   "without the field prints n/a); not used by --vmas and --mappo")
     args = p.parse_args(argv)
     from alliance_marl.cli_args import parse_set
 
@@ -400,14 +416,15 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--set n_robots: give the robot counts with --robots")
     if overrides:  # a bad key or value is a usage error naming the field
         from alliance_marl.envs import orchard_v0, timed_tasks_v0
-        from alliance_marl.envs.config import ConfigError
 
         timed = args.vector and args.env == "timed"
         mod = timed_tasks_v0 if timed else orchard_v0
-        try:
-            mod.make_config("thesis-1" if timed else args.preset, **overrides)
-        except ConfigError as exc:
-            p.error(f"--set: {exc}")
+        why = _config_error(mod, "thesis-1" if timed else args.preset, overrides)
+        if why and args.alliance and not args.vector:  # the table's timed rows count too
+            if _config_error(timed_tasks_v0, "thesis-2", overrides) is None:
+                why = None
+        if why:
+            p.error(f"--set: {why}")
     if args.repeat < 1:
         p.error(f"--repeat {args.repeat}: expected >= 1")
     if any(b < 1 for b in args.num_envs):

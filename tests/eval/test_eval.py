@@ -216,6 +216,18 @@ def test_bench_prints_its_tables(capsys):
     with pytest.raises(SystemExit):
         bench.main(["--set", "loss_prob=2"])
     assert "radio.loss_prob = 2" in capsys.readouterr().err
+    # with --alliance alone, of both envs' rows; an env without the field says n/a
+    assert bench.main(["--alliance", "--robots", "2", "--steps", "30", "--repeat", "1",
+                       "--set", "loss_prob=0.2"]) == 0
+    out = capsys.readouterr().out
+    assert "overrides {'loss_prob': 0.2}" in out
+    assert sum(" alliance " in line and "n/a" not in line for line in out.splitlines()) == 2
+    assert bench.main(["--alliance", "--robots", "2", "--steps", "30", "--repeat", "1",
+                       "--set", "gps_noise=0.1"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    timed_row = next(line for line in lines if line.lstrip().startswith("timed"))
+    assert "n/a" in timed_row and "gps_noise" in timed_row
+    assert any(line.lstrip().startswith("orchard") and " alliance " in line for line in lines)
     with pytest.raises(SystemExit):  # the rows' robot counts are --robots
         bench.main(["--set", "n_robots=5"])
     assert "give the robot counts with --robots" in capsys.readouterr().err
