@@ -348,22 +348,37 @@ class RobotEvents:
 
     def decide(self, obs: Mapping[str, np.ndarray], actor: Any,
                episode_start: np.ndarray | None = None, *,
-               rng: np.random.Generator | None = None, skip: np.ndarray | None = None
-               ) -> tuple[np.ndarray, tuple | None]:
+               rng: np.random.Generator | None = None, skip: np.ndarray | None = None,
+               by_env: bool = False) -> tuple[np.ndarray, tuple | None]:
         """One step of the team with ``actor`` (``act(features, rng) -> (actions,
         log_probs)``): :meth:`observe`, then the robots that decide get their features,
         choose (masked argmax without ``rng``, a sample with it) and hold the choice.
-        ``skip`` ``(B,)``: envs whose robots do not decide. Returns the ``(B, R)`` env
-        actions and ``(b, i, features, choices, log_probs)`` of the deciders (``None``
-        if nobody decided)."""
+        ``skip`` ``(B,)``: envs whose robots do not decide. ``by_env``: the features
+        and the actor run env by env, on the rows that env's deciders give alone (a
+        matrix product's rounding may depend on how many rows it has), so each env
+        acts as it does in a batch of one; it takes no ``rng`` (a sample would draw in
+        another order). Returns the ``(B, R)`` env actions and ``(b, i, features,
+        choices, log_probs)`` of the deciders (``None`` if nobody decided)."""
+        if by_env and rng is not None:
+            raise ValueError("decide: by_env=True acts by masked argmax; it takes no rng")
         deciding = self.observe(obs, episode_start)
         if skip is not None:
-            deciding &= ~skip[:, None]
+            deciding &= ~np.asarray(skip, bool)[:, None]
         decided = None
         if deciding.any():
             b, i = np.nonzero(deciding)
-            feats = self.features(obs, b, i)
-            a, logp = actor.act(feats, rng)
+            if by_env:  # b is sorted, so each env's deciders are one run of rows
+                parts = []
+                for env in np.unique(b).tolist():
+                    k = b == env
+                    f = self.features(obs, b[k], i[k])
+                    parts.append((f, *actor.act(f, None)))
+                fs, acts, logps = zip(*parts, strict=True)
+                feats = {key: np.concatenate([f[key] for f in fs]) for key in fs[0]}
+                a, logp = np.concatenate(acts), np.concatenate(logps)
+            else:
+                feats = self.features(obs, b, i)
+                a, logp = actor.act(feats, rng)
             self.choose(obs, b, i, a)
             decided = (b, i, feats, a, logp)
         return self.actions(obs), decided

@@ -387,9 +387,9 @@ class SetPolicy(TeamPolicy):
 class SetPolicyBatch:
     """The set policies of several envs of a batch, as one: one
     :class:`~alliance_marl.train.events.RobotEvents` over their ``(n, R)`` rows (its
-    events, holds and inbox memory are elementwise, row by row), with the actor called
-    env by env on that env's deciding robots, the rows it gets alone (a matrix
-    product's rounding may depend on how many rows it has). Each env plays the episode
+    events, holds and inbox memory are elementwise, row by row), deciding with
+    ``RobotEvents.decide(by_env=True)``: the actor runs env by env on that env's
+    deciding robots, the rows it gets alone. Each env plays the episode
     its policy plays alone; the members' own event state is not used."""
 
     def __init__(self, policies: Sequence[SetPolicy]) -> None:
@@ -409,16 +409,7 @@ class SetPolicyBatch:
         """``(n, R)`` actions for the members' rows ``obs`` (vector-env arrays);
         ``episode_start`` ``(n,)`` forgets those envs first, ``skip`` ``(n,)``: envs
         whose robots do not decide (their actions are to be ignored)."""
-        team = self.team
-        deciding = team.observe(obs, episode_start) & ~np.asarray(skip, bool)[:, None]
-        if deciding.any():
-            b, i = np.nonzero(deciding)
-            a = np.empty(len(b), np.int64)
-            for env in np.unique(b).tolist():
-                k = np.flatnonzero(b == env)
-                a[k] = self.actor.act(team.features(obs, b[k], i[k]), None)[0]
-            team.choose(obs, b, i, a)
-        return team.actions(obs)
+        return self.team.decide(obs, self.actor, episode_start, skip=skip, by_env=True)[0]
 
 
 def _mappo(env: Any, path: str | None = None, **kw: Any) -> SetPolicy:

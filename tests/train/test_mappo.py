@@ -54,6 +54,46 @@ def test_decisions_only_with_a_choice_and_holds_follow_the_task():
     assert 0 < n_dec < 0.2 * n_steps  # most robot-steps cost no decision
 
 
+class _FirstAllowed:
+    """An actor that takes each row's first allowed target and logs its calls' sizes."""
+
+    def __init__(self):
+        self.calls = []
+
+    def act(self, feats, rng):
+        self.calls.append(len(feats["mask"]))
+        a = feats["mask"].argmax(-1)
+        return a, -np.arange(len(a), dtype=np.float32)
+
+
+def test_decide_by_env_runs_the_actor_env_by_env_with_the_same_result():
+    B = 3
+    venv = orchard_v0.vector_env(num_envs=B, preset="small", **BUSY)
+    teams = [RobotEvents(team_layout(venv.envs[0]), B) for _ in range(2)]
+    actors = [_FirstAllowed(), _FirstAllowed()]
+    obs, _ = venv.reset(seed=4)
+    n_multi = 0
+    for _ in range(300):
+        (a0, d0), (a1, d1) = (t.decide(obs, ac, venv.episode_start, by_env=e)
+                              for t, ac, e in zip(teams, actors, (False, True), strict=True))
+        assert np.array_equal(a0, a1)
+        assert (d0 is None) == (d1 is None)
+        if d0 is not None:
+            envs = np.unique(d0[0])
+            n_multi += len(envs) > 1
+            assert actors[1].calls[-len(envs):] == [int((d0[0] == e).sum()) for e in envs]
+            for x, y in zip(d0[:2] + d0[3:4], d1[:2] + d1[3:4], strict=True):
+                assert np.array_equal(x, y)
+            for k in d0[2]:
+                assert np.array_equal(d0[2][k], d1[2][k]), k
+        obs, *_ = venv.step(a0)
+    assert n_multi > 0  # some steps had deciders in several envs
+    assert sum(actors[1].calls) == sum(actors[0].calls)
+    assert len(actors[1].calls) > len(actors[0].calls)
+    with pytest.raises(ValueError, match="by_env=True .* no rng"):
+        teams[1].decide(obs, actors[1], rng=np.random.default_rng(0), by_env=True)
+
+
 def test_features_are_decentralised():
     """Robot i's features do not change when its teammates' observations do."""
     *_, (_venv, team, obs, _deciding) = _rollout(steps=300)
