@@ -29,7 +29,8 @@ def test_every_case_is_recorded():
 
 
 @pytest.mark.parametrize("name", ["orchard-faults-loss", "orchard-alliance-velocity",
-                                  "orchard-bullet", "timed-thesis-fail", "timed-fused"])
+                                  "orchard-bullet", "orchard-expiry", "timed-thesis-fail",
+                                  "timed-fused", "timed-expiry"])
 def test_uncompiled_kernels_give_the_recorded_trajectory(name):
     """``kernels="python"`` runs the kernels' Python functions: same trajectory."""
     if golden.CASES[name][5].get("physics") == "bullet":
