@@ -105,7 +105,7 @@ class WorldArrays(NamedTuple):
     """One world's arrays (the world's own objects, updated in place) and constants, as
     the compiled step sees them; rebuilt when the world resets."""
 
-    drive: tuple  # OrchardWorld._drive_args: world_drive's arguments after ``t``
+    drive: tuple  # OrchardWorld._drive_args: world_drive's last argument
     pose: np.ndarray  # backend.pose (R, 3), kept as one object
     picker_xy: np.ndarray  # backend.picker_xy (P, 2), kept as one object
     sensed: np.ndarray  # OrchardEnv._pose: the last observation's sensed pose
@@ -260,8 +260,10 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
     world untouched when the step has an event for Python (``wi[WI_PYTHON]`` = 1).
 
     The world's arrays are read from its tuple here, once, and each piece gets the
-    arrays it uses: numba counts references to every array of a tuple passed to a
-    function, inlined or not, and a world has about a hundred."""
+    arrays it uses: numba counts a reference to every array a function binds, and a
+    world has about ninety. The drive and observation kernels are compiled into this
+    step (``kernels._INLINED``), where most of their counts are pruned; the rays, called
+    with the world's ray tuples spread, are a call."""
     w = worlds[b]
     wi, wf, pose, flags = w[W_WI], w[W_WF], w[W_POSE], w[W_FLAGS]
     k = wi[WI_K] + 1
@@ -290,7 +292,7 @@ def step_world_py(worlds, rngs, b, acts, times, out, rewards, invalid):
     new, n_invalid, hits, n_starts, n_done = _world_drive(
         kind, tid, valid, w[W_NO_TWIST], False, flags[F_ACTIVE], flags[F_PRESENT],
         flags[F_DEP], w[W_SENSED], w[W_PROX], pose, w[W_PICKER_XY], robot_hits, t,
-        *w[W_DRIVE])
+        w[W_DRIVE])
     pose[:, :] = new
     wi[WI_INVALID] += n_invalid
     wi[WI_NSTARTS] = n_starts

@@ -597,14 +597,20 @@ def drive_begin_py(kind, tid, valid, twist, use_twist, active, sensed, prox, pha
 
 
 def drive_end_py(xy, vo, wo, dist, rising, robot_hits, t, active, dep, free, phase,
-                 phase_before, tkind, tid_arr, load, capacity, busy_left, busy_task, load_time,
-                 unload_time, known, pickup, base_xy, v_ach, w_ach, odometry, collisions,
-                 deployed_time, idle_time, dt, task_state, task_amount, task_loader,
-                 task_t_load, r2_task, r2_base, base_radius, starts, done):
+                 phase_before, robots, task_args, starts, done):
     """The drive after the motion step (``xy``, ``vo``, ``wo``, ``dist``, ``rising``
     its results): :func:`drive_motion_py`, :func:`arrivals_py`, :func:`busy_timers_py`
-    and, unless a timer ran out, :func:`drive_finish_py`. Returns ``(hits, n_starts,
+    and, unless a timer ran out, :func:`drive_finish_py`. ``robots``: ``(tkind,
+    tid_arr, load, capacity, busy_left, busy_task, load_time, unload_time, known, pickup,
+    base_xy, v_ach, w_ach, odometry, collisions, deployed_time, idle_time, dt)``;
+    ``task_args``: ``(task_state, task_amount, task_loader, task_t_load, r2_task,
+    r2_base, base_radius)`` (``OrchardWorld._task_args``). Returns ``(hits, n_starts,
     n_done)``."""
+    (tkind, tid_arr, load, capacity, busy_left, busy_task, load_time, unload_time, known,
+     pickup, base_xy, v_ach, w_ach, odometry, collisions, deployed_time, idle_time,
+     dt) = robots
+    task_state, task_amount, task_loader, task_t_load, r2_task, r2_base, base_radius = \
+        task_args
     hits = _drive_motion(vo, wo, dist, rising, v_ach, w_ach, odometry, collisions, robot_hits)
     n_starts = _arrivals(xy, t, free, tkind, tid_arr, phase, load, capacity, busy_left,
                          busy_task, load_time, unload_time, known, pickup, base_xy, task_state,
@@ -627,22 +633,24 @@ _drive_end = drive_end_py
 
 
 def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sensed, prox,
-                   pose, picker_xy, robot_hits, t, phase, tkind, tid_arr, load, capacity,
-                   busy_left, busy_task, load_time, unload_time, known, v_max0, w_max0,
-                   speed_factor, pickup, base_xy, stop_task, stop_base, v_ach, w_ach, odometry,
-                   collisions, deployed_time, idle_time, nav, dt, motion, prev_hit, task_state,
-                   task_amount, task_loader, task_t_load, r2_task, r2_base, base_radius, free,
-                   phase_before, starts, done):
+                   pose, picker_xy, robot_hits, t, drive):
     """Steps 3 to 6 of ``OrchardWorld.step`` with the kinematic backend in one call
     (``OrchardWorld._drive``): :func:`drive_begin_py`, the motion step
     (:func:`motion_step_py`), :func:`drive_end_py`.
 
+    ``drive``: ``OrchardWorld._drive_args`` (the world's arrays and constants in the
+    order unpacked below; one tuple, so that the batch step can inline this kernel).
     Updates the world's arrays in place. Writes ``free``, ``phase_before``, the loads
     started ``starts (R, 2)`` (robot, task) and the robots whose timer ran out
     ``done (R,)``; returns ``(new_pose, invalid, hits, n_starts, n_done)``. With
     ``n_done > 0`` the completions, then :func:`drive_finish_py`, are left to the
     caller (the completions call the radio and the task table).
     """
+    (phase, tkind, tid_arr, load, capacity, busy_left, busy_task, load_time, unload_time,
+     known, v_max0, w_max0, speed_factor, pickup, base_xy, stop_task, stop_base, v_ach,
+     w_ach, odometry, collisions, deployed_time, idle_time, nav, dt, motion, prev_hit,
+     task_state, task_amount, task_loader, task_t_load, r2_task, r2_base, base_radius, free,
+     phase_before, starts, done) = drive
     invalid, v, w = _drive_begin(kind, tid, valid, twist, use_twist, active, sensed, prox,
                                  phase, tkind, tid_arr, v_max0, w_max0, speed_factor, pickup,
                                  base_xy, stop_task, stop_base, v_ach, nav, free, phase_before)
@@ -652,9 +660,9 @@ def world_drive_py(kind, tid, valid, twist, use_twist, active, present, dep, sen
         picker_xy, motion[12], motion[13], prev_hit)
     hits, n_starts, n_done = _drive_end(
         new, vo, wo, dist, rising, robot_hits, t, active, dep, free, phase, phase_before,
-        tkind, tid_arr, load, capacity, busy_left, busy_task, load_time, unload_time, known,
-        pickup, base_xy, v_ach, w_ach, odometry, collisions, deployed_time, idle_time, dt,
-        task_state, task_amount, task_loader, task_t_load, r2_task, r2_base, base_radius,
+        (tkind, tid_arr, load, capacity, busy_left, busy_task, load_time, unload_time, known,
+         pickup, base_xy, v_ach, w_ach, odometry, collisions, deployed_time, idle_time, dt),
+        (task_state, task_amount, task_loader, task_t_load, r2_task, r2_base, base_radius),
         starts, done)
     return new, invalid, hits, n_starts, n_done
 
@@ -944,9 +952,18 @@ def use_compiled(cfg) -> bool:
     return getattr(cfg, "kernels", "numba") != "python"
 
 
-_INLINED = ("timed_send",)
+_INLINED = ("timed_send", "drive_begin", "drive_commands", "drive_targets", "drive_motion",
+            "arrivals", "busy_timers", "drive_finish", "fill_inbox_into", "observe_into",
+            "motion_step", "drive_end", "world_drive")
 """Kernels compiled into the kernels that call them (numba's ``inline="always"``): a
-compiled call counts a reference for each array it takes, at every call."""
+compiled call counts a reference for each array it takes, at every call, and the
+counts of a function compiled into its caller are mostly pruned. The orchard's drive
+kernels are compiled into ``world_drive_py`` and it, with ``observe_into_py``, into the
+vector env's batch step, so a world step there counts 561 references where it counted
+891 (``scripts/nrt_refcounts.py``). numba inlines a call only with at most 30
+arguments (CPython passes more as one tuple, which numba cannot inline): hence the
+``drive`` tuple of ``world_drive_py`` and the ``robots`` / ``task_args`` tuples of
+``drive_end_py``."""
 
 
 def kernel(name: str, compiled: bool = True):

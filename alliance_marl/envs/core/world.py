@@ -281,7 +281,7 @@ class OrchardWorld:
             be = self.backend
             self._drive_args = (*self._world_args, be.kernel_motion, be.prev_hit,
                                 *self._task_args, *self._out_args)
-            """world_drive's arguments after ``t`` (also used by the vector env)."""
+            """world_drive's last argument, ``drive`` (also used by the vector env)."""
 
     def _start_poses(self) -> np.ndarray:
         """Configured poses, or free grid cells nearest to the first base (facing +x)."""
@@ -370,7 +370,7 @@ class OrchardWorld:
         if self._fused:
             new, invalid, hits, n_starts, n_done = self._k_drive(
                 kind, tid, valid, twist, use_twist, f.active, present, dep, pose, prox,
-                be.pose, be.picker_xy, robot_hits, t, *self._drive_args)
+                be.pose, be.picker_xy, robot_hits, t, self._drive_args)
             be.pose = new
         else:
             (ph, tk, ti, load, cap, busy, busy_task, lt, ut, known, v0, w0, sf, pickup,
@@ -386,9 +386,10 @@ class OrchardWorld:
             hits, n_starts, n_done = self._k_end(
                 new, np.asarray(res.v, dtype=float), np.asarray(res.w, dtype=float),
                 np.asarray(res.distance, dtype=float), rising, robot_hits, t, f.active, dep,
-                self._free, ph, self._phase_before, tk, ti, load, cap, busy, busy_task, lt, ut,
-                known, pickup, base_xy, v_ach, w_ach, odo, coll, dep_t, idle_t, dt,
-                *self._task_args, self._starts, self._done)
+                self._free, ph, self._phase_before,
+                (tk, ti, load, cap, busy, busy_task, lt, ut, known, pickup, base_xy, v_ach,
+                 w_ach, odo, coll, dep_t, idle_t, dt), self._task_args, self._starts,
+                self._done)
         self.invalid_actions += invalid
         if hits:
             self.step_events["collision"] += float(hits)
