@@ -472,7 +472,10 @@ class OrchardWorld:
                             np.array([task]), ttype, kind, self.backend.pose[:, :2])
 
     def _broadcast(self, t: float) -> None:
-        """Step 7 (:func:`broadcast_py`)."""
+        """Step 7 (:func:`broadcast_py`); no call when no robot's period is due (the
+        piece would send nothing and draw nothing)."""
+        if self.next_tx.min() > t + _EPS:
+            return
         rad, wi = self.radio, self.wi
         rad.reserve(wi.item(rd.RI_TAIL) - wi.item(rd.RI_HEAD) + self.n)
         ok = self.faults.can_radio if self.faults.any_fault else rad._ones
